@@ -11,6 +11,8 @@ use clap::{Parser, Subcommand};
 use orphan_remesh::deck::Format;
 use orphan_remesh::generate::{panel_assembly, PanelOptions};
 use orphan_remesh::io::{self, CellData};
+use orphan_remesh::systems::features::FeatureOptions;
+use orphan_remesh::systems::partition::{self, PartitionInput, PartitionOptions, Partitioned};
 use orphan_remesh::view::SurfaceView;
 use orphan_remesh::{info, quality};
 
@@ -96,6 +98,24 @@ enum Cmd {
         /// Output format: nastran, lsdyna, abaqus, stl, obj, off, vtk, vtu.
         #[arg(long)]
         format: Option<String>,
+    },
+    /// Partition the patch into virtual faces (Face-on-Mesh): facets, feature edges by class,
+    /// faces with their loops (outer first), frozen and hard nodes.
+    Partition {
+        /// Input mesh or deck.
+        file: PathBuf,
+        /// Strong feature (dihedral) angle in degrees; the weak one is half of it.
+        #[arg(long)]
+        feature_angle: Option<f64>,
+        /// Print the JSON report (schema `orphan-remesh.partition/1`) instead of text.
+        #[arg(long)]
+        json: bool,
+        /// List each face's element labels (JSON `elements`).
+        #[arg(long)]
+        members: bool,
+        /// Write a VTK picture: facets coloured by face, feature edges by class.
+        #[arg(long)]
+        vtk: Option<PathBuf>,
     },
     /// Write a generated curved panel assembly (quads + some triangles, several parts), for
     /// benchmarks and trials.
@@ -264,6 +284,46 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
                     eprintln!("error: {e}");
                     return Err(ExitCode::from(1));
                 }
+            }
+        }
+        Cmd::Partition {
+            file,
+            feature_angle,
+            json,
+            members,
+            vtk,
+        } => {
+            let deck = timed_read(&file, prof)?;
+            let view = prof.time(
+                "view",
+                |v: &SurfaceView| v.elems.len(),
+                || SurfaceView::of_deck(&deck),
+            );
+            let mut opts = PartitionOptions::default();
+            if let Some(a) = feature_angle {
+                opts.features = FeatureOptions::with_feature_angle(a);
+            }
+            let input = PartitionInput::whole(&view);
+            let p = prof.time(
+                "partition",
+                |p: &Partitioned| p.facets.len(),
+                || partition::partition(&input, &opts),
+            );
+            let r = partition::report(&input, &p, members);
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&r).expect("partition serializes")
+                );
+            } else {
+                print!("{}", partition::render_text(&r));
+            }
+            if let Some(out) = vtk {
+                if let Err(e) = std::fs::write(&out, partition::to_vtk(&view, &p)) {
+                    eprintln!("error: cannot write {}: {e}", out.display());
+                    return Err(ExitCode::from(1));
+                }
+                eprintln!("wrote {}", out.display());
             }
         }
         Cmd::Generate {

@@ -4,5 +4,13 @@
 //!
 //! - [`topology`]: edge table of a [`crate::view::SurfaceView`]: free, manifold and non-manifold
 //!   edges, boundary loops, components (stage 0 inspection; the partitioner builds on it).
+//! - [`facets`]: stage 2, shells → triangle facets (quads split on the better diagonal).
+//! - [`features`]: stage 3, feature edges by class (dihedral hysteresis, ridges, clues, boundaries).
+//! - [`faces`]: stage 4, virtual faces, cuts, node loops, scars, virtual edges.
+//! - [`partition`]: stages 2–4 in one call, invariants, report, VTK, ECS commit.
 
+pub mod faces;
+pub mod facets;
+pub mod features;
+pub mod partition;
 pub mod topology;

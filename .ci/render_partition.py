@@ -1,0 +1,81 @@
+#!/usr/bin/env python3
+"""Render a `partition --vtk` file to PNG: facets coloured by FaceId, feature edges by class.
+
+usage: render_partition.py IN.vtk OUT.png [--elev E] [--azim A] [--title T]
+Needs numpy + matplotlib (the tools venv).
+"""
+import argparse
+import numpy as np
+import matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection, Line3DCollection
+
+CLASS = {1: ("u_strong", "red"), 2: ("l_strong", "blue"), 3: ("clue", "orange"), 4: ("free", "black"),
+         5: ("frozen", "magenta"), 6: ("non_manifold", "lime"), 7: ("part_change", "cyan"), 8: ("cut", "yellow")}
+
+
+def read(path):
+    tok = open(path).read().split("\n")
+    i = 0
+    pts = cells = None
+    data = {}
+    while i < len(tok):
+        line = tok[i].strip()
+        if line.startswith("POINTS"):
+            n = int(line.split()[1])
+            pts = np.array([list(map(float, tok[i + 1 + k].split())) for k in range(n)])
+            i += n + 1
+            continue
+        if line.startswith("CELLS"):
+            n = int(line.split()[1])
+            cells = [list(map(int, tok[i + 1 + k].split()))[1:] for k in range(n)]
+            i += n + 1
+            continue
+        if line.startswith("SCALARS"):
+            name = line.split()[1]
+            n = len(cells)
+            data[name] = np.array([int(tok[i + 2 + k]) for k in range(n)])
+            i += n + 2
+            continue
+        i += 1
+    return pts, cells, data
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("vtk")
+    ap.add_argument("out")
+    ap.add_argument("--elev", type=float, default=30)
+    ap.add_argument("--azim", type=float, default=-60)
+    ap.add_argument("--title", default=None)
+    a = ap.parse_args()
+    pts, cells, data = read(a.vtk)
+    face = data["FaceId"]
+    cls = data["FeatureClass"]
+    tris = [c for c, f in zip(cells, face) if f >= 0]
+    tface = face[face >= 0]
+    rng = np.random.default_rng(7)
+    pal = rng.uniform(0.25, 0.95, size=(max(tface.max() + 1, 1), 3))
+    fig = plt.figure(figsize=(10, 8), dpi=110)
+    ax = fig.add_subplot(111, projection="3d")
+    pc = Poly3DCollection([pts[t] for t in tris], facecolors=pal[tface], edgecolors="none", linewidths=0)
+    ax.add_collection3d(pc)
+    for k, (name, col) in CLASS.items():
+        segs = [pts[c] for c, q in zip(cells, cls) if q == k]
+        if segs:
+            ax.add_collection3d(Line3DCollection(segs, colors=col, linewidths=1.2, label=f"{name} ({len(segs)})"))
+    lo, hi = pts.min(0), pts.max(0)
+    c, r = (lo + hi) / 2, (hi - lo).max() / 2
+    ax.set_xlim(c[0] - r, c[0] + r); ax.set_ylim(c[1] - r, c[1] + r); ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=a.elev, azim=a.azim)
+    ax.set_axis_off()
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(a.title or f"{a.vtk}: {tface.max() + 1} faces")
+    fig.tight_layout()
+    fig.savefig(a.out)
+
+
+if __name__ == "__main__":
+    main()
