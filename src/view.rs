@@ -178,6 +178,65 @@ impl SurfaceView {
         v
     }
 
+    /// The view of the elements whose `keep` entry is true: elements kept in their order, nodes
+    /// used by no kept element dropped, the other nodes kept in their order (so a label-sorted
+    /// view stays label-sorted), corner indices renumbered. Entity columns are carried when the
+    /// view has them (an empty column stays empty). A missing `keep` entry (a short slice) counts
+    /// as false; corner indices out of range are left out of the node count and become
+    /// [`NodeIdx::INVALID`].
+    pub fn subset(&self, keep: &[bool]) -> SurfaceView {
+        let n_nodes = self.positions.len();
+        let kept = |e: usize| keep.get(e).copied().unwrap_or(false);
+        let mut remap = vec![u32::MAX; n_nodes];
+        for (e, f) in self.elems.iter().enumerate() {
+            if kept(e) {
+                for c in f.corners() {
+                    if let Some(r) = remap.get_mut(c.idx()) {
+                        *r = 0;
+                    }
+                }
+            }
+        }
+        let mut v = SurfaceView::default();
+        let has_node_entities = self.node_entities.len() == n_nodes;
+        for (i, r) in remap.iter_mut().enumerate() {
+            if *r == 0 {
+                *r = v.positions.len() as u32;
+                v.positions.push(self.positions[i]);
+                v.node_labels
+                    .push(self.node_labels.get(i).copied().unwrap_or(0));
+                if has_node_entities {
+                    v.node_entities.push(self.node_entities[i]);
+                }
+            }
+        }
+        let n_elems = self.elems.len();
+        let has_elem_entities = self.elem_entities.len() == n_elems;
+        for (e, f) in self.elems.iter().enumerate() {
+            if !kept(e) {
+                continue;
+            }
+            let n = f.n.map(|c| match remap.get(c.idx()) {
+                Some(&r) if c != NodeIdx::INVALID => NodeIdx(r),
+                _ => NodeIdx::INVALID,
+            });
+            v.elems.push(Face { n });
+            v.elem_labels
+                .push(self.elem_labels.get(e).copied().unwrap_or(0));
+            if has_elem_entities {
+                v.elem_entities.push(self.elem_entities[e]);
+            }
+            v.parts.push(self.parts.get(e).copied().unwrap_or(0));
+            v.kinds
+                .push(self.kinds.get(e).copied().unwrap_or(if f.is_tria() {
+                    ShellKind::Tria3
+                } else {
+                    ShellKind::Quad4
+                }));
+        }
+        v
+    }
+
     /// Corner positions of element `i` (4th repeated for triangles).
     #[inline]
     pub fn corner_positions(&self, i: usize) -> ([DVec3; 4], usize) {
