@@ -15,6 +15,7 @@
 //! - [`io`]: one reader/writer a format; lossless patch writing;
 //! - [`view`]: indexed arrays of the shells for the hot loops;
 //! - [`quality`]: Verdict metrics; [`info`]: deck inspection;
+//! - [`defs`]: mesh definitions (the run's settings file, TOML);
 //! - [`systems`]: the pipeline stages (compiled from `systems/`).
 //!
 //! ## Design notes (where this departs from, or adds to, the design reference)
@@ -35,6 +36,7 @@
 //!   results do not depend on entity allocation order or on the thread count.
 
 pub mod deck;
+pub mod defs;
 pub mod error;
 pub mod generate;
 pub mod info;
