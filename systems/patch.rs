@@ -15,7 +15,9 @@
 //! - **hard nodes**: patch nodes that something else in the deck references (connectors, rigid
 //!   elements, loads, constraints, sets): [`NodeFlags::HARD`]. Later stages keep them in place.
 //!
-//! Degenerate edges `(a, a)` of elements with a repeated node are ignored by these rules.
+//! Degenerate edges `(a, a)` of elements with a repeated node are ignored by these rules. A
+//! non-manifold edge (3+ element sides) whose elements are all in the patch (and, with `by_part`,
+//! of one part) is neither frozen nor free; it is counted in [`PatchReport::non_manifold_edges`].
 //!
 //! [`select`] works on a [`SurfaceView`] alone (hot arrays, one [`EdgeTable`] of the whole view,
 //! O(n log n) for the edge sort, linear otherwise, no per-element allocation); [`run`] does it on

@@ -522,6 +522,96 @@ fn selection_is_deterministic_on_a_generated_panel() {
     assert_eq!(a.report.frozen_edges, 3 * ny);
 }
 
+/// The frozen and free edges and the frozen nodes by brute force: every element side into a
+/// map from node-label pair to the elements on it.
+fn naive(
+    v: &SurfaceView,
+    keep: &[bool],
+    by_part: bool,
+) -> (Vec<[u64; 2]>, Vec<[u64; 2]>, Vec<u64>) {
+    let mut sides: BTreeMap<[u64; 2], Vec<usize>> = BTreeMap::new();
+    let mut outside_nodes = std::collections::BTreeSet::new();
+    for (e, f) in v.elems.iter().enumerate() {
+        let c = f.corners();
+        for i in 0..c.len() {
+            let (a, b) = (
+                v.node_labels[c[i].idx()],
+                v.node_labels[c[(i + 1) % c.len()].idx()],
+            );
+            sides.entry([a.min(b), a.max(b)]).or_default().push(e);
+            if !keep[e] {
+                outside_nodes.insert(a);
+            }
+        }
+    }
+    let (mut frozen, mut free) = (Vec::new(), Vec::new());
+    let mut frozen_nodes = std::collections::BTreeSet::new();
+    for (edge, es) in &sides {
+        let ins: Vec<usize> = es.iter().copied().filter(|&e| keep[e]).collect();
+        if ins.is_empty() || edge[0] == edge[1] {
+            continue;
+        }
+        let mixed = ins.iter().any(|&e| v.parts[e] != v.parts[ins[0]]);
+        if ins.len() < es.len() || (by_part && mixed) {
+            frozen.push(*edge);
+            frozen_nodes.extend(edge.iter().copied());
+        } else if es.len() == 1 {
+            free.push(*edge);
+        }
+    }
+    let patch_nodes: std::collections::BTreeSet<u64> = v
+        .elems
+        .iter()
+        .zip(keep)
+        .filter(|(_, &k)| k)
+        .flat_map(|(f, _)| f.corners().iter().map(|c| v.node_labels[c.idx()]))
+        .collect();
+    frozen_nodes.extend(patch_nodes.intersection(&outside_nodes).copied());
+    (frozen, free, frozen_nodes.into_iter().collect())
+}
+
+#[test]
+fn random_label_ranges_give_the_frozen_and_free_edges_of_a_brute_force_count() {
+    use orphan_remesh::generate::{panel_assembly, PanelOptions};
+    let v = panel_assembly(&PanelOptions {
+        shells: 2_000,
+        parts: 5,
+        tria_every: 7,
+        ..Default::default()
+    });
+    let n = v.elems.len() as u64;
+    let mut rng = common::Rng(0x9E37_79B9_7F4A_7C15);
+    let (mut seen_frozen, mut seen_free) = (0, 0);
+    for round in 0..24 {
+        let ranges: Vec<(u64, u64)> = (0..1 + rng.next() % 6)
+            .map(|_| {
+                let a = 1 + rng.next() % n;
+                (a, (a + rng.next() % (n / 4)).min(n + 50))
+            })
+            .collect();
+        let sel = PatchSelection::Elements(ranges.clone());
+        let keep: Vec<bool> = v
+            .elem_labels
+            .iter()
+            .map(|l| ranges.iter().any(|r| (r.0..=r.1).contains(l)))
+            .collect();
+        let by_part = round % 2 == 1;
+        let p = select(&v, none, &sel, &PatchOptions { by_part }).unwrap();
+        check(&p).unwrap();
+        let (frozen, free, frozen_nodes) = naive(&v, &keep, by_part);
+        assert_eq!(edge_labels(&p, &p.frozen_edges), frozen, "{sel}");
+        assert_eq!(edge_labels(&p, &p.free_edges), free, "{sel}");
+        assert_eq!(labels_with(&p, NodeFlags::FROZEN), frozen_nodes, "{sel}");
+        assert_eq!(p.report.elements, keep.iter().filter(|&&k| k).count());
+        seen_frozen += frozen.len();
+        seen_free += free.len();
+    }
+    assert!(
+        seen_frozen > 0 && seen_free > 0,
+        "the rounds exercise both rules"
+    );
+}
+
 #[test]
 fn shared_data_patch_reports_match_their_snapshots() {
     let Some(dir) = common::shared_data() else {
