@@ -83,7 +83,7 @@ pub enum DefsError {
         source: std::io::Error,
     },
     /// The text is not TOML, has an unknown field, or a value of the wrong type.
-    #[error("{}:{line}:{column}: {}{message}", path.display(), field.as_ref().map(|f| format!("field `{f}`: ")).unwrap_or_default())]
+    #[error("{}{}{message}", place_col(path, *line, *column), field.as_ref().map(|f| format!("field `{f}`: ")).unwrap_or_default())]
     Toml {
         /// The file.
         path: PathBuf,
@@ -117,6 +117,15 @@ fn place(path: Option<&Path>, line: usize) -> String {
         (Some(p), 0) => format!("{}: ", p.display()),
         (Some(p), l) => format!("{}:{l}: ", p.display()),
         (None, _) => "mesh definitions: ".to_string(),
+    }
+}
+
+/// `path:line:column: `, or `path: ` when the position is unknown.
+fn place_col(path: &Path, line: usize, column: usize) -> String {
+    match (line, column) {
+        (0, _) => format!("{}: ", path.display()),
+        (l, 0) => format!("{}:{l}: ", path.display()),
+        (l, c) => format!("{}:{l}:{c}: ", path.display()),
     }
 }
 
