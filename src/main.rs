@@ -9,10 +9,10 @@ use std::time::Instant;
 
 use clap::{Parser, Subcommand};
 use orphan_remesh::deck::Format;
+use orphan_remesh::defs::MeshDefinitions;
 use orphan_remesh::generate::{panel_assembly, PanelOptions};
 use orphan_remesh::io::{self, CellData};
-use orphan_remesh::systems::features::FeatureOptions;
-use orphan_remesh::systems::partition::{self, PartitionInput, PartitionOptions, Partitioned};
+use orphan_remesh::systems::partition;
 use orphan_remesh::view::SurfaceView;
 use orphan_remesh::{info, quality};
 
@@ -104,9 +104,22 @@ enum Cmd {
     Partition {
         /// Input mesh or deck.
         file: PathBuf,
-        /// Strong feature (dihedral) angle in degrees; the weak one is half of it.
+        /// The shells to partition: all, pid:3,5, elements:100-250,300 or
+        /// box:xmin,ymin,zmin,xmax,ymax,zmax (element centroid inside). Default: the definitions
+        /// file's `patch`, else all.
+        #[arg(long)]
+        patch: Option<String>,
+        /// Strong feature (dihedral) angle in degrees (default 40); the weak one is half of it
+        /// unless the definitions file sets `weak_angle`.
         #[arg(long)]
         feature_angle: Option<f64>,
+        /// Mesh definitions file (TOML): patch, feature_angle, weak_angle, clue_edges, by_part.
+        /// Command-line options override it.
+        #[arg(long)]
+        defs: Option<PathBuf>,
+        /// Freeze the edges between parts (remesh each part on its own).
+        #[arg(long)]
+        by_part: bool,
         /// Print the JSON report (schema `orphan-remesh.partition/1`) instead of text.
         #[arg(long)]
         json: bool,
@@ -288,28 +301,44 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
         }
         Cmd::Partition {
             file,
+            patch,
             feature_angle,
+            defs,
+            by_part,
             json,
             members,
             vtk,
         } => {
-            let deck = timed_read(&file, prof)?;
-            let view = prof.time(
-                "view",
-                |v: &SurfaceView| v.elems.len(),
-                || SurfaceView::of_deck(&deck),
-            );
-            let mut opts = PartitionOptions::default();
-            if let Some(a) = feature_angle {
-                opts.features = FeatureOptions::with_feature_angle(a);
+            let mut d = match defs {
+                Some(p) => match MeshDefinitions::load(&p) {
+                    Ok(d) => d,
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return Err(ExitCode::from(2));
+                    }
+                },
+                None => MeshDefinitions::default(),
+            };
+            if let Some(p) = patch {
+                d.patch = p;
             }
-            let input = PartitionInput::whole(&view);
-            let p = prof.time(
-                "partition",
-                |p: &Partitioned| p.facets.len(),
-                || partition::partition(&input, &opts),
-            );
-            let r = partition::report(&input, &p, members);
+            if let Some(a) = feature_angle {
+                d.feature_angle = a;
+            }
+            d.by_part |= by_part;
+            let mut deck = timed_read(&file, prof)?;
+            let opts = partition::options_from(&d);
+            let n = deck.shell_count();
+            let run = match prof.time("partition", |_| n, || partition::run(&mut deck, &d, &opts)) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return Err(ExitCode::from(1));
+                }
+            };
+            let view = &run.patch.view;
+            let p = &run.result;
+            let r = run.report(members);
             if json {
                 println!(
                     "{}",
@@ -319,7 +348,7 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
                 print!("{}", partition::render_text(&r));
             }
             if let Some(out) = vtk {
-                if let Err(e) = std::fs::write(&out, partition::to_vtk(&view, &p)) {
+                if let Err(e) = std::fs::write(&out, partition::to_vtk(view, p)) {
                     eprintln!("error: cannot write {}: {e}", out.display());
                     return Err(ExitCode::from(1));
                 }

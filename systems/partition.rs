@@ -34,12 +34,15 @@ use hecs::{Entity, World};
 use serde::Serialize;
 use smallvec::SmallVec;
 
+use crate::deck::Deck;
+use crate::defs::{DefsError, MeshDefinitions};
 use crate::model::PartId;
 use crate::systems::faces::{FaceOptions, FaceStatus, NodeMarks, Partition};
 use crate::systems::facets::{FacetOptions, FacetReport, Facets};
 use crate::systems::features::{
     half_nodes, EdgeClass, FacetMesh, FeatureCounts, FeatureInput, FeatureOptions, Features,
 };
+use crate::systems::patch::{self, NodeFlags, Patch, PatchError, PatchOptions, PatchReport};
 use crate::view::{NodeIdx, SurfaceView};
 
 /// Options of the whole partitioner.
@@ -303,6 +306,9 @@ pub struct FaceReport {
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct PartitionReport {
     pub schema: &'static str,
+    /// The patch stage's counts (absent when the input was a bare view).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub patch: Option<PatchReport>,
     pub elements: usize,
     pub nodes: usize,
     pub facets: FacetReport,
@@ -369,6 +375,7 @@ pub fn report(input: &PartitionInput, p: &Partitioned, members: bool) -> Partiti
         .collect();
     PartitionReport {
         schema: "orphan-remesh.partition/1",
+        patch: None,
         elements: view.elems.len(),
         nodes: view.positions.len(),
         facets: p.facets.report.clone(),
@@ -516,6 +523,105 @@ pub fn to_vtk(view: &SurfaceView, p: &Partitioned) -> Vec<u8> {
         out.extend_from_slice(b"-1\n");
     }
     out
+}
+
+// ---------------------------------------------------------------------------------------------
+// A whole run on a deck
+
+/// Why a partition run on a deck could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum PartitionError {
+    /// The mesh definitions are invalid.
+    #[error(transparent)]
+    Defs(#[from] DefsError),
+    /// The patch selection failed.
+    #[error(transparent)]
+    Patch(#[from] PatchError),
+}
+
+/// The partitioner options a mesh definitions file asks for (the other options at their defaults).
+pub fn options_from(defs: &MeshDefinitions) -> PartitionOptions {
+    let mut o = PartitionOptions::default();
+    o.features.strong_deg = defs.feature_angle;
+    o.features.weak_deg = defs.weak_angle;
+    o
+}
+
+/// Everything a partition run on a deck made.
+#[derive(Clone, Debug)]
+pub struct PartitionRun {
+    /// Stage 1: the patch.
+    pub patch: Patch,
+    /// Frozen flags per patch-view node.
+    pub frozen: Vec<bool>,
+    /// Hard flags per patch-view node.
+    pub hard: Vec<bool>,
+    /// The clue edges used (node labels).
+    pub clue_edges: Vec<[u64; 2]>,
+    /// Stages 2–4.
+    pub result: Partitioned,
+    /// What was spawned into the world.
+    pub commit: Option<CommitCounts>,
+}
+
+impl PartitionRun {
+    /// The partitioner input this run used.
+    pub fn input(&self) -> PartitionInput<'_> {
+        PartitionInput {
+            view: &self.patch.view,
+            frozen_edges: &self.patch.frozen_edges,
+            frozen: &self.frozen,
+            hard: &self.hard,
+            clue_edges: &self.clue_edges,
+        }
+    }
+    /// The report, with the patch counts.
+    pub fn report(&self, members: bool) -> PartitionReport {
+        let mut r = report(&self.input(), &self.result, members);
+        r.patch = Some(self.patch.report.clone());
+        r
+    }
+}
+
+/// Stages 1–4 on a deck: validate the definitions, select the patch (tags `InPatch`,
+/// `FrozenNode`, `HardNode`), partition it and commit the feature edges, virtual edges, node
+/// loops and virtual faces to the world. `opts` are the partitioner options (see
+/// [`options_from`]).
+pub fn run(
+    deck: &mut Deck,
+    defs: &MeshDefinitions,
+    opts: &PartitionOptions,
+) -> Result<PartitionRun, PartitionError> {
+    defs.validate()?;
+    let sel = defs.selection()?;
+    let patch = patch::run(
+        deck,
+        &sel,
+        &PatchOptions {
+            by_part: defs.by_part,
+        },
+    )?;
+    let frozen: Vec<bool> = patch
+        .node_flags
+        .iter()
+        .map(|f| f.contains(NodeFlags::FROZEN))
+        .collect();
+    let hard: Vec<bool> = patch
+        .node_flags
+        .iter()
+        .map(|f| f.contains(NodeFlags::HARD))
+        .collect();
+    let mut run = PartitionRun {
+        patch,
+        frozen,
+        hard,
+        clue_edges: defs.clue_edges.clone(),
+        result: Partitioned::default(),
+        commit: None,
+    };
+    run.result = partition(&run.input(), opts);
+    run.commit = commit(&mut deck.world, &run.patch.view, &run.result);
+    Ok(run)
 }
 
 // ---------------------------------------------------------------------------------------------

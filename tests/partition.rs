@@ -536,3 +536,192 @@ fn every_class_has_a_distinct_name() {
     names.dedup();
     assert_eq!(names.len(), 8);
 }
+
+// ---------------------------------------------------------------------------------------------
+// The command line
+
+fn bin() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_orphan-remesh"))
+}
+
+#[test]
+fn the_partition_command_prints_faces_loops_and_feature_classes_as_json() {
+    let deck = common::fixture("real/W1000BOstat.dat");
+    let dir = tempfile::tempdir().unwrap();
+    let vtk = dir.path().join("p.vtk");
+    let out = bin()
+        .args([
+            "partition",
+            "--json",
+            "--members",
+            "--patch",
+            "pid:1,2",
+            "--vtk",
+        ])
+        .arg(&vtk)
+        .arg(&deck)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(j["schema"], "orphan-remesh.partition/1");
+    for k in [
+        "u_strong",
+        "l_strong",
+        "clue",
+        "free",
+        "frozen",
+        "non_manifold",
+        "part_change",
+        "cut",
+    ] {
+        assert!(j["feature_edges"][k].is_u64(), "{k}");
+    }
+    // a patch of two parts inside the deck: frozen edges where it meets the rest
+    assert!(j["feature_edges"]["frozen"].as_u64().unwrap() > 0);
+    assert!(j["frozen_nodes"].as_u64().unwrap() > 0);
+    assert!(j["hard_nodes"].is_u64());
+    let faces = j["faces"].as_array().unwrap();
+    assert!(!faces.is_empty());
+    let mut members: Vec<u64> = Vec::new();
+    let mut facets = 0;
+    for f in faces {
+        let part = f["part"].as_u64().unwrap();
+        assert!(part == 1 || part == 2);
+        facets += f["facets"].as_u64().unwrap();
+        let loops = f["loops"].as_array().unwrap();
+        assert!(!loops.is_empty());
+        for l in loops {
+            assert!(l["nodes"].as_u64().unwrap() >= 3 && l["length"].as_f64().unwrap() > 0.0);
+        }
+        members.extend(
+            f["elements"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|e| e.as_u64().unwrap()),
+        );
+    }
+    assert_eq!(facets, j["facets"]["facets"].as_u64().unwrap());
+    members.sort_unstable();
+    members.dedup();
+    assert_eq!(
+        members.len() as u64,
+        j["patch"]["elements"].as_u64().unwrap()
+    );
+    let text = std::fs::read_to_string(&vtk).unwrap();
+    assert!(text.contains("SCALARS FaceId int 1") && text.contains("SCALARS FeatureClass int 1"));
+}
+
+#[test]
+fn the_partition_command_reads_definitions_and_options_override_them() {
+    let deck = common::fixture("real/W1000BOstat.dat");
+    let dir = tempfile::tempdir().unwrap();
+    let defs = dir.path().join("d.toml");
+    std::fs::write(&defs, "patch = \"pid:3\"\nfeature_angle = 60.0\n").unwrap();
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let out = bin()
+            .args(["partition", "--json", "--defs"])
+            .arg(&defs)
+            .args(extra)
+            .arg(&deck)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let a = run(&[]);
+    assert_eq!(a["patch"]["parts"], serde_json::json!([3]));
+    let b = run(&["--feature-angle", "20"]);
+    assert!(
+        b["feature_edges"]["u_strong"].as_u64() > a["feature_edges"]["u_strong"].as_u64(),
+        "a lower feature angle finds more strong edges"
+    );
+    let c = run(&["--patch", "all"]);
+    assert!(c["patch"]["parts"].as_array().unwrap().len() > 1);
+}
+
+#[test]
+fn bad_partition_input_is_an_error_that_names_the_problem() {
+    let deck = common::fixture("real/W1000BOstat.dat");
+    let out = bin()
+        .args(["partition", "--patch", "pid:999"])
+        .arg(&deck)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("pid:999") && e.contains("part ids"), "{e}");
+    let out = bin()
+        .args(["partition", "--patch", "box:1,2"])
+        .arg(&deck)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let dir = tempfile::tempdir().unwrap();
+    let defs = dir.path().join("d.toml");
+    std::fs::write(&defs, "feature_angel = 30\n").unwrap();
+    let out = bin()
+        .args(["partition", "--defs"])
+        .arg(&defs)
+        .arg(&deck)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("d.toml") && e.contains("feature_angel"), "{e}");
+}
+
+#[test]
+fn a_run_on_a_deck_commits_faces_loops_and_edges_as_entities() {
+    use orphan_remesh::systems::partition::{
+        options_from, run as run_deck, FeatureEdge, NodeLoop, VirtualEdge, VirtualFace,
+    };
+    let mut deck = orphan_remesh::io::read(&common::fixture("real/W1000BOstat.dat")).unwrap();
+    let defs = orphan_remesh::defs::MeshDefinitions {
+        patch: "pid:1,2".into(),
+        ..Default::default()
+    };
+    let r = run_deck(&mut deck, &defs, &options_from(&defs)).unwrap();
+    let counts = r.commit.expect("committed");
+    let w = &deck.world;
+    assert_eq!(
+        w.query::<&VirtualFace>().iter().count(),
+        r.result.partition.faces.len()
+    );
+    assert_eq!(
+        w.query::<&NodeLoop>().iter().count(),
+        r.result.partition.loops.len()
+    );
+    assert_eq!(
+        w.query::<&VirtualEdge>().iter().count(),
+        counts.virtual_edges
+    );
+    assert_eq!(
+        w.query::<&FeatureEdge>().iter().count(),
+        r.result.features.counts().total()
+    );
+    for (e, f) in w.query::<(hecs::Entity, &VirtualFace)>().iter() {
+        assert!(!f.loops.is_empty());
+        for &l in &f.loops {
+            let lp = w.get::<&NodeLoop>(l).unwrap();
+            assert_eq!(lp.face, e);
+        }
+        let outer = w.get::<&NodeLoop>(f.loops[0]).unwrap();
+        assert!(outer.outer);
+    }
+    // a second run replaces the entities
+    let r2 = run_deck(&mut deck, &defs, &options_from(&defs)).unwrap();
+    assert_eq!(
+        deck.world.query::<&VirtualFace>().iter().count(),
+        r2.result.partition.faces.len()
+    );
+}
