@@ -1,5 +1,6 @@
 //! Partitioner throughput (facets/s) on a generated assembly of about 1M facets: each stage
-//! (facets, facet topology, feature edges, faces) and the whole partition.
+//! (patch selection in shells/s; facets, facet topology, feature edges, faces and the whole
+//! partition in facets/s).
 //!
 //! `cargo bench --bench partition` (set `ORPHAN_BENCH_FACETS` to change the size; default
 //! 1 000 000 facets, i.e. about 500 000 quads of the curved multi-part panel).
@@ -12,6 +13,7 @@ use orphan_remesh::systems::faces::{NodeMarks, Partition};
 use orphan_remesh::systems::facets::Facets;
 use orphan_remesh::systems::features::{FacetMesh, FeatureInput, Features};
 use orphan_remesh::systems::partition::{partition, PartitionInput, PartitionOptions};
+use orphan_remesh::systems::patch::{self, PatchOptions, PatchSelection};
 
 fn facets_wanted() -> usize {
     std::env::var("ORPHAN_BENCH_FACETS")
@@ -33,6 +35,21 @@ fn bench_partition(c: &mut Criterion) {
 
     let mut g = c.benchmark_group("partition");
     g.sample_size(10);
+    g.throughput(Throughput::Elements(view.elems.len() as u64));
+    // stage 1 on half the panel (a box): frozen edges where it meets the other half
+    let half = PatchSelection::Box {
+        min: glam::DVec3::splat(-1e9),
+        max: glam::DVec3::new(
+            view.positions.iter().map(|p| p.x).fold(0.0, f64::max) / 2.0,
+            1e9,
+            1e9,
+        ),
+    };
+    g.bench_function("patch_half_shells", |b| {
+        b.iter(|| {
+            black_box(patch::select(&view, |_| false, &half, &PatchOptions::default()).unwrap())
+        })
+    });
     g.throughput(Throughput::Elements(nf));
     g.bench_function("facets", |b| {
         b.iter(|| black_box(Facets::build(&view, &o.facets)))
