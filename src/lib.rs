@@ -15,6 +15,7 @@
 //! - [`io`]: one reader/writer a format; lossless patch writing;
 //! - [`view`]: indexed arrays of the shells for the hot loops;
 //! - [`quality`]: Verdict metrics; [`info`]: deck inspection;
+//! - [`shapes`]: ground-truth parts with known CAD faces (partitioner tests);
 //! - [`systems`]: the pipeline stages (compiled from `systems/`).
 //!
 //! ## Design notes (where this departs from, or adds to, the design reference)
@@ -41,6 +42,7 @@ pub mod info;
 pub mod io;
 pub mod model;
 pub mod quality;
+pub mod shapes;
 pub mod view;
 
 #[path = "../systems/mod.rs"]
