@@ -10,6 +10,17 @@
 //! **Dihedral angle** here is the angle between the two faces' normals, in degrees: 0 for a flat
 //! or tangent-continuous junction, 90 for a right-angle bend (whatever the sheet's side).
 //!
+//! | shape | elements | CAD faces (loops) | CAD edges | free-edge loops |
+//! |---|---|---|---|---|
+//! | [`plate_with_holes`] | tria | 1 (4) | none | 4 |
+//! | [`l_bracket`], `radius = 0` | quad | 2 (1 each) | 1 sharp, `angle_deg` | 1 |
+//! | [`l_bracket`], `radius > 0` | quad | 3 (1 each) | 2 tangent | 1 |
+//! | [`hat_section`] | quad | 5 (1 each) | 4 sharp, 80° | 1 |
+//! | [`box_with_rib`] | quad | 7 (1 each), rib part 2 | 8 sharp 90°, 2 coplanar (T-junctions) | 2 |
+//! | [`tube`] | quad | 1 (2) | none | 2 |
+//! | [`closed_box`] | quad | 6 (1 each) | 12 sharp, 90° | 0 |
+//! | [`door_panel`] | tria | 5 (5, 2, 1, 2, 1) | 4 sharp, ≈ 45° | 3 |
+//!
 //! Structured quad shapes are profiles in the (x, z) plane extruded along y
 //! ([`l_bracket`], [`hat_section`], [`box_with_rib`], [`tube`]), plus [`closed_box`] on an
 //! integer lattice. Triangle shapes ([`plate_with_holes`], [`door_panel`]) come from one 2D
@@ -80,21 +91,33 @@ pub enum ShapeError {
          (at most {MAX_ELEMENTS} elements)"
     )]
     ElementSize {
+        /// The generator's shape name.
         shape: &'static str,
+        /// The element size asked, mm.
         h: f64,
+        /// The smallest usable element size for this shape, mm.
         min: f64,
     },
     /// An option other than `h` is out of range.
     #[error("{shape}: {option} = {value} is out of range: {expected}")]
     Option {
+        /// The generator's shape name.
         shape: &'static str,
+        /// The options field.
         option: &'static str,
+        /// Its value.
         value: f64,
+        /// What a usable value is.
         expected: &'static str,
     },
     /// The 2D mesher could not mesh the outline.
     #[error("{shape}: the 2D mesher failed ({reason}); try a larger element size h")]
-    Mesher { shape: &'static str, reason: String },
+    Mesher {
+        /// The generator's shape name.
+        shape: &'static str,
+        /// What went wrong.
+        reason: String,
+    },
 }
 
 /// Every shape with its default options (both l-bracket variants), for snapshot loops.
@@ -105,8 +128,8 @@ pub fn all() -> Vec<Shape> {
     };
     [
         plate_with_holes(DEFAULT_H),
-        l_bracket(&sharp),
-        l_bracket(&LBracketOptions::default()),
+        l_bracket(sharp),
+        l_bracket(LBracketOptions::default()),
         hat_section(DEFAULT_H),
         box_with_rib(DEFAULT_H),
         tube(DEFAULT_H),
@@ -189,13 +212,13 @@ impl Default for LBracketOptions {
 ///   `rows` element rows), `leg_2`; two tangent CAD edges (dihedral 0, `sharp = false`).
 ///
 /// Topology: 1 component, 1 boundary loop, manifold.
-pub fn l_bracket(o: &LBracketOptions) -> Result<Shape, ShapeError> {
+pub fn l_bracket(o: LBracketOptions) -> Result<Shape, ShapeError> {
     let name = if o.radius > 0.0 {
         "l_bracket_fillet"
     } else {
         "l_bracket_sharp"
     };
-    check_h(name, o.h, 240.0 * 60.0 / 1.0)?;
+    check_h(name, o.h, 180.0 * 60.0)?;
     if !(o.radius.is_finite() && (0.0..=1000.0).contains(&o.radius)) {
         return Err(option(
             name,
@@ -208,8 +231,10 @@ pub fn l_bracket(o: &LBracketOptions) -> Result<Shape, ShapeError> {
         let expected = "give a bend angle between 0 and 180 degrees, exclusive";
         return Err(option(name, "angle_deg", o.angle_deg, expected));
     }
-    if o.radius > 0.0 && !(1..=10_000).contains(&o.rows) {
-        let expected = "give 1 to 10000 element rows across the fillet";
+    let elements = (segments(180.0, o.h) + o.rows.min(MAX_ELEMENTS)) * segments(60.0, o.h);
+    if o.radius > 0.0 && (o.rows == 0 || elements > MAX_ELEMENTS) {
+        let expected = "give at least 1 element row across the fillet, and not so many that the \
+                        bracket gets more than 2 000 000 elements (MAX_ELEMENTS)";
         return Err(option(name, "rows", o.rows as f64, expected));
     }
     let theta = o.angle_deg.to_radians();
@@ -1174,9 +1199,9 @@ mod tests {
                         e.dihedral_deg
                     );
                 } else {
-                    // Tangent: the mesh bends there no more than inside the faces (a fillet's
-                    // chords), never by a real angle.
-                    let bound = inside(e.faces[0]).max(inside(e.faces[1]));
+                    // Tangent: the mesh bends there by half a fillet row (a chord against the
+                    // tangent plane), never by a real angle.
+                    let bound = inside(e.faces[0]).max(inside(e.faces[1])) / 2.0;
                     assert!(
                         max <= bound + 1e-9 && e.dihedral_deg == 0.0,
                         "{}: tangent edge {:?} bends {max}° > {bound}°",
@@ -1271,7 +1296,7 @@ mod tests {
                 angle_deg,
                 ..Default::default()
             };
-            let s = l_bracket(&sharp).unwrap();
+            let s = l_bracket(sharp).unwrap();
             assert_eq!(s.cad_faces.len(), 2);
             let (sum, len, _, n) = dihedrals(&s)[&[0, 1]];
             assert_eq!(n, segments(60.0, DEFAULT_H));
@@ -1282,14 +1307,19 @@ mod tests {
                 angle_deg,
                 ..sharp
             };
-            let s = l_bracket(&fillet).unwrap();
+            let s = l_bracket(fillet).unwrap();
             assert_eq!(s.cad_faces.len(), 3);
             // Across the whole fillet the normals turn by the bend angle: 6 rows of chords,
             // half a step at each tangent edge.
             let d = dihedrals(&s);
             let step = d[&[1, 1]].2;
             assert!((step - angle_deg / 6.0).abs() < 1e-6, "{step}");
-            assert!((d[&[0, 1]].2 - angle_deg / 12.0).abs() < 1e-6);
+            for tangent in [[0, 1], [1, 2]] {
+                assert!(
+                    (d[&tangent].2 - angle_deg / 12.0).abs() < 1e-6,
+                    "{tangent:?}"
+                );
+            }
         }
     }
 
@@ -1321,7 +1351,7 @@ mod tests {
                 tube(h),
                 closed_box(h),
                 door_panel(h),
-                l_bracket(&LBracketOptions {
+                l_bracket(LBracketOptions {
                     h,
                     ..Default::default()
                 }),
@@ -1354,6 +1384,13 @@ mod tests {
                 },
             ),
             (
+                "rows",
+                LBracketOptions {
+                    rows: usize::MAX,
+                    ..Default::default()
+                },
+            ),
+            (
                 "angle_deg",
                 LBracketOptions {
                     angle_deg: 180.0,
@@ -1369,7 +1406,7 @@ mod tests {
             ),
         ];
         for (name, o) in bad {
-            let err = l_bracket(&o).unwrap_err();
+            let err = l_bracket(o).unwrap_err();
             assert!(err.to_string().contains(name), "{err}");
         }
         // A huge h still gives a valid (coarse) mesh.
