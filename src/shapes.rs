@@ -977,7 +977,26 @@ mod tests {
             "box_with_rib" => e(2, 2.0 * (280.0 + 60.0), 400.0),
             "tube" => e(2, 2.0 * TAU * 25.0, 0.0),
             "closed_box" => e(0, 0.0, 0.0),
-            "door_panel" => e(3, 2000.0 + 2.0 * TAU * 25.0, 0.0),
+            "door_panel" => {
+                // The outline and holes lifted onto the curved panel, by fine sampling.
+                let lifted = |at: &dyn Fn(f64) -> DVec2| {
+                    let p = |t: f64| at(t).extend(door_z(at(t)));
+                    let n = 20_000;
+                    (0..n)
+                        .map(|i| p(i as f64 / n as f64).distance(p((i + 1) as f64 / n as f64)))
+                        .sum::<f64>()
+                };
+                let corners = [[0.0, 0.0], [600.0, 0.0], [600.0, 400.0], [0.0, 400.0]];
+                let mut len = 0.0;
+                for k in 0..4 {
+                    let (a, b) = (corners[k], corners[(k + 1) % 4]);
+                    len += lifted(&|t| lerp(DVec2::from(a), DVec2::from(b), t));
+                }
+                for c in [DVec2::new(100.0, 200.0), DVec2::new(500.0, 200.0)] {
+                    len += lifted(&|t| c + 25.0 * DVec2::from_angle(TAU * t));
+                }
+                e(3, len, 0.0)
+            }
             other => panic!("no expectation for shape {other}"),
         }
     }
@@ -1035,208 +1054,226 @@ mod tests {
         out
     }
 
+    fn check_topology(s: &Shape) {
+        let v = &s.view;
+        let e = expect(s.name);
+        let topo = topology(v);
+        assert_eq!(topo.duplicate_nodes, 0, "{}", s.name);
+        assert_eq!(topo.unused_nodes, 0, "{}", s.name);
+        assert_eq!(topo.elements_with_repeated_nodes, 0, "{}", s.name);
+        assert_eq!(topo.components, 1, "{}", s.name);
+        assert_eq!(topo.boundary_loops, e.boundary_loops, "{}", s.name);
+        // No two nodes nearly at one place either (a seam meshed twice would show here).
+        let mut p: Vec<DVec3> = v.positions.clone();
+        p.sort_by(|a, b| a.x.total_cmp(&b.x));
+        for (i, a) in p.iter().enumerate() {
+            for b in p[i + 1..].iter().take_while(|b| b.x - a.x < 0.01) {
+                assert!(a.distance(*b) >= 0.01, "{}: nodes at {a} and {b}", s.name);
+            }
+        }
+        let t = EdgeTable::build(v);
+        let free: f64 = t.free_edges().map(|k| edge_length(v, &t, k)).sum();
+        // Inscribed polylines are a little shorter than the curves (an octagon tube by 2.6%).
+        let exact = e.boundary_length;
+        assert!(
+            free <= exact + 1e-9 && free >= 0.97 * exact,
+            "{}: free edges {free} mm long, expected {}",
+            s.name,
+            e.boundary_length
+        );
+        let nm: Vec<usize> = t.non_manifold_edges().collect();
+        let nm_len: f64 = nm.iter().map(|&k| edge_length(v, &t, k)).sum();
+        assert!(
+            (nm_len - e.non_manifold_length).abs() < 1e-6,
+            "{}: non-manifold edges {nm_len} mm long",
+            s.name
+        );
+        if s.name == "box_with_rib" {
+            for &k in &nm {
+                assert_eq!(t.count(k), 3);
+                let [a, b] = t.edges[k].map(|n| corner(v, n));
+                assert!(a.x == 40.0 && b.x == 40.0 && a.z == b.z && (a.z == 0.0 || a.z == 60.0));
+            }
+        }
+    }
+
+    fn check_elements(s: &Shape) {
+        let v = &s.view;
+        assert_eq!(v.elems.len(), s.cad_face.len(), "{}", s.name);
+        assert_eq!(v.elems.len(), v.parts.len(), "{}", s.name);
+        assert_eq!(v.elems.len(), v.kinds.len(), "{}", s.name);
+        assert_eq!(
+            v.elem_labels,
+            (1..=v.elems.len() as u64).collect::<Vec<_>>()
+        );
+        assert_eq!(
+            v.node_labels,
+            (1..=v.positions.len() as u64).collect::<Vec<_>>()
+        );
+        for (e, f) in v.elems.iter().enumerate() {
+            let c = f.corners();
+            assert_eq!(c.len(), v.kinds[e].corners(), "{} element {e}", s.name);
+            // Every corner triangle turns the same way as the element normal: no fold, no
+            // zero area.
+            let n = normal(v, e);
+            for i in 0..c.len() {
+                let (a, b, d) = (c[i], c[(i + 1) % c.len()], c[(i + c.len() - 1) % c.len()]);
+                let cross = (corner(v, b) - corner(v, a)).cross(corner(v, d) - corner(v, a));
+                assert!(cross.dot(n) > 1e-6, "{}: element {e} is degenerate", s.name);
+                // No sliver either (the 2D mesher keeps 25°, but not at input angles).
+                let angle = (corner(v, b) - corner(v, a))
+                    .angle_between(corner(v, d) - corner(v, a))
+                    .to_degrees();
+                assert!(
+                    angle > 15.0,
+                    "{}: element {e} has a {angle}° corner",
+                    s.name
+                );
+            }
+        }
+        // Each manifold mesh edge is run in opposite directions by its two elements.
+        let t = EdgeTable::build(v);
+        for k in (0..t.len()).filter(|&k| t.count(k) == 2) {
+            let [a, b] = t.edges[k];
+            let es = t.elements_of(k);
+            let (f, g) = (&v.elems[es[0].0 as usize], &v.elems[es[1].0 as usize]);
+            assert!(
+                runs(f, a, b) != runs(g, a, b),
+                "{}: elements {es:?} disagree on orientation",
+                s.name
+            );
+        }
+    }
+
+    fn check_faces(s: &Shape) {
+        let v = &s.view;
+        let t = EdgeTable::build(v);
+        assert!(s.cad_face.iter().all(|&f| (f as usize) < s.cad_faces.len()));
+        for (f, cf) in s.cad_faces.iter().enumerate() {
+            let f = f as u32;
+            let mut elems = UnionFind::new(v.elems.len());
+            let mut nodes = UnionFind::new(v.positions.len());
+            let mut touched = vec![false; v.positions.len()];
+            for k in 0..t.len() {
+                let mine: Vec<u32> = t
+                    .elements_of(k)
+                    .iter()
+                    .map(|e| e.0)
+                    .filter(|&e| s.cad_face[e as usize] == f)
+                    .collect();
+                for w in mine.windows(2) {
+                    elems.union(w[0], w[1]);
+                }
+                if mine.len() == 1 {
+                    let [a, b] = t.edges[k];
+                    nodes.union(a.0, b.0);
+                    touched[a.idx()] = true;
+                    touched[b.idx()] = true;
+                }
+            }
+            let pieces = (0..v.elems.len() as u32)
+                .filter(|&e| s.cad_face[e as usize] == f && elems.find(e) == e)
+                .count();
+            assert_eq!(pieces, 1, "{}: face {} in {pieces} pieces", s.name, cf.name);
+            let loops = (0..v.positions.len() as u32)
+                .filter(|&n| touched[n as usize] && nodes.find(n) == n)
+                .count();
+            assert_eq!(loops, cf.loops, "{}: loops of face {}", s.name, cf.name);
+        }
+    }
+
+    fn check_edges(s: &Shape) {
+        let d = dihedrals(&s);
+        // The face pairs that meet in the mesh are exactly the listed CAD edges.
+        let meeting: Vec<[u32; 2]> = d.keys().copied().filter(|p| p[0] != p[1]).collect();
+        let listed: Vec<[u32; 2]> = {
+            let mut l: Vec<_> = s.cad_edges.iter().map(|e| e.faces).collect();
+            l.sort_unstable();
+            l
+        };
+        assert_eq!(meeting, listed, "{}", s.name);
+        let inside = |f: u32| d.get(&[f, f]).map_or(0.0, |r| r.2);
+        for e in &s.cad_edges {
+            let (sum, len, max, _) = d[&e.faces];
+            let mean = sum / len;
+            if e.sharp {
+                assert!(
+                    (mean - e.dihedral_deg).abs() < 1.0,
+                    "{}: edge {:?} bends {mean}°, documented {}°",
+                    s.name,
+                    e.faces,
+                    e.dihedral_deg
+                );
+            } else {
+                // Tangent: the mesh bends there by half a fillet row (a chord against the
+                // tangent plane), never by a real angle.
+                let bound = inside(e.faces[0]).max(inside(e.faces[1])) / 2.0;
+                assert!(
+                    max <= bound + 1e-9 && e.dihedral_deg == 0.0,
+                    "{}: tangent edge {:?} bends {max}° > {bound}°",
+                    s.name,
+                    e.faces
+                );
+            }
+        }
+    }
+
+    fn check_face_bends(s: &Shape) {
+        let d = dihedrals(&s);
+        let sharpest_needed = s
+            .cad_edges
+            .iter()
+            .filter(|e| e.sharp)
+            .map(|e| e.dihedral_deg)
+            .fold(f64::INFINITY, f64::min);
+        for (f, cf) in s.cad_faces.iter().enumerate() {
+            let f = f as u32;
+            let max = d.get(&[f, f]).map_or(0.0, |r| r.2);
+            assert!(
+                max < sharpest_needed / 2.0,
+                "{}: {} bends {max}°",
+                s.name,
+                cf.name
+            );
+            if s.name == "door_panel" {
+                let limit = if cf.name.ends_with("wall") { 10.0 } else { 1.0 };
+                assert!(max < limit, "door panel face {} bends {max}°", cf.name);
+            }
+        }
+    }
+
     #[test]
     fn every_shape_is_conforming_with_the_documented_topology() {
         for s in all() {
-            let v = &s.view;
-            let e = expect(s.name);
-            let topo = topology(v);
-            assert_eq!(topo.duplicate_nodes, 0, "{}", s.name);
-            assert_eq!(topo.unused_nodes, 0, "{}", s.name);
-            assert_eq!(topo.elements_with_repeated_nodes, 0, "{}", s.name);
-            assert_eq!(topo.components, 1, "{}", s.name);
-            assert_eq!(topo.boundary_loops, e.boundary_loops, "{}", s.name);
-            // No two nodes nearly at one place either (a seam meshed twice would show here).
-            let mut p: Vec<DVec3> = v.positions.clone();
-            p.sort_by(|a, b| a.x.total_cmp(&b.x));
-            for (i, a) in p.iter().enumerate() {
-                for b in p[i + 1..].iter().take_while(|b| b.x - a.x < 0.01) {
-                    assert!(a.distance(*b) >= 0.01, "{}: nodes at {a} and {b}", s.name);
-                }
-            }
-            let t = EdgeTable::build(v);
-            let free: f64 = t.free_edges().map(|k| edge_length(v, &t, k)).sum();
-            let tol = 0.01 * e.boundary_length + 1e-9;
-            assert!(
-                (free - e.boundary_length).abs() <= tol,
-                "{}: free edges {free} mm long, expected {}",
-                s.name,
-                e.boundary_length
-            );
-            let nm: Vec<usize> = t.non_manifold_edges().collect();
-            let nm_len: f64 = nm.iter().map(|&k| edge_length(v, &t, k)).sum();
-            assert!(
-                (nm_len - e.non_manifold_length).abs() < 1e-6,
-                "{}: non-manifold edges {nm_len} mm long",
-                s.name
-            );
-            if s.name == "box_with_rib" {
-                assert_eq!(nm.len(), 2 * segments(200.0, DEFAULT_H));
-                for &k in &nm {
-                    assert_eq!(t.count(k), 3);
-                    let [a, b] = t.edges[k].map(|n| corner(v, n));
-                    assert!(
-                        a.x == 40.0 && b.x == 40.0 && a.z == b.z && (a.z == 0.0 || a.z == 60.0)
-                    );
-                }
-            }
+            check_topology(&s);
         }
     }
 
     #[test]
     fn every_element_has_positive_area_and_the_orientation_is_consistent() {
         for s in all() {
-            let v = &s.view;
-            assert_eq!(v.elems.len(), s.cad_face.len(), "{}", s.name);
-            assert_eq!(v.elems.len(), v.parts.len(), "{}", s.name);
-            assert_eq!(v.elems.len(), v.kinds.len(), "{}", s.name);
-            assert_eq!(
-                v.elem_labels,
-                (1..=v.elems.len() as u64).collect::<Vec<_>>()
-            );
-            assert_eq!(
-                v.node_labels,
-                (1..=v.positions.len() as u64).collect::<Vec<_>>()
-            );
-            for (e, f) in v.elems.iter().enumerate() {
-                let c = f.corners();
-                assert_eq!(c.len(), v.kinds[e].corners(), "{} element {e}", s.name);
-                // Every corner triangle turns the same way as the element normal: no fold, no
-                // zero area.
-                let n = normal(v, e);
-                for i in 0..c.len() {
-                    let (a, b, d) = (c[i], c[(i + 1) % c.len()], c[(i + c.len() - 1) % c.len()]);
-                    let cross = (corner(v, b) - corner(v, a)).cross(corner(v, d) - corner(v, a));
-                    assert!(cross.dot(n) > 1e-6, "{}: element {e} is degenerate", s.name);
-                    // No sliver either (the 2D mesher keeps 25°, but not at input angles).
-                    let angle = (corner(v, b) - corner(v, a))
-                        .angle_between(corner(v, d) - corner(v, a))
-                        .to_degrees();
-                    assert!(
-                        angle > 15.0,
-                        "{}: element {e} has a {angle}° corner",
-                        s.name
-                    );
-                }
-            }
-            // Each manifold mesh edge is run in opposite directions by its two elements.
-            let t = EdgeTable::build(v);
-            for k in (0..t.len()).filter(|&k| t.count(k) == 2) {
-                let [a, b] = t.edges[k];
-                let es = t.elements_of(k);
-                let (f, g) = (&v.elems[es[0].0 as usize], &v.elems[es[1].0 as usize]);
-                assert!(
-                    runs(f, a, b) != runs(g, a, b),
-                    "{}: elements {es:?} disagree on orientation",
-                    s.name
-                );
-            }
+            check_elements(&s);
         }
     }
 
     #[test]
     fn cad_faces_are_edge_connected_and_have_the_documented_loop_counts() {
         for s in all() {
-            let v = &s.view;
-            let t = EdgeTable::build(v);
-            assert!(s.cad_face.iter().all(|&f| (f as usize) < s.cad_faces.len()));
-            for (f, cf) in s.cad_faces.iter().enumerate() {
-                let f = f as u32;
-                let mut elems = UnionFind::new(v.elems.len());
-                let mut nodes = UnionFind::new(v.positions.len());
-                let mut touched = vec![false; v.positions.len()];
-                for k in 0..t.len() {
-                    let mine: Vec<u32> = t
-                        .elements_of(k)
-                        .iter()
-                        .map(|e| e.0)
-                        .filter(|&e| s.cad_face[e as usize] == f)
-                        .collect();
-                    for w in mine.windows(2) {
-                        elems.union(w[0], w[1]);
-                    }
-                    if mine.len() == 1 {
-                        let [a, b] = t.edges[k];
-                        nodes.union(a.0, b.0);
-                        touched[a.idx()] = true;
-                        touched[b.idx()] = true;
-                    }
-                }
-                let pieces = (0..v.elems.len() as u32)
-                    .filter(|&e| s.cad_face[e as usize] == f && elems.find(e) == e)
-                    .count();
-                assert_eq!(pieces, 1, "{}: face {} in {pieces} pieces", s.name, cf.name);
-                let loops = (0..v.positions.len() as u32)
-                    .filter(|&n| touched[n as usize] && nodes.find(n) == n)
-                    .count();
-                assert_eq!(loops, cf.loops, "{}: loops of face {}", s.name, cf.name);
-            }
+            check_faces(&s);
         }
     }
 
     #[test]
     fn the_mesh_bends_across_each_cad_edge_by_its_documented_dihedral() {
         for s in all() {
-            let d = dihedrals(&s);
-            // The face pairs that meet in the mesh are exactly the listed CAD edges.
-            let meeting: Vec<[u32; 2]> = d.keys().copied().filter(|p| p[0] != p[1]).collect();
-            let listed: Vec<[u32; 2]> = {
-                let mut l: Vec<_> = s.cad_edges.iter().map(|e| e.faces).collect();
-                l.sort_unstable();
-                l
-            };
-            assert_eq!(meeting, listed, "{}", s.name);
-            let inside = |f: u32| d.get(&[f, f]).map_or(0.0, |r| r.2);
-            for e in &s.cad_edges {
-                let (sum, len, max, _) = d[&e.faces];
-                let mean = sum / len;
-                if e.sharp {
-                    assert!(
-                        (mean - e.dihedral_deg).abs() < 1.0,
-                        "{}: edge {:?} bends {mean}°, documented {}°",
-                        s.name,
-                        e.faces,
-                        e.dihedral_deg
-                    );
-                } else {
-                    // Tangent: the mesh bends there by half a fillet row (a chord against the
-                    // tangent plane), never by a real angle.
-                    let bound = inside(e.faces[0]).max(inside(e.faces[1])) / 2.0;
-                    assert!(
-                        max <= bound + 1e-9 && e.dihedral_deg == 0.0,
-                        "{}: tangent edge {:?} bends {max}° > {bound}°",
-                        s.name,
-                        e.faces
-                    );
-                }
-            }
+            check_edges(&s);
         }
     }
 
     #[test]
     fn inside_a_cad_face_the_mesh_bends_much_less_than_across_its_sharp_edges() {
         for s in all() {
-            let d = dihedrals(&s);
-            let sharpest_needed = s
-                .cad_edges
-                .iter()
-                .filter(|e| e.sharp)
-                .map(|e| e.dihedral_deg)
-                .fold(f64::INFINITY, f64::min);
-            for (f, cf) in s.cad_faces.iter().enumerate() {
-                let f = f as u32;
-                let max = d.get(&[f, f]).map_or(0.0, |r| r.2);
-                assert!(
-                    max < sharpest_needed / 2.0,
-                    "{}: {} bends {max}°",
-                    s.name,
-                    cf.name
-                );
-                if s.name == "door_panel" {
-                    let limit = if cf.name.ends_with("wall") { 10.0 } else { 1.0 };
-                    assert!(max < limit, "door panel face {} bends {max}°", cf.name);
-                }
-            }
+            check_face_bends(&s);
         }
     }
 
@@ -1320,6 +1357,38 @@ mod tests {
                     "{tangent:?}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn the_invariants_hold_at_other_element_sizes() {
+        let bracket = |h, radius| LBracketOptions {
+            h,
+            radius,
+            ..Default::default()
+        };
+        let shapes = [
+            plate_with_holes(2.5),
+            plate_with_holes(12.0),
+            l_bracket(bracket(2.0, 0.0)),
+            l_bracket(bracket(17.0, 10.0)),
+            hat_section(11.0),
+            box_with_rib(3.0),
+            box_with_rib(25.0),
+            tube(2.0),
+            tube(40.0),
+            closed_box(3.0),
+            closed_box(60.0),
+            door_panel(7.0),
+            door_panel(25.0),
+        ];
+        for s in shapes {
+            let s = s.unwrap();
+            check_topology(&s);
+            check_elements(&s);
+            check_faces(&s);
+            check_edges(&s);
+            check_face_bends(&s);
         }
     }
 
