@@ -1183,7 +1183,7 @@ mod tests {
     }
 
     fn check_edges(s: &Shape) {
-        let d = dihedrals(&s);
+        let d = dihedrals(s);
         // The face pairs that meet in the mesh are exactly the listed CAD edges.
         let meeting: Vec<[u32; 2]> = d.keys().copied().filter(|p| p[0] != p[1]).collect();
         let listed: Vec<[u32; 2]> = {
@@ -1219,7 +1219,7 @@ mod tests {
     }
 
     fn check_face_bends(s: &Shape) {
-        let d = dihedrals(&s);
+        let d = dihedrals(s);
         let sharpest_needed = s
             .cad_edges
             .iter()
