@@ -186,7 +186,7 @@ pub struct LBracketOptions {
     pub h: f64,
     /// Bend radius in mm at the sheet's mid-surface (default 10; 0 = sharp bend).
     pub radius: f64,
-    /// Element rows across the fillet when `radius > 0` (default 4; at least 1).
+    /// Element rows across the fillet when `radius > 0` (default 6: 15° a row at the default 90° bend; at least 1).
     pub rows: usize,
     /// Bend angle in degrees: the angle between the legs' normals, 0 < angle < 180 (default 90).
     pub angle_deg: f64,
@@ -197,7 +197,7 @@ impl Default for LBracketOptions {
         LBracketOptions {
             h: DEFAULT_H,
             radius: 10.0,
-            rows: 4,
+            rows: 6,
             angle_deg: 90.0,
         }
     }
@@ -419,7 +419,8 @@ pub fn closed_box(h: f64) -> Result<Shape, ShapeError> {
 /// element edge at the default h). Each bead is a rounded rectangle 200 × 60 with corner radius
 /// 20 (centres (300, 120) and (300, 280)) where the panel rises 8 over a wall 8 wide (a 45° wall;
 /// its top outline is the outline offset 8 inward, corner radius 12), then stays 8 above the
-/// panel surface. Corner arcs use steps of at most 7.5°.
+/// panel surface. Corner arcs use 5° steps; the walls bend up to about 8° between elements in
+/// the corners (a 45° cone of radius 12 to 20), the panel and the tops under 1°.
 ///
 /// Faces: `panel` (5 loops: outer, 2 holes, 2 bead outlines), per bead `bead_k_wall` (2 loops)
 /// and `bead_k_top` (1 loop). CAD edges: panel-to-wall and wall-to-top per bead, sharp, the
