@@ -186,7 +186,8 @@ pub struct LBracketOptions {
     pub h: f64,
     /// Bend radius in mm at the sheet's mid-surface (default 10; 0 = sharp bend).
     pub radius: f64,
-    /// Element rows across the fillet when `radius > 0` (default 6: 15° a row at the default 90° bend; at least 1).
+    /// Element rows across the fillet when `radius > 0` (default 6: 15° a row at the default
+    /// 90° bend; at least 1).
     pub rows: usize,
     /// Bend angle in degrees: the angle between the legs' normals, 0 < angle < 180 (default 90).
     pub angle_deg: f64,
