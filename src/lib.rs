@@ -16,6 +16,7 @@
 //! - [`view`]: indexed arrays of the shells for the hot loops;
 //! - [`quality`]: Verdict metrics; [`info`]: deck inspection;
 //! - [`defs`]: mesh definitions (the run's settings file, TOML);
+//! - [`shapes`]: ground-truth parts with known CAD faces (partitioner tests);
 //! - [`systems`]: the pipeline stages (compiled from `systems/`).
 //!
 //! ## Design notes (where this departs from, or adds to, the design reference)
@@ -43,6 +44,7 @@ pub mod info;
 pub mod io;
 pub mod model;
 pub mod quality;
+pub mod shapes;
 pub mod view;
 
 #[path = "../systems/mod.rs"]
