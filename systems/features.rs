@@ -24,8 +24,8 @@
 //!    node with exactly one such edge), the candidate edge that turns least from the chain's
 //!    direction, by at most [`FeatureOptions::max_turn_deg`] (default 30°), is added, and the walk goes
 //!    on from its far node until no candidate continues or another feature is reached;
-//! 2. *ridge-like chains*: a candidate is ridge-like when its angle is strictly larger than that of
-//!    every *parallel neighbour*: the edges opposite its end nodes in their facet fans that do not
+//! 2. *ridge-like chains*: a candidate is ridge-like when its angle is larger, by at least
+//!    [`FeatureOptions::ridge_margin_deg`] (default 2°), than that of every *parallel neighbour*: the edges opposite its end nodes in their facet fans that do not
 //!    touch the edge and run within [`FeatureOptions::parallel_deg`] (default 30°) of it. Connected
 //!    ridge-like candidates forming a chain of at least [`FeatureOptions::min_ridge_edges`] edges
 //!    (default 3) are kept, then grown by rule 1;
@@ -33,7 +33,8 @@
 //!    least the weak angle, its ridge-like candidates are kept and grown by rule 1.
 //!
 //! So a bend whose sharpest edge row stands out is kept at that row; a fillet spread evenly over
-//! several rows of the same angle (no row a strict maximum) below the strong angle is merged. Raising
+//! several rows of the same angle (no row sharper than its neighbours) below the strong angle is
+//! merged. Raising
 //! or lowering `--feature-angle` moves both thresholds.
 //!
 //! Scar pruning (dangling chains inside one face) needs the faces and is done by stage 4
@@ -61,6 +62,9 @@ pub const DEFAULT_PARALLEL_DEG: f64 = 30.0;
 /// Default [`FeatureOptions::min_ridge_edges`].
 pub const DEFAULT_MIN_RIDGE_EDGES: usize = 3;
 
+/// Default [`FeatureOptions::ridge_margin_deg`].
+pub const DEFAULT_RIDGE_MARGIN_DEG: f64 = 2.0;
+
 /// Thresholds of the feature-edge stage. Angles in degrees.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FeatureOptions {
@@ -76,6 +80,9 @@ pub struct FeatureOptions {
     pub parallel_deg: f64,
     /// Fewest edges of a chain of ridge-like candidates kept without a strong seed. Default 3.
     pub min_ridge_edges: usize,
+    /// A ridge-like edge must be sharper than each parallel neighbour by at least this many
+    /// degrees (so rows of equal angle, up to rounding, are not ridges). Default 2°.
+    pub ridge_margin_deg: f64,
 }
 
 impl Default for FeatureOptions {
@@ -86,6 +93,7 @@ impl Default for FeatureOptions {
             max_turn_deg: DEFAULT_MAX_TURN_DEG,
             parallel_deg: DEFAULT_PARALLEL_DEG,
             min_ridge_edges: DEFAULT_MIN_RIDGE_EDGES,
+            ridge_margin_deg: DEFAULT_RIDGE_MARGIN_DEG,
         }
     }
 }
@@ -503,7 +511,9 @@ impl Features {
                         if x == a || x == b || y == a || y == b {
                             continue;
                         }
-                        if dir(j).dot(d).abs() >= cos_par && dihedral[j] >= dihedral[k] {
+                        if dir(j).dot(d).abs() >= cos_par
+                            && dihedral[j] + opts.ridge_margin_deg > dihedral[k]
+                        {
                             return false;
                         }
                     }
