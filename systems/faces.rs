@@ -595,7 +595,12 @@ fn cut_face(ctx: &Ctx, class: &mut [EdgeClass], fl: &Flood, flip: &[bool], fid: 
         let dv = nalgebra::Vector3::new(d.x, d.y, d.z);
         cov += dv * dv.transpose() * ctx.facets.area[f];
     }
-    let eig = nalgebra::SymmetricEigen::new(cov);
+    if cov.iter().any(|x| !x.is_finite()) || !c.is_finite() {
+        return 0;
+    }
+    let Some(eig) = nalgebra::SymmetricEigen::try_new(cov, 1e-12, 200) else {
+        return 0;
+    };
     let mut best = 0;
     for i in 1..3 {
         if eig.eigenvalues[i] > eig.eigenvalues[best] {
@@ -931,7 +936,10 @@ impl Partition {
                     let h = l.half[i];
                     let k = mesh.facet_edges[h as usize / 3][h as usize % 3] as usize;
                     let ve = edge_vedge[k];
-                    let v = &vedges[ve as usize];
+                    let Some(v) = vedges.get(ve as usize) else {
+                        i += 1;
+                        continue;
+                    };
                     let pos_in = v.edges.iter().position(|&e| e as usize == k).unwrap_or(0);
                     let forward = v.nodes[pos_in] == l.nodes[i];
                     runs.push((ve, forward));

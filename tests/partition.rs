@@ -725,3 +725,61 @@ fn a_run_on_a_deck_commits_faces_loops_and_edges_as_entities() {
         r2.result.partition.faces.len()
     );
 }
+
+// ---------------------------------------------------------------------------------------------
+// Robustness
+
+/// Random soups: arbitrary connectivity (non-manifold fans, repeated corners, bow-ties, flipped
+/// elements), coincident and collinear nodes, a few NaN or huge coordinates. The partitioner must
+/// not panic, and its invariants must hold whenever the coordinates are finite.
+#[test]
+fn random_soups_never_panic_and_keep_the_invariants() {
+    let mut rng = common::Rng(0x5EED_1234_ABCD_0001);
+    let mut nonfinite_runs = 0;
+    for round in 0..300 {
+        let n_nodes = 3 + (rng.next() % 40) as usize;
+        let n_elems = 1 + (rng.next() % 60) as usize;
+        let grid = 1 + rng.next() % 6;
+        let mut v = SurfaceView::default();
+        let mut finite = true;
+        for i in 0..n_nodes {
+            let mut c = || ((rng.next() % (grid * 4)) as f64) * 0.5;
+            let mut p = DVec3::new(c(), c(), c());
+            if round % 7 == 0 && rng.next() % 15 == 0 {
+                p.x = if rng.next() % 2 == 0 { f64::NAN } else { 1e300 };
+                finite &= p.x.is_finite();
+            }
+            v.positions.push(p);
+            v.node_labels.push(i as u64 + 1);
+        }
+        for e in 0..n_elems {
+            let k = if rng.next() % 3 == 0 { 3 } else { 4 };
+            let mut n = [NodeIdx::INVALID; 4];
+            for c in n.iter_mut().take(k) {
+                *c = NodeIdx((rng.next() % n_nodes as u64) as u32);
+            }
+            v.elems.push(Face { n });
+            v.elem_labels.push(e as u64 + 1);
+            v.parts.push(1 + rng.next() % 2);
+            v.kinds.push(if k == 3 {
+                ShellKind::Tria3
+            } else {
+                ShellKind::Quad4
+            });
+        }
+        let input = PartitionInput::whole(&v);
+        let p = std::panic::catch_unwind(|| {
+            let o = PartitionOptions::default();
+            // the debug-build check inside `partition` panics on a broken invariant
+            partition(&input, &o)
+        })
+        .unwrap_or_else(|_| panic!("round {round} panicked"));
+        if finite {
+            check(&input, &p).unwrap_or_else(|e| panic!("round {round}: {e}"));
+        } else {
+            nonfinite_runs += 1;
+        }
+        let _ = report(&input, &p, true);
+    }
+    assert!(nonfinite_runs > 0, "the corpus has non-finite coordinates");
+}
