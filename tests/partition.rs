@@ -745,15 +745,19 @@ fn random_soups_never_panic_and_keep_the_invariants() {
         for i in 0..n_nodes {
             let mut c = || ((rng.next() % (grid * 4)) as f64) * 0.5;
             let mut p = DVec3::new(c(), c(), c());
-            if round % 7 == 0 && rng.next() % 15 == 0 {
-                p.x = if rng.next() % 2 == 0 { f64::NAN } else { 1e300 };
+            if round % 7 == 0 && rng.next().is_multiple_of(15) {
+                p.x = if rng.next().is_multiple_of(2) {
+                    f64::NAN
+                } else {
+                    1e300
+                };
                 finite &= p.x.is_finite();
             }
             v.positions.push(p);
             v.node_labels.push(i as u64 + 1);
         }
         for e in 0..n_elems {
-            let k = if rng.next() % 3 == 0 { 3 } else { 4 };
+            let k = if rng.next().is_multiple_of(3) { 3 } else { 4 };
             let mut n = [NodeIdx::INVALID; 4];
             for c in n.iter_mut().take(k) {
                 *c = NodeIdx((rng.next() % n_nodes as u64) as u32);
