@@ -17,6 +17,7 @@
 //! - [`quality`]: Verdict metrics; [`info`]: deck inspection;
 //! - [`defs`]: mesh definitions (the run's settings file, TOML);
 //! - [`shapes`]: ground-truth parts with known CAD faces (partitioner tests);
+//! - [`uvmap`]: the inverse map of a flattened face (UV point → facet, barycentric, 3D point);
 //! - [`systems`]: the pipeline stages (compiled from `systems/`).
 //!
 //! ## Design notes (where this departs from, or adds to, the design reference)
@@ -45,6 +46,7 @@ pub mod io;
 pub mod model;
 pub mod quality;
 pub mod shapes;
+pub mod uvmap;
 pub mod view;
 
 #[path = "../systems/mod.rs"]
