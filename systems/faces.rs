@@ -999,6 +999,46 @@ impl Partition {
     }
 }
 
+/// Cut the listed faces of a built partition with a plane each (as stage 4 does for faces that
+/// cannot be flattened) and build the partition again. For a later stage that finds a face it
+/// cannot handle (flattening that is not injective). Returns the number of cut edges made; the
+/// partition is rebuilt only when that is positive.
+#[allow(clippy::too_many_arguments)] // the stage's explicit inputs and outputs, as in `build`
+pub fn recut(
+    view: &SurfaceView,
+    facets: &Facets,
+    mesh: &FacetMesh,
+    features: &mut Features,
+    partition: &mut Partition,
+    faces: &[u32],
+    marks: &NodeMarks,
+    opts: &FaceOptions,
+) -> usize {
+    let ctx = Ctx {
+        pos: &view.positions,
+        parts: &view.parts,
+        facets,
+        mesh,
+        opts,
+    };
+    let fl = Flood {
+        facet_face: partition.facet_face.clone(),
+        face_facets: partition.faces.iter().map(|f| f.facets.clone()).collect(),
+    };
+    let mut made = 0;
+    for &f in faces {
+        if (f as usize) < fl.face_facets.len() {
+            made += cut_face(&ctx, &mut features.class, &fl, &partition.flip, f as usize);
+        }
+    }
+    if made > 0 {
+        let rounds = partition.cut_rounds + 1;
+        *partition = Partition::build(view, facets, mesh, features, marks, opts);
+        partition.cut_rounds += rounds;
+    }
+    made
+}
+
 fn median_edge_length(ctx: &Ctx) -> f64 {
     let mut l: Vec<f64> = ctx
         .mesh

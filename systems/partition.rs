@@ -133,6 +133,35 @@ pub fn partition(input: &PartitionInput, opts: &PartitionOptions) -> Partitioned
     p
 }
 
+/// Cut the listed faces with a plane each and rebuild the faces (for a later stage that cannot
+/// handle them, e.g. a flattening that is not injective). Returns the number of cut edges made.
+/// Debug builds check the invariants again.
+pub fn recut(
+    input: &PartitionInput,
+    p: &mut Partitioned,
+    faces: &[u32],
+    opts: &PartitionOptions,
+) -> usize {
+    let made = crate::systems::faces::recut(
+        input.view,
+        &p.facets,
+        &p.mesh,
+        &mut p.features,
+        &mut p.partition,
+        faces,
+        &NodeMarks {
+            frozen: input.frozen,
+            hard: input.hard,
+        },
+        &opts.faces,
+    );
+    #[cfg(debug_assertions)]
+    if let Err(e) = check(input, p) {
+        panic!("partition invariant broken after a recut (please report this with the input): {e}");
+    }
+    made
+}
+
 /// The stage-boundary invariants: every facet in exactly one face; faces edge-connected; every face
 /// boundary edge a feature edge; faces within one part; loops closed and oriented with their
 /// facets; frozen and hard nodes on a virtual edge or listed as a hard point of a face.

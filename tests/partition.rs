@@ -787,3 +787,18 @@ fn random_soups_never_panic_and_keep_the_invariants() {
     }
     assert!(nonfinite_runs > 0, "the corpus has non-finite coordinates");
 }
+
+#[test]
+fn a_face_a_later_stage_cannot_use_can_be_cut_again() {
+    use orphan_remesh::systems::partition::recut;
+    let v = folded(0.0);
+    let input = PartitionInput::whole(&v);
+    let mut p = partition(&input, &PartitionOptions::default());
+    assert_eq!(faces(&p), 1);
+    let made = recut(&input, &mut p, &[0], &PartitionOptions::default());
+    assert!(made > 0);
+    assert_eq!(faces(&p), 2);
+    assert_eq!(p.features.counts().cut, made);
+    check(&input, &p).unwrap();
+    assert!(p.partition.faces.iter().all(|f| f.loops.len() == 1));
+}
