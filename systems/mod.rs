@@ -10,10 +10,13 @@
 //! - [`features`]: stage 3, feature edges by class (dihedral hysteresis, ridges, clues, boundaries).
 //! - [`faces`]: stage 4, virtual faces, cuts, node loops, scars, virtual edges.
 //! - [`partition`]: stages 1–4 in one call, invariants, report, VTK, ECS commit.
+//! - [`flatten`]: stage 5, a valid low-distortion UV domain per virtual face (LSCM → ARAP, checks,
+//!   fallbacks, distortion report).
 
 pub mod faces;
 pub mod facets;
 pub mod features;
+pub mod flatten;
 pub mod partition;
 pub mod patch;
 pub mod topology;

@@ -1,0 +1,1710 @@
+//! Stage 5, **flattening** (paper §6, issue 4): a valid, low-distortion 2D domain (UV) for every
+//! virtual face.
+//!
+//! ```text
+//! Partitioned (faces, flips) ──local mesh──▶ LSCM (2 pins) ──▶ ARAP local/global ──▶ scale, check
+//!                                                                   │ folded?
+//!                         keep LSCM ◀── more ARAP ◀── Tutte + flip-guarded ARAP ◀──┘ (single loop)
+//! ```
+//!
+//! 1. **Local mesh.** A face's facets (oriented by [`Partition::flip`]) become local triangles. Facet
+//!    corners are merged into one local vertex across every edge shared by two facets of the face
+//!    that run it in opposite directions; so a node where the face touches itself (two facet fans)
+//!    gives two local vertices, and an orientation seam opens. Local vertices are numbered by first
+//!    appearance in facet order, so the result does not depend on anything but the face.
+//! 2. **LSCM** (Lévy et al. 2002): `E = Σ_T |Σ_j W_j U_j|² / (4 A_T)` with `W_j` the edge opposite
+//!    corner `j` in the facet's own isometric 2D frame, two pins a component (the farthest pair of
+//!    boundary vertices, by a repeated double sweep), normal equations solved with faer's sparse
+//!    Cholesky (AMD ordering, single-threaded).
+//! 3. **ARAP** (Liu et al. 2008): local step = the closest rotation per facet (closed form in 2D),
+//!    global step = the cotangent Laplacian with one pin a component, factored **once**, solved with
+//!    two right-hand sides per iteration; stop when the energy's relative change is below
+//!    [`FlattenOptions::tolerance`] or after [`FlattenOptions::arap_iterations`].
+//! 4. **Scale** so the UV area equals the 3D area, **check** (exact `orient2d` for every UV triangle;
+//!    exact segment tests between boundary edges through a uniform grid; see [`check_injective`])
+//!    and measure the **distortion** per facet: singular values `σ1 ≥ σ2` of the facet's 3D → 2D
+//!    linear map; conformal `σ1/σ2`, area `σ1·σ2`.
+//! 5. **Fallbacks**, in order, recorded in [`FlattenReport::fallback`]: ARAP folded → keep LSCM when
+//!    LSCM is injective; else more ARAP iterations ([`FlattenOptions::fallback_iterations`]); else,
+//!    for a face with one boundary loop (a disk), a Tutte embedding (boundary on a circle by arc
+//!    length, uniform weights: flip-free by Tutte/Floater) followed by
+//!    [`FlattenOptions::guarded_steps`] ARAP steps, each shortened (halved up to
+//!    [`MAX_LINE_SEARCH`] times) toward the previous injective state when it would fold. A face that
+//!    still fails is returned with `injective = false` (the caller cuts it); its UV is the least
+//!    folded candidate, never silently.
+//!
+//! **Degenerate input.** Zero-area facets (kept by the facet stage with a zero normal) get their
+//! area floored at [`AREA_FLOOR`] times the face's mean facet area in every weight, which keeps each
+//! facet's cotangent block positive semi-definite, so the matrices stay SPD. A zero-area facet whose
+//! UV triangle is degenerate too (its signed UV area at most [`ZERO_AREA_UV_TOL`] of its squared
+//! longest UV edge) is *excused*: it cannot fold anything ([`Injectivity::excused`]); it is left
+//! out of the distortion figures.
+//!
+//! **Cost.** Per face: a few arrays of the face's size, one symbolic + numeric factorization for
+//! LSCM and one for ARAP (reused by every iteration and by the guarded steps), no per-facet
+//! allocation. Faces are flattened in parallel ([`flatten_all`]); the sparse work inside a face is
+//! sequential ([`Par::Seq`]), so the result is the same whatever the thread count.
+
+// Numeric code indexes several parallel arrays by the same vertex / facet id.
+#![allow(clippy::needless_range_loop)]
+
+use std::time::Instant;
+
+use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
+};
+use faer::sparse::{SparseColMat, Triplet};
+use faer::{Conj, MatMut, Par, Side};
+use glam::{DVec2, DVec3};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::systems::partition::Partitioned;
+use crate::systems::topology::UnionFind;
+use crate::view::{NodeIdx, SurfaceView};
+
+/// Default [`FlattenOptions::arap_iterations`].
+pub const DEFAULT_ARAP_ITERATIONS: usize = 30;
+/// Default [`FlattenOptions::tolerance`].
+pub const DEFAULT_TOLERANCE: f64 = 1e-6;
+/// Default [`FlattenOptions::fallback_iterations`].
+pub const DEFAULT_FALLBACK_ITERATIONS: usize = 200;
+/// Default [`FlattenOptions::guarded_steps`].
+pub const DEFAULT_GUARDED_STEPS: usize = 30;
+/// A facet is counted in [`FlattenReport::worse_than_1_1`] when its conformal distortion or its
+/// area distortion (or its inverse) exceeds this.
+pub const DISTORTION_LIMIT: f64 = 1.1;
+/// Areas in the weights are floored at this fraction of the face's mean facet area.
+pub const AREA_FLOOR: f64 = 1e-6;
+/// A facet is of zero area when `2·A ≤ ZERO_AREA_REL · Σ l²` (its shape quality is about zero).
+pub const ZERO_AREA_REL: f64 = 1e-12;
+/// A zero-area facet is excused when `|2·A_uv| ≤ ZERO_AREA_UV_TOL · l_max²` in UV.
+pub const ZERO_AREA_UV_TOL: f64 = 1e-9;
+/// Most halvings of a flip-guarded ARAP step.
+pub const MAX_LINE_SEARCH: usize = 12;
+/// During the extra ARAP iterations the result is checked every this many iterations.
+const CHECK_EVERY: usize = 10;
+
+/// Options of the flattening.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlattenOptions {
+    /// Most ARAP local/global iterations after the LSCM start. Default
+    /// [`DEFAULT_ARAP_ITERATIONS`] (30). 0 keeps the LSCM map (scaled).
+    pub arap_iterations: usize,
+    /// Stop ARAP when the relative change of its energy between two iterations is below this
+    /// (dimensionless). Default [`DEFAULT_TOLERANCE`] (1e-6).
+    pub tolerance: f64,
+    /// Most extra ARAP iterations when both ARAP and LSCM fold (checked every 10). Default
+    /// [`DEFAULT_FALLBACK_ITERATIONS`] (200).
+    pub fallback_iterations: usize,
+    /// Flip-guarded ARAP steps after a Tutte embedding. Default [`DEFAULT_GUARDED_STEPS`] (30).
+    pub guarded_steps: usize,
+}
+
+impl Default for FlattenOptions {
+    fn default() -> Self {
+        FlattenOptions {
+            arap_iterations: DEFAULT_ARAP_ITERATIONS,
+            tolerance: DEFAULT_TOLERANCE,
+            fallback_iterations: DEFAULT_FALLBACK_ITERATIONS,
+            guarded_steps: DEFAULT_GUARDED_STEPS,
+        }
+    }
+}
+
+/// The map a face's UV came from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Least-squares conformal map (ARAP folded or was not asked for).
+    Lscm,
+    /// ARAP from the LSCM start.
+    Arap,
+    /// Tutte embedding (boundary on a circle), no ARAP step kept.
+    Tutte,
+    /// Tutte embedding improved by flip-guarded ARAP steps.
+    TutteArap,
+    /// Nothing could be computed (empty or invalid face, failed factorization); UV is zero.
+    None,
+}
+
+/// Max, mean and min of a per-facet distortion over a face's facets (zero-area facets left out;
+/// the mean is the plain mean over facets).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Dist {
+    pub max: f64,
+    pub mean: f64,
+    pub min: f64,
+}
+
+/// What the flattening of one face did and how good the result is.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FlattenReport {
+    /// Facets of the face.
+    pub facets: usize,
+    /// Local vertices (a node in two fans of the face counts twice).
+    pub vertices: usize,
+    /// Boundary loops of the local mesh.
+    pub loops: usize,
+    /// Connected components of the local mesh (1 for a proper face; more when orientation seams
+    /// split it).
+    pub components: usize,
+    /// No inverted or degenerate UV triangle (zero-area facets excused) and no boundary crossing.
+    pub injective: bool,
+    /// The map kept.
+    pub method: Method,
+    /// The fallbacks taken and why, `None` when ARAP succeeded at once.
+    pub fallback: Option<String>,
+    /// ARAP iterations done in all (main, extra and guarded).
+    pub iterations: usize,
+    /// Conformal distortion `σ1/σ2` per facet (≥ 1).
+    pub conformal: Dist,
+    /// Area distortion `σ1·σ2` per facet (1 = area kept; after the global scale).
+    pub area: Dist,
+    /// Fraction of facets whose conformal distortion, or area distortion or its inverse, exceeds
+    /// [`DISTORTION_LIMIT`] (1.1).
+    pub worse_than_1_1: f64,
+    /// Wall time of the face in seconds (not deterministic: redact it in snapshots).
+    pub seconds: f64,
+    /// UV triangles with negative orientation (zero-area facets excused).
+    pub inverted: usize,
+    /// UV triangles with zero orientation (zero-area facets excused).
+    pub degenerate: usize,
+    /// Pairs of boundary edges (sharing no vertex) that cross or touch.
+    pub boundary_overlaps: usize,
+    /// Zero-area facets excused from the check.
+    pub zero_area: usize,
+}
+
+impl Default for FlattenReport {
+    fn default() -> Self {
+        FlattenReport {
+            facets: 0,
+            vertices: 0,
+            loops: 0,
+            components: 0,
+            injective: false,
+            method: Method::None,
+            fallback: None,
+            iterations: 0,
+            conformal: Dist::default(),
+            area: Dist::default(),
+            worse_than_1_1: 0.0,
+            seconds: 0.0,
+            inverted: 0,
+            degenerate: 0,
+            boundary_overlaps: 0,
+            zero_area: 0,
+        }
+    }
+}
+
+/// The 2D domain of one face.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct FaceUv {
+    /// Local vertex → view node (a node in two fans of the face appears twice).
+    pub nodes: Vec<NodeIdx>,
+    /// Local triangles, one per face facet in the order of `VFace::facets`, counter-clockwise in
+    /// UV when the face is oriented by its flips.
+    pub tris: Vec<[u32; 3]>,
+    /// UV of each local vertex, scaled so the UV area equals the 3D area.
+    pub uv: Vec<DVec2>,
+    /// Local triangles whose 3D facet has zero area (ascending).
+    pub zero_area: Vec<u32>,
+    /// What happened.
+    pub report: FlattenReport,
+}
+
+/// The result of [`check_injective`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Injectivity {
+    /// UV triangles with negative orientation (exact).
+    pub inverted: usize,
+    /// UV triangles with zero orientation (exact), or with a non-finite corner.
+    pub degenerate: usize,
+    /// Pairs of boundary edges sharing no vertex that cross or touch (exact), plus boundary edges
+    /// with a non-finite end.
+    pub boundary_overlaps: usize,
+    /// Zero-area facets with a degenerate UV triangle, not counted above.
+    pub excused: usize,
+}
+
+impl Injectivity {
+    /// True when nothing is inverted, degenerate or overlapping.
+    pub fn is_injective(&self) -> bool {
+        self.inverted == 0 && self.degenerate == 0 && self.boundary_overlaps == 0
+    }
+    fn badness(&self) -> usize {
+        self.inverted + self.degenerate + self.boundary_overlaps
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Public entry points
+
+/// Flatten face `face` of `p`; `pos` are the positions of the view `p` was built from. Never
+/// panics: an index out of range, a non-finite position or a failed factorization gives a report
+/// with `injective = false`, [`Method::None`] and the reason in `fallback`.
+pub fn flatten_face(pos: &[DVec3], p: &Partitioned, face: usize, opts: &FlattenOptions) -> FaceUv {
+    let t0 = Instant::now();
+    let mut out = match Local::build(pos, p, face) {
+        Ok(local) => flatten_local(&local, opts),
+        Err(why) => FaceUv {
+            report: FlattenReport {
+                facets: p.partition.faces.get(face).map_or(0, |f| f.facets.len()),
+                fallback: Some(why),
+                ..Default::default()
+            },
+            ..Default::default()
+        },
+    };
+    out.report.seconds = t0.elapsed().as_secs_f64();
+    out
+}
+
+/// Flatten every face of `p` (in face order), in parallel across faces. The result does not
+/// depend on the number of threads.
+pub fn flatten_all(view: &SurfaceView, p: &Partitioned, opts: &FlattenOptions) -> Vec<FaceUv> {
+    (0..p.partition.faces.len())
+        .into_par_iter()
+        .map(|f| flatten_face(&view.positions, p, f, opts))
+        .collect()
+}
+
+/// Check a face's UV: every triangle must be strictly counter-clockwise (exact `orient2d`), and
+/// no two boundary edges (directed local edges whose reverse is no edge) sharing no vertex may
+/// cross or touch (exact predicates, through a uniform grid). Triangles listed in
+/// [`FaceUv::zero_area`] with a degenerate UV triangle are excused.
+pub fn check_injective(f: &FaceUv) -> Injectivity {
+    let boundary = boundary_edges(&f.tris);
+    check(&f.uv, &f.tris, &boundary, &f.zero_area)
+}
+
+/// Singular values `(σ1, σ2)`, `σ1 ≥ |σ2|`, of the 2×2 matrix `[[a, b], [c, d]]` (rows). `σ2` carries
+/// the sign of the determinant (negative for a reflection).
+pub fn singular_values(m: [[f64; 2]; 2]) -> (f64, f64) {
+    let [[a, b], [c, d]] = m;
+    let e = 0.5 * (a + d);
+    let f = 0.5 * (a - d);
+    let g = 0.5 * (c + b);
+    let h = 0.5 * (c - b);
+    let q = e.hypot(h);
+    let r = f.hypot(g);
+    (q + r, q - r)
+}
+
+/// The singular values of the linear map taking 3D triangle `x` to UV triangle `u`, measured in the
+/// triangle's own 2D frame. `None` for a zero-area 3D triangle.
+pub fn facet_distortion(x: [DVec3; 3], u: [DVec2; 3]) -> Option<(f64, f64)> {
+    let f = frame(x[0], x[1], x[2]);
+    map_singular_values(&f, &u)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Local mesh
+
+/// A face as a standalone triangle mesh.
+struct Local {
+    nodes: Vec<NodeIdx>,
+    p3: Vec<DVec3>,
+    tris: Vec<[u32; 3]>,
+    /// Isometric 2D coordinates of each facet's corners (corner 0 at the origin).
+    x: Vec<[DVec2; 3]>,
+    /// 3D area of each facet.
+    area: Vec<f64>,
+    /// Local triangles of zero area (ascending).
+    zero: Vec<u32>,
+    /// Directed boundary edges.
+    boundary: Vec<[u32; 2]>,
+    /// Component of each vertex, and their number.
+    comp: Vec<u32>,
+    ncomp: usize,
+    /// Floored area used in the weights.
+    floor: f64,
+}
+
+/// Isometric 2D frame of a 3D triangle: corner 0 at the origin, corner 1 on +x, corner 2 above.
+#[inline]
+fn frame(a: DVec3, b: DVec3, c: DVec3) -> [DVec2; 3] {
+    let e1 = b - a;
+    let e2 = c - a;
+    let l1 = e1.length();
+    if l1 > 0.0 && l1.is_finite() {
+        let x2 = e1.dot(e2) / l1;
+        let y2 = e1.cross(e2).length() / l1;
+        [DVec2::ZERO, DVec2::new(l1, 0.0), DVec2::new(x2, y2)]
+    } else {
+        [DVec2::ZERO, DVec2::ZERO, DVec2::new(e2.length(), 0.0)]
+    }
+}
+
+#[inline]
+fn cross2(a: DVec2, b: DVec2) -> f64 {
+    a.x * b.y - a.y * b.x
+}
+
+/// Singular values of the map from frame `x` to UV `u`; `None` when `x` is degenerate.
+#[inline]
+fn map_singular_values(x: &[DVec2; 3], u: &[DVec2; 3]) -> Option<(f64, f64)> {
+    let (dx1, dx2) = (x[1] - x[0], x[2] - x[0]);
+    let det = cross2(dx1, dx2);
+    if det.abs() <= 0.0 || !det.is_finite() {
+        return None;
+    }
+    let (du1, du2) = (u[1] - u[0], u[2] - u[0]);
+    // J = [du1 du2] · [dx1 dx2]^-1
+    let inv = [[dx2.y / det, -dx2.x / det], [-dx1.y / det, dx1.x / det]];
+    let j = [
+        [
+            du1.x * inv[0][0] + du2.x * inv[1][0],
+            du1.x * inv[0][1] + du2.x * inv[1][1],
+        ],
+        [
+            du1.y * inv[0][0] + du2.y * inv[1][0],
+            du1.y * inv[0][1] + du2.y * inv[1][1],
+        ],
+    ];
+    Some(singular_values(j))
+}
+
+impl Local {
+    fn build(pos: &[DVec3], p: &Partitioned, face: usize) -> Result<Local, String> {
+        let part = &p.partition;
+        let Some(vf) = part.faces.get(face) else {
+            return Err(format!(
+                "no face {face}: the partition has {} faces",
+                part.faces.len()
+            ));
+        };
+        let ff = &vf.facets;
+        let nf = ff.len();
+        if nf == 0 {
+            return Err(format!("face {face} has no facet"));
+        }
+        let facets = &p.facets;
+        let mesh = &p.mesh;
+        // oriented corners of every face facet, checked
+        let mut corners: Vec<[NodeIdx; 3]> = Vec::with_capacity(nf);
+        for &f in ff {
+            let f = f as usize;
+            let (Some(t), true) = (facets.tris.get(f), f < mesh.facet_edges.len()) else {
+                return Err(format!(
+                    "face {face} names facet {f}, but there are {} facets: the partition does not \
+                     belong to these facets",
+                    facets.len()
+                ));
+            };
+            for n in t {
+                match pos.get(n.idx()) {
+                    Some(q) if q.is_finite() => {}
+                    Some(_) => {
+                        return Err(format!(
+                            "face {face}: node index {} has a non-finite position; fix the node \
+                             coordinates",
+                            n.0
+                        ))
+                    }
+                    None => {
+                        return Err(format!(
+                            "face {face}: facet {f} names node index {} but the view has {} \
+                             positions: pass the positions of the view that was partitioned",
+                            n.0,
+                            pos.len()
+                        ))
+                    }
+                }
+            }
+            let flip = part.flip.get(f).copied().unwrap_or(false);
+            corners.push(if flip {
+                [t[0], t[2], t[1]]
+            } else {
+                [t[0], t[1], t[2]]
+            });
+        }
+        // merge corners across consistently oriented shared edges of the face
+        let mut uf = UnionFind::new(3 * nf);
+        for (lf, &f) in ff.iter().enumerate() {
+            let f = f as usize;
+            for s in 0..3 {
+                let h = (3 * f + s) as u32;
+                let Some(&k) = mesh.facet_edges[f].get(s) else {
+                    continue;
+                };
+                if k as usize >= mesh.len() {
+                    continue;
+                }
+                let hs = mesh.halves(k as usize);
+                if hs.len() != 2 {
+                    continue;
+                }
+                let o = if hs[0] == h { hs[1] } else { hs[0] };
+                if o < h {
+                    continue; // each pair once
+                }
+                let g = o as usize / 3;
+                if part.facet_face.get(g).copied() != Some(face as u32) {
+                    continue;
+                }
+                let Ok(lg) = ff.binary_search(&(g as u32)) else {
+                    continue;
+                };
+                let (ca, cb) = (corners[lf], corners[lg]);
+                // oriented start node of the shared edge in each facet
+                let ends = |c: [NodeIdx; 3], a: NodeIdx, b: NodeIdx| -> Option<(usize, usize)> {
+                    let ia = c.iter().position(|&x| x == a)?;
+                    let ib = c.iter().position(|&x| x == b)?;
+                    Some((ia, ib))
+                };
+                let t = facets.tris[f];
+                let (a, b) = (t[s], t[(s + 1) % 3]);
+                let (Some((fa, fb)), Some((ga, gb))) = (ends(ca, a, b), ends(cb, a, b)) else {
+                    continue;
+                };
+                // f runs a→b when b follows a in its oriented corners
+                let f_ab = (fa + 1) % 3 == fb;
+                let g_ab = (ga + 1) % 3 == gb;
+                if f_ab == g_ab {
+                    continue; // inconsistent: an orientation seam
+                }
+                uf.union((3 * lf + fa) as u32, (3 * lg + ga) as u32);
+                uf.union((3 * lf + fb) as u32, (3 * lg + gb) as u32);
+            }
+        }
+        let mut id = vec![u32::MAX; 3 * nf];
+        let mut nodes = Vec::new();
+        let mut tris = Vec::with_capacity(nf);
+        for lf in 0..nf {
+            let mut t = [0u32; 3];
+            for k in 0..3 {
+                let r = uf.find((3 * lf + k) as u32) as usize;
+                if id[r] == u32::MAX {
+                    id[r] = nodes.len() as u32;
+                    nodes.push(corners[lf][k]);
+                }
+                t[k] = id[r];
+            }
+            tris.push(t);
+        }
+        let p3: Vec<DVec3> = nodes.iter().map(|n| pos[n.idx()]).collect();
+        let mut x = Vec::with_capacity(nf);
+        let mut area = Vec::with_capacity(nf);
+        let mut zero = Vec::new();
+        for (lf, t) in tris.iter().enumerate() {
+            let (a, b, c) = (p3[t[0] as usize], p3[t[1] as usize], p3[t[2] as usize]);
+            x.push(frame(a, b, c));
+            let n2 = (b - a).cross(c - a).length();
+            let s = (b - a).length_squared() + (c - b).length_squared() + (a - c).length_squared();
+            area.push(0.5 * n2);
+            if n2 <= ZERO_AREA_REL * s || !n2.is_finite() {
+                zero.push(lf as u32);
+            }
+        }
+        let total: f64 = area.iter().sum();
+        if !(total > 0.0 && total.is_finite()) {
+            return Err(format!(
+                "face {face} has zero (or non-finite) area: all its {nf} facets are degenerate"
+            ));
+        }
+        let floor = AREA_FLOOR * total / nf as f64;
+        let boundary = boundary_edges(&tris);
+        let nv = nodes.len();
+        let mut cuf = UnionFind::new(nv);
+        for t in &tris {
+            cuf.union(t[0], t[1]);
+            cuf.union(t[0], t[2]);
+        }
+        let mut comp = vec![u32::MAX; nv];
+        let mut root_comp = vec![u32::MAX; nv];
+        let mut ncomp = 0;
+        for v in 0..nv {
+            let r = cuf.find(v as u32) as usize;
+            if root_comp[r] == u32::MAX {
+                root_comp[r] = ncomp as u32;
+                ncomp += 1;
+            }
+            comp[v] = root_comp[r];
+        }
+        Ok(Local {
+            nodes,
+            p3,
+            tris,
+            x,
+            area,
+            zero,
+            boundary,
+            comp,
+            ncomp,
+            floor,
+        })
+    }
+
+    fn nv(&self) -> usize {
+        self.nodes.len()
+    }
+
+    /// Cotangent weights of facet `t`: `w[i]` for edge `(i, i+1)`, the cotangent of the angle at
+    /// corner `i + 2`, with the area floored.
+    #[inline]
+    fn cot(&self, t: usize) -> [f64; 3] {
+        let x = &self.x[t];
+        let a2 = 2.0 * self.area[t].max(self.floor);
+        let mut w = [0.0; 3];
+        for i in 0..3 {
+            let k = (i + 2) % 3;
+            let e1 = x[i] - x[k];
+            let e2 = x[(i + 1) % 3] - x[k];
+            w[i] = e1.dot(e2) / a2;
+        }
+        w
+    }
+}
+
+/// Directed boundary edges of a triangle soup: sides `(a, b)` such that no side runs `(b, a)`.
+/// Sorted by `(a, b)`.
+fn boundary_edges(tris: &[[u32; 3]]) -> Vec<[u32; 2]> {
+    let mut keys: Vec<u64> = Vec::with_capacity(tris.len() * 3);
+    for t in tris {
+        for i in 0..3 {
+            keys.push(((t[i] as u64) << 32) | t[(i + 1) % 3] as u64);
+        }
+    }
+    keys.sort_unstable();
+    keys.iter()
+        .filter(|&&k| {
+            let rev = k.rotate_right(32);
+            keys.binary_search(&rev).is_err()
+        })
+        .map(|&k| [(k >> 32) as u32, k as u32])
+        .collect()
+}
+
+/// Boundary loops when every boundary vertex has one edge in and one out: the loops as vertex
+/// lists (each starting at its smallest vertex, loops ordered by it). `None` otherwise.
+fn boundary_loops(nv: usize, boundary: &[[u32; 2]]) -> Option<Vec<Vec<u32>>> {
+    let mut next = vec![u32::MAX; nv];
+    let mut indeg = vec![0u32; nv];
+    for &[a, b] in boundary {
+        if next[a as usize] != u32::MAX {
+            return None;
+        }
+        next[a as usize] = b;
+        indeg[b as usize] += 1;
+    }
+    if boundary.iter().any(|&[a, _]| indeg[a as usize] != 1) {
+        return None;
+    }
+    let mut seen = vec![false; nv];
+    let mut loops = Vec::new();
+    for v in 0..nv {
+        if next[v] == u32::MAX || seen[v] {
+            continue;
+        }
+        let mut l = Vec::new();
+        let mut c = v as u32;
+        while !seen[c as usize] {
+            seen[c as usize] = true;
+            l.push(c);
+            c = next[c as usize];
+            if c == u32::MAX {
+                return None;
+            }
+        }
+        if c != v as u32 {
+            return None;
+        }
+        loops.push(l);
+    }
+    Some(loops)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Sparse Cholesky (faer, sequential)
+
+struct Chol {
+    sym: SymbolicCholesky<usize>,
+    vals: Vec<f64>,
+    buf: MemBuffer,
+    n: usize,
+}
+
+impl Chol {
+    /// Factor the SPD matrix given by its lower-triangle triplets (duplicates summed).
+    fn factor(n: usize, lower: &[Triplet<usize, usize, f64>]) -> Result<Chol, String> {
+        let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, lower)
+            .map_err(|e| format!("sparse matrix assembly failed ({e:?})"))?;
+        let sym = factorize_symbolic_cholesky(
+            a.symbolic(),
+            Side::Lower,
+            SymmetricOrdering::Amd,
+            Default::default(),
+        )
+        .map_err(|e| format!("symbolic factorization failed ({e:?})"))?;
+        let req = StackReq::any_of(&[
+            sym.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+            sym.solve_in_place_scratch::<f64>(2, Par::Seq),
+        ]);
+        let mut buf = MemBuffer::try_new(req).map_err(|_| "out of memory".to_string())?;
+        let mut vals = vec![0.0; sym.len_val()];
+        sym.factorize_numeric_llt::<f64>(
+            &mut vals,
+            a.as_ref(),
+            Side::Lower,
+            Default::default(),
+            Par::Seq,
+            MemStack::new(&mut buf),
+            Default::default(),
+        )
+        .map_err(|e| {
+            format!("the matrix is not positive definite ({e:?}): the face is degenerate")
+        })?;
+        Ok(Chol { sym, vals, buf, n })
+    }
+
+    /// Solve in place; `rhs` is `n × k` column-major, `k ≤ 2`.
+    fn solve(&mut self, rhs: &mut [f64], k: usize) {
+        if self.n == 0 {
+            return;
+        }
+        let m = MatMut::from_column_major_slice_mut(rhs, self.n, k);
+        LltRef::new(&self.sym, &self.vals).solve_in_place_with_conj(
+            Conj::No,
+            m,
+            Par::Seq,
+            MemStack::new(&mut self.buf),
+        );
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// LSCM
+
+/// Farthest pair among `cand` (repeated double sweep; ties to the first).
+fn far_pair(p3: &[DVec3], cand: &[u32]) -> (u32, u32) {
+    let far = |from: u32| -> u32 {
+        let o = p3[from as usize];
+        let mut best = (from, -1.0);
+        for &c in cand {
+            let d = (p3[c as usize] - o).length_squared();
+            if d > best.1 {
+                best = (c, d);
+            }
+        }
+        best.0
+    };
+    let mut a = far(cand[0]);
+    let mut b = far(a);
+    let mut d = (p3[a as usize] - p3[b as usize]).length_squared();
+    for _ in 0..3 {
+        let c = far(b);
+        let dc = (p3[c as usize] - p3[b as usize]).length_squared();
+        if dc <= d {
+            break;
+        }
+        (a, b, d) = (b, c, dc);
+    }
+    if a > b {
+        (b, a)
+    } else {
+        (a, b)
+    }
+}
+
+/// Two pins per component: vertex and UV. Components are laid out along +x, 3D-distance apart.
+fn lscm_pins(l: &Local) -> Vec<(u32, DVec2)> {
+    let mut cand: Vec<Vec<u32>> = vec![Vec::new(); l.ncomp];
+    let mut on_b = vec![false; l.nv()];
+    for &[a, _] in &l.boundary {
+        on_b[a as usize] = true;
+    }
+    for v in 0..l.nv() {
+        if on_b[v] {
+            cand[l.comp[v] as usize].push(v as u32);
+        }
+    }
+    // components without boundary (closed): all their vertices
+    for v in 0..l.nv() {
+        let c = l.comp[v] as usize;
+        if !on_b[v] && cand[c].first().is_none_or(|&f| !on_b[f as usize]) {
+            cand[c].push(v as u32);
+        }
+    }
+    let mut pins = Vec::with_capacity(2 * l.ncomp);
+    let mut x0 = 0.0;
+    for c in cand {
+        if c.is_empty() {
+            continue;
+        }
+        let (a, b) = far_pair(&l.p3, &c);
+        let mut d = (l.p3[a as usize] - l.p3[b as usize]).length();
+        if !(d > 0.0 && d.is_finite()) {
+            d = 1.0;
+        }
+        pins.push((a, DVec2::new(x0, 0.0)));
+        if b != a {
+            pins.push((b, DVec2::new(x0 + d, 0.0)));
+        }
+        x0 += 2.0 * d;
+    }
+    pins
+}
+
+/// LSCM with the given pins. Fills `uv`.
+fn lscm(l: &Local, pins: &[(u32, DVec2)], uv: &mut [DVec2]) -> Result<(), String> {
+    let nv = l.nv();
+    let mut free = vec![0u32; nv];
+    let mut pinned = vec![false; nv];
+    for &(v, q) in pins {
+        pinned[v as usize] = true;
+        uv[v as usize] = q;
+    }
+    let mut m = 0u32;
+    for v in 0..nv {
+        if !pinned[v] {
+            free[v] = m;
+            m += 1;
+        }
+    }
+    let n = 2 * m as usize;
+    let mut trip: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(l.tris.len() * 21);
+    let mut rhs = vec![0.0; n];
+    for (t, tri) in l.tris.iter().enumerate() {
+        let x = &l.x[t];
+        let c = 1.0 / (4.0 * l.area[t].max(l.floor));
+        let mut a = [0.0; 3];
+        let mut b = [0.0; 3];
+        for j in 0..3 {
+            let e = x[(j + 2) % 3] - x[(j + 1) % 3];
+            a[j] = e.x;
+            b[j] = e.y;
+        }
+        // variables: (vertex, 0 = u / 1 = v)
+        for j in 0..3 {
+            for k in 0..3 {
+                let uu = c * (a[j] * a[k] + b[j] * b[k]);
+                let uv_ = c * (b[j] * a[k] - a[j] * b[k]); // H[u_j, v_k]
+                let vu = -uv_; // H[v_j, u_k] = c (a_j b_k − b_j a_k)
+                let (vj, vk) = (tri[j] as usize, tri[k] as usize);
+                for (dj, dk, val) in [(0, 0, uu), (1, 1, uu), (0, 1, uv_), (1, 0, vu)] {
+                    if pinned[vj] {
+                        continue;
+                    }
+                    let row = 2 * free[vj] as usize + dj;
+                    if pinned[vk] {
+                        let q = uv[vk];
+                        rhs[row] -= val * if dk == 0 { q.x } else { q.y };
+                    } else {
+                        let col = 2 * free[vk] as usize + dk;
+                        if row >= col {
+                            trip.push(Triplet::new(row, col, val));
+                        }
+                    }
+                }
+            }
+        }
+    }
+    if n > 0 {
+        let mut ch = Chol::factor(n, &trip)?;
+        ch.solve(&mut rhs, 1);
+    }
+    for v in 0..nv {
+        if !pinned[v] {
+            let i = 2 * free[v] as usize;
+            uv[v] = DVec2::new(rhs[i], rhs[i + 1]);
+        }
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// ARAP
+
+struct Arap {
+    chol: Chol,
+    /// Free index of each vertex (`u32::MAX` for a pin).
+    free: Vec<u32>,
+    w: Vec<[f64; 3]>,
+    /// Rotation (cos, sin) of each facet from the last local step.
+    rot: Vec<DVec2>,
+    rhs: Vec<f64>,
+    m: usize,
+    /// Σ w·l² over all facet edges (energy scale).
+    scale: f64,
+}
+
+impl Arap {
+    /// Cotangent Laplacian with one pin a component (its first vertex), factored.
+    fn new(l: &Local) -> Result<Arap, String> {
+        let nv = l.nv();
+        let mut free = vec![u32::MAX; nv];
+        let mut has_pin = vec![false; l.ncomp];
+        let mut m = 0u32;
+        for v in 0..nv {
+            let c = l.comp[v] as usize;
+            if !has_pin[c] {
+                has_pin[c] = true;
+            } else {
+                free[v] = m;
+                m += 1;
+            }
+        }
+        let m = m as usize;
+        let w: Vec<[f64; 3]> = (0..l.tris.len()).map(|t| l.cot(t)).collect();
+        let mut trip: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(l.tris.len() * 9);
+        let mut scale = 0.0;
+        for (t, tri) in l.tris.iter().enumerate() {
+            for i in 0..3 {
+                let (a, b) = (tri[i] as usize, tri[(i + 1) % 3] as usize);
+                let wi = w[t][i];
+                scale += wi.abs() * (l.x[t][i] - l.x[t][(i + 1) % 3]).length_squared();
+                let (fa, fb) = (free[a], free[b]);
+                if fa != u32::MAX {
+                    trip.push(Triplet::new(fa as usize, fa as usize, wi));
+                }
+                if fb != u32::MAX {
+                    trip.push(Triplet::new(fb as usize, fb as usize, wi));
+                }
+                if fa != u32::MAX && fb != u32::MAX {
+                    let (r, c) = if fa > fb { (fa, fb) } else { (fb, fa) };
+                    trip.push(Triplet::new(r as usize, c as usize, -wi));
+                }
+            }
+        }
+        let chol = Chol::factor(m, &trip)?;
+        Ok(Arap {
+            chol,
+            free,
+            w,
+            rot: vec![DVec2::X; l.tris.len()],
+            rhs: vec![0.0; 2 * m],
+            m,
+            scale,
+        })
+    }
+
+    /// Local step on `uv`: rotations and the energy.
+    fn local(&mut self, l: &Local, uv: &[DVec2]) -> f64 {
+        let mut e = 0.0;
+        for (t, tri) in l.tris.iter().enumerate() {
+            let x = &l.x[t];
+            let w = &self.w[t];
+            // S = Σ w (Δu)(Δx)ᵀ
+            let (mut s00, mut s01, mut s10, mut s11) = (0.0, 0.0, 0.0, 0.0);
+            for i in 0..3 {
+                let j = (i + 1) % 3;
+                let du = uv[tri[i] as usize] - uv[tri[j] as usize];
+                let dx = x[i] - x[j];
+                s00 += w[i] * du.x * dx.x;
+                s01 += w[i] * du.x * dx.y;
+                s10 += w[i] * du.y * dx.x;
+                s11 += w[i] * du.y * dx.y;
+            }
+            let ang = (s10 - s01).atan2(s00 + s11);
+            let r = if ang.is_finite() {
+                DVec2::new(ang.cos(), ang.sin())
+            } else {
+                DVec2::X
+            };
+            self.rot[t] = r;
+            for i in 0..3 {
+                let j = (i + 1) % 3;
+                let du = uv[tri[i] as usize] - uv[tri[j] as usize];
+                let rx = r.rotate(x[i] - x[j]);
+                e += w[i] * (du - rx).length_squared();
+            }
+        }
+        e
+    }
+
+    /// Global step: solve for the free vertices with the current rotations; pins keep their UV.
+    fn global(&mut self, l: &Local, uv: &mut [DVec2]) {
+        let m = self.m;
+        self.rhs.iter_mut().for_each(|x| *x = 0.0);
+        for (t, tri) in l.tris.iter().enumerate() {
+            let x = &l.x[t];
+            let r = self.rot[t];
+            for i in 0..3 {
+                let j = (i + 1) % 3;
+                let (a, b) = (tri[i] as usize, tri[j] as usize);
+                let wi = self.w[t][i];
+                let d = wi * r.rotate(x[i] - x[j]);
+                let (fa, fb) = (self.free[a], self.free[b]);
+                if fa != u32::MAX {
+                    self.rhs[fa as usize] += d.x;
+                    self.rhs[m + fa as usize] += d.y;
+                    if fb == u32::MAX {
+                        self.rhs[fa as usize] += wi * uv[b].x;
+                        self.rhs[m + fa as usize] += wi * uv[b].y;
+                    }
+                }
+                if fb != u32::MAX {
+                    self.rhs[fb as usize] -= d.x;
+                    self.rhs[m + fb as usize] -= d.y;
+                    if fa == u32::MAX {
+                        self.rhs[fb as usize] += wi * uv[a].x;
+                        self.rhs[m + fb as usize] += wi * uv[a].y;
+                    }
+                }
+            }
+        }
+        let mut rhs = std::mem::take(&mut self.rhs);
+        self.chol.solve(&mut rhs, 2);
+        for v in 0..uv.len() {
+            let f = self.free[v];
+            if f != u32::MAX {
+                uv[v] = DVec2::new(rhs[f as usize], rhs[m + f as usize]);
+            }
+        }
+        self.rhs = rhs;
+    }
+
+    /// Up to `max` iterations from `uv`, stopping at the tolerance. Returns iterations done.
+    fn run(&mut self, l: &Local, uv: &mut [DVec2], max: usize, tol: f64) -> usize {
+        let mut prev = f64::INFINITY;
+        for it in 0..max {
+            let e = self.local(l, uv);
+            if !e.is_finite() {
+                return it;
+            }
+            if e <= 1e-24 * self.scale || (prev - e).abs() <= tol * prev.max(f64::MIN_POSITIVE) {
+                return it;
+            }
+            prev = e;
+            self.global(l, uv);
+        }
+        max
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Tutte
+
+/// Tutte embedding of a disk: the loop on a circle by 3D arc length (circumference = loop length),
+/// interior vertices at the mean of their neighbours (uniform weights).
+fn tutte(l: &Local, lp: &[u32], uv: &mut [DVec2]) -> Result<(), String> {
+    let nv = l.nv();
+    let mut on = vec![false; nv];
+    let mut s = Vec::with_capacity(lp.len());
+    let mut acc = 0.0;
+    for i in 0..lp.len() {
+        s.push(acc);
+        on[lp[i] as usize] = true;
+        acc += (l.p3[lp[(i + 1) % lp.len()] as usize] - l.p3[lp[i] as usize]).length();
+    }
+    let total = acc;
+    let r = total / std::f64::consts::TAU;
+    for i in 0..lp.len() {
+        // equal spacing when the loop has no length
+        let th = if total > 0.0 {
+            std::f64::consts::TAU * s[i] / total
+        } else {
+            std::f64::consts::TAU * i as f64 / lp.len() as f64
+        };
+        let rr = if r > 0.0 { r } else { 1.0 };
+        uv[lp[i] as usize] = DVec2::new(rr * th.cos(), rr * th.sin());
+    }
+    let mut free = vec![u32::MAX; nv];
+    let mut m = 0usize;
+    for v in 0..nv {
+        if !on[v] {
+            free[v] = m as u32;
+            m += 1;
+        }
+    }
+    let mut trip = Vec::with_capacity(l.tris.len() * 9);
+    let mut rhs = vec![0.0; 2 * m];
+    for tri in &l.tris {
+        for i in 0..3 {
+            let (a, b) = (tri[i] as usize, tri[(i + 1) % 3] as usize);
+            for (p, q) in [(a, b), (b, a)] {
+                let fp = free[p];
+                if fp == u32::MAX {
+                    continue;
+                }
+                trip.push(Triplet::new(fp as usize, fp as usize, 1.0));
+                let fq = free[q];
+                if fq == u32::MAX {
+                    rhs[fp as usize] += uv[q].x;
+                    rhs[m + fp as usize] += uv[q].y;
+                } else if fp > fq {
+                    trip.push(Triplet::new(fp as usize, fq as usize, -1.0));
+                }
+            }
+        }
+    }
+    if m > 0 {
+        let mut ch = Chol::factor(m, &trip)?;
+        ch.solve(&mut rhs, 2);
+    }
+    for v in 0..nv {
+        if free[v] != u32::MAX {
+            uv[v] = DVec2::new(rhs[free[v] as usize], rhs[m + free[v] as usize]);
+        }
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Checks and distortion
+
+#[inline]
+fn c(p: DVec2) -> robust::Coord<f64> {
+    robust::Coord { x: p.x, y: p.y }
+}
+
+fn check(uv: &[DVec2], tris: &[[u32; 3]], boundary: &[[u32; 2]], zero: &[u32]) -> Injectivity {
+    let mut r = Injectivity::default();
+    let get = |v: u32| uv.get(v as usize).copied().unwrap_or(DVec2::NAN);
+    for (t, tri) in tris.iter().enumerate() {
+        let (a, b, cc) = (get(tri[0]), get(tri[1]), get(tri[2]));
+        let finite = a.is_finite() && b.is_finite() && cc.is_finite();
+        let o = if finite {
+            robust::orient2d(c(a), c(b), c(cc))
+        } else {
+            0.0
+        };
+        if o > 0.0 {
+            continue;
+        }
+        if finite && zero.binary_search(&(t as u32)).is_ok() {
+            let lmax = (b - a)
+                .length_squared()
+                .max((cc - b).length_squared())
+                .max((a - cc).length_squared());
+            if o.abs() <= ZERO_AREA_UV_TOL * lmax {
+                r.excused += 1;
+                continue;
+            }
+        }
+        if o < 0.0 {
+            r.inverted += 1;
+        } else {
+            r.degenerate += 1;
+        }
+    }
+    r.boundary_overlaps = boundary_overlaps(uv, boundary);
+    r
+}
+
+/// Pairs of boundary segments sharing no vertex that cross or touch, exactly, through a grid.
+fn boundary_overlaps(uv: &[DVec2], seg: &[[u32; 2]]) -> usize {
+    let n = seg.len();
+    if n < 2 {
+        return 0;
+    }
+    let get = |v: u32| uv.get(v as usize).copied().unwrap_or(DVec2::NAN);
+    let mut bad = 0;
+    let mut lo = DVec2::splat(f64::INFINITY);
+    let mut hi = DVec2::splat(f64::NEG_INFINITY);
+    let mut len = 0.0;
+    for &[a, b] in seg {
+        let (p, q) = (get(a), get(b));
+        if !(p.is_finite() && q.is_finite()) {
+            bad += 1;
+            continue;
+        }
+        lo = lo.min(p).min(q);
+        hi = hi.max(p).max(q);
+        len += (q - p).length();
+    }
+    if bad > 0 || !(lo.x <= hi.x && lo.y <= hi.y) {
+        return bad;
+    }
+    let ext = hi - lo;
+    let mean = len / n as f64;
+    let cell = mean.max((ext.x * ext.y / n as f64).sqrt()).max(1e-300);
+    let max_cells = 4 * n + 16;
+    let mut nx = ((ext.x / cell).floor() as usize + 1).max(1);
+    let mut ny = ((ext.y / cell).floor() as usize + 1).max(1);
+    while nx * ny > max_cells {
+        nx = nx.div_ceil(2);
+        ny = ny.div_ceil(2);
+    }
+    let sx = if ext.x > 0.0 { nx as f64 / ext.x } else { 0.0 };
+    let sy = if ext.y > 0.0 { ny as f64 / ext.y } else { 0.0 };
+    let cell_of = |p: DVec2| -> (usize, usize) {
+        let i = (((p.x - lo.x) * sx) as usize).min(nx - 1);
+        let j = (((p.y - lo.y) * sy) as usize).min(ny - 1);
+        (i, j)
+    };
+    let range = |s: usize| -> [usize; 4] {
+        let (p, q) = (get(seg[s][0]), get(seg[s][1]));
+        let (i0, j0) = cell_of(p.min(q));
+        let (i1, j1) = cell_of(p.max(q));
+        [i0, j0, i1, j1]
+    };
+    // CSR of segments per cell
+    let mut cnt = vec![0u32; nx * ny + 1];
+    let ranges: Vec<[usize; 4]> = (0..n).map(range).collect();
+    for r in &ranges {
+        for j in r[1]..=r[3] {
+            for i in r[0]..=r[2] {
+                cnt[j * nx + i + 1] += 1;
+            }
+        }
+    }
+    for k in 0..nx * ny {
+        cnt[k + 1] += cnt[k];
+    }
+    let mut fill = cnt.clone();
+    let mut items = vec![0u32; cnt[nx * ny] as usize];
+    for (s, r) in ranges.iter().enumerate() {
+        for j in r[1]..=r[3] {
+            for i in r[0]..=r[2] {
+                let k = j * nx + i;
+                items[fill[k] as usize] = s as u32;
+                fill[k] += 1;
+            }
+        }
+    }
+    let mut count = 0;
+    for j in 0..ny {
+        for i in 0..nx {
+            let k = j * nx + i;
+            let cell_items = &items[cnt[k] as usize..cnt[k + 1] as usize];
+            for (x, &s) in cell_items.iter().enumerate() {
+                for &t in &cell_items[x + 1..] {
+                    let (rs, rt) = (ranges[s as usize], ranges[t as usize]);
+                    // count the pair only in the first cell both cover
+                    if rs[0].max(rt[0]) != i || rs[1].max(rt[1]) != j {
+                        continue;
+                    }
+                    let [a, b] = seg[s as usize];
+                    let [p, q] = seg[t as usize];
+                    if a == p || a == q || b == p || b == q {
+                        continue;
+                    }
+                    if segments_meet(get(a), get(b), get(p), get(q)) {
+                        count += 1;
+                    }
+                }
+            }
+        }
+    }
+    count
+}
+
+/// Exact: do closed segments `ab` and `pq` share a point?
+fn segments_meet(a: DVec2, b: DVec2, p: DVec2, q: DVec2) -> bool {
+    let o1 = robust::orient2d(c(a), c(b), c(p));
+    let o2 = robust::orient2d(c(a), c(b), c(q));
+    let o3 = robust::orient2d(c(p), c(q), c(a));
+    let o4 = robust::orient2d(c(p), c(q), c(b));
+    let on = |u: DVec2, v: DVec2, w: DVec2| {
+        w.x >= u.x.min(v.x) && w.x <= u.x.max(v.x) && w.y >= u.y.min(v.y) && w.y <= u.y.max(v.y)
+    };
+    if ((o1 > 0.0 && o2 < 0.0) || (o1 < 0.0 && o2 > 0.0))
+        && ((o3 > 0.0 && o4 < 0.0) || (o3 < 0.0 && o4 > 0.0))
+    {
+        return true;
+    }
+    (o1 == 0.0 && on(a, b, p))
+        || (o2 == 0.0 && on(a, b, q))
+        || (o3 == 0.0 && on(p, q, a))
+        || (o4 == 0.0 && on(p, q, b))
+}
+
+/// Distortion figures of `uv` (already scaled).
+fn distortion(l: &Local, uv: &[DVec2]) -> (Dist, Dist, f64) {
+    let mut conf = (f64::NEG_INFINITY, 0.0, f64::INFINITY);
+    let mut area = (f64::NEG_INFINITY, 0.0, f64::INFINITY);
+    let mut worse = 0usize;
+    let mut n = 0usize;
+    let mut zi = 0;
+    for (t, tri) in l.tris.iter().enumerate() {
+        if l.zero.get(zi) == Some(&(t as u32)) {
+            zi += 1;
+            continue;
+        }
+        let u = [
+            uv[tri[0] as usize],
+            uv[tri[1] as usize],
+            uv[tri[2] as usize],
+        ];
+        let Some((s1, s2)) = map_singular_values(&l.x[t], &u) else {
+            continue;
+        };
+        let cd = if s2 > 0.0 { s1 / s2 } else { f64::INFINITY };
+        let ad = s1 * s2;
+        n += 1;
+        conf = (conf.0.max(cd), conf.1 + cd, conf.2.min(cd));
+        area = (area.0.max(ad), area.1 + ad, area.2.min(ad));
+        if !(cd <= DISTORTION_LIMIT && ad <= DISTORTION_LIMIT && ad * DISTORTION_LIMIT >= 1.0) {
+            worse += 1;
+        }
+    }
+    if n == 0 {
+        return (Dist::default(), Dist::default(), 0.0);
+    }
+    let d = |x: (f64, f64, f64)| Dist {
+        max: x.0,
+        mean: x.1 / n as f64,
+        min: x.2,
+    };
+    (d(conf), d(area), worse as f64 / n as f64)
+}
+
+/// Scale `uv` so its signed area equals the 3D area (about the pin-free centroid, i.e. the
+/// origin); a non-positive UV area leaves it unscaled.
+fn scale_to_area(l: &Local, uv: &mut [DVec2]) {
+    let mut a_uv = 0.0;
+    for tri in &l.tris {
+        let (a, b, c) = (
+            uv[tri[0] as usize],
+            uv[tri[1] as usize],
+            uv[tri[2] as usize],
+        );
+        a_uv += 0.5 * cross2(b - a, c - a);
+    }
+    let a3: f64 = l.area.iter().sum();
+    if a_uv > 0.0 && a_uv.is_finite() {
+        let s = (a3 / a_uv).sqrt();
+        for p in uv.iter_mut() {
+            *p *= s;
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// The driver
+
+struct Candidate {
+    uv: Vec<DVec2>,
+    check: Injectivity,
+    method: Method,
+}
+
+fn evaluate(l: &Local, mut uv: Vec<DVec2>, method: Method) -> Candidate {
+    scale_to_area(l, &mut uv);
+    let check = check(&uv, &l.tris, &l.boundary, &l.zero);
+    Candidate { uv, check, method }
+}
+
+fn flatten_local(l: &Local, opts: &FlattenOptions) -> FaceUv {
+    let nv = l.nv();
+    let loops = boundary_loops(nv, &l.boundary);
+    let mut notes: Vec<String> = Vec::new();
+    let mut iterations = 0;
+    let mut cands: Vec<Candidate> = Vec::new();
+    let tol = if opts.tolerance.is_finite() && opts.tolerance >= 0.0 {
+        opts.tolerance
+    } else {
+        DEFAULT_TOLERANCE
+    };
+    // 1. LSCM
+    let mut uv0 = vec![DVec2::ZERO; nv];
+    let pins = lscm_pins(l);
+    let lscm_ok = match lscm(l, &pins, &mut uv0) {
+        Ok(()) => true,
+        Err(e) => {
+            notes.push(format!("lscm failed: {e}"));
+            false
+        }
+    };
+    let mut arap =
+        if opts.arap_iterations > 0 || opts.fallback_iterations > 0 || opts.guarded_steps > 0 {
+            match Arap::new(l) {
+                Ok(a) => Some(a),
+                Err(e) => {
+                    notes.push(format!("arap failed: {e}"));
+                    None
+                }
+            }
+        } else {
+            None
+        };
+    let mut done: Option<Candidate> = None;
+    if lscm_ok {
+        let lscm_c = evaluate(l, uv0.clone(), Method::Lscm);
+        match (&mut arap, opts.arap_iterations) {
+            (Some(a), k) if k > 0 => {
+                // 2. ARAP from the (scaled) LSCM map
+                let mut uv = lscm_c.uv.clone();
+                iterations += a.run(l, &mut uv, k, tol);
+                let c = evaluate(l, uv, Method::Arap);
+                if c.check.is_injective() {
+                    done = Some(c);
+                } else if lscm_c.check.is_injective() {
+                    notes.push(format!("arap folded ({}); kept lscm", describe(&c.check)));
+                    done = Some(lscm_c);
+                } else {
+                    notes.push(format!(
+                        "arap folded ({}), lscm folded ({})",
+                        describe(&c.check),
+                        describe(&lscm_c.check)
+                    ));
+                    // 3. more ARAP iterations
+                    let mut uv = c.uv.clone();
+                    cands.push(lscm_c);
+                    cands.push(c);
+                    let mut extra = 0;
+                    while extra < opts.fallback_iterations {
+                        let step = CHECK_EVERY.min(opts.fallback_iterations - extra);
+                        let did = a.run(l, &mut uv, step, 0.0);
+                        extra += step;
+                        iterations += did;
+                        let c = evaluate(l, uv.clone(), Method::Arap);
+                        if c.check.is_injective() {
+                            notes.push(format!("{extra} more arap iterations"));
+                            done = Some(c);
+                            break;
+                        }
+                        if did < step {
+                            cands.push(c);
+                            break; // converged or stuck
+                        }
+                        if extra >= opts.fallback_iterations {
+                            cands.push(c);
+                        }
+                    }
+                    if done.is_none() && opts.fallback_iterations > 0 {
+                        notes.push(format!("{extra} more arap iterations folded"));
+                    }
+                }
+            }
+            _ => {
+                if lscm_c.check.is_injective() {
+                    done = Some(lscm_c);
+                } else {
+                    notes.push(format!("lscm folded ({})", describe(&lscm_c.check)));
+                    cands.push(lscm_c);
+                }
+            }
+        }
+    }
+    // 4. Tutte + guarded ARAP for a disk
+    if done.is_none() {
+        let disk = loops.as_ref().is_some_and(|ls| ls.len() == 1) && l.ncomp == 1 && {
+            let e = (3 * l.tris.len() + l.boundary.len()) / 2;
+            nv as i64 - e as i64 + l.tris.len() as i64 == 1
+        };
+        if !disk {
+            notes.push(format!(
+                "no tutte fallback: the face is not a disk ({} loops, {} components)",
+                loops.as_ref().map_or(0, |l| l.len()),
+                l.ncomp
+            ));
+        } else if let Some(ls) = &loops {
+            let mut uv = vec![DVec2::ZERO; nv];
+            match tutte(l, &ls[0], &mut uv) {
+                Err(e) => notes.push(format!("tutte failed: {e}")),
+                Ok(()) => {
+                    let start = check(&uv, &l.tris, &l.boundary, &l.zero);
+                    if !start.is_injective() {
+                        notes.push(format!("tutte folded ({})", describe(&start)));
+                        cands.push(evaluate(l, uv, Method::Tutte));
+                    } else {
+                        let mut method = Method::Tutte;
+                        if let Some(a) = &mut arap {
+                            let (steps, kept) = guarded(l, a, &mut uv, opts.guarded_steps, tol);
+                            iterations += steps;
+                            if kept > 0 {
+                                method = Method::TutteArap;
+                            }
+                            notes.push(format!("tutte + {kept} flip-guarded arap steps"));
+                        } else {
+                            notes.push("tutte".to_string());
+                        }
+                        let c = evaluate(l, uv, method);
+                        if c.check.is_injective() {
+                            done = Some(c);
+                        } else {
+                            cands.push(c);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let best = done.or_else(|| {
+        let mut best: Option<Candidate> = None;
+        for c in cands {
+            if best
+                .as_ref()
+                .is_none_or(|b| c.check.badness() < b.check.badness())
+            {
+                best = Some(c);
+            }
+        }
+        best
+    });
+    let mut out = FaceUv {
+        nodes: l.nodes.clone(),
+        tris: l.tris.clone(),
+        uv: vec![DVec2::ZERO; nv],
+        zero_area: l.zero.clone(),
+        report: FlattenReport {
+            facets: l.tris.len(),
+            vertices: nv,
+            loops: loops
+                .as_ref()
+                .map_or_else(|| count_loops(nv, &l.boundary), |ls| ls.len()),
+            components: l.ncomp,
+            iterations,
+            ..Default::default()
+        },
+    };
+    match best {
+        Some(c) => {
+            let (conf, area, worse) = distortion(l, &c.uv);
+            let r = &mut out.report;
+            r.injective = c.check.is_injective();
+            r.method = c.method;
+            r.conformal = conf;
+            r.area = area;
+            r.worse_than_1_1 = worse;
+            r.inverted = c.check.inverted;
+            r.degenerate = c.check.degenerate;
+            r.boundary_overlaps = c.check.boundary_overlaps;
+            r.zero_area = c.check.excused;
+            if !r.injective {
+                notes.push("not injective: cut the face".to_string());
+            }
+            out.uv = c.uv;
+        }
+        None => {
+            notes.push("no map: not injective".to_string());
+            out.report.degenerate = l.tris.len();
+        }
+    }
+    if l.ncomp > 1 {
+        notes.insert(
+            0,
+            format!(
+                "{} components (orientation seams opened): laid out apart",
+                l.ncomp
+            ),
+        );
+    }
+    out.report.fallback = (!notes.is_empty()).then(|| notes.join("; "));
+    out
+}
+
+/// Flip-guarded ARAP steps from an injective `uv`; returns (steps tried, steps kept).
+fn guarded(l: &Local, a: &mut Arap, uv: &mut [DVec2], steps: usize, tol: f64) -> (usize, usize) {
+    let mut kept = 0;
+    let mut prev = f64::INFINITY;
+    let mut next = uv.to_vec();
+    let mut trial = uv.to_vec();
+    for it in 0..steps {
+        let e = a.local(l, uv);
+        if !e.is_finite() || (prev - e).abs() <= tol * prev.max(f64::MIN_POSITIVE) {
+            return (it, kept);
+        }
+        prev = e;
+        next.copy_from_slice(uv);
+        a.global(l, &mut next);
+        let mut t = 1.0;
+        let mut ok = false;
+        for _ in 0..=MAX_LINE_SEARCH {
+            for v in 0..uv.len() {
+                trial[v] = uv[v] + t * (next[v] - uv[v]);
+            }
+            if check(&trial, &l.tris, &l.boundary, &l.zero).is_injective() {
+                ok = true;
+                break;
+            }
+            t *= 0.5;
+        }
+        if !ok {
+            return (it + 1, kept);
+        }
+        uv.copy_from_slice(&trial);
+        kept += 1;
+    }
+    (steps, kept)
+}
+
+fn describe(c: &Injectivity) -> String {
+    format!(
+        "{} inverted, {} degenerate, {} boundary overlaps",
+        c.inverted, c.degenerate, c.boundary_overlaps
+    )
+}
+
+/// Number of boundary cycles of a directed edge set (connected components of the boundary graph).
+fn count_loops(nv: usize, boundary: &[[u32; 2]]) -> usize {
+    let mut uf = UnionFind::new(nv);
+    let mut on = vec![false; nv];
+    for &[a, b] in boundary {
+        uf.union(a, b);
+        on[a as usize] = true;
+        on[b as usize] = true;
+    }
+    (0..nv)
+        .filter(|&v| on[v] && uf.find(v as u32) == v as u32)
+        .count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn singular_values_of_a_known_linear_map() {
+        // diag(3, 2) rotated by 30° on both sides keeps its singular values
+        let (s1, s2) = singular_values([[3.0, 0.0], [0.0, 2.0]]);
+        assert!((s1 - 3.0).abs() < 1e-12 && (s2 - 2.0).abs() < 1e-12);
+        let r = |a: f64| [[a.cos(), -a.sin()], [a.sin(), a.cos()]];
+        let mul = |a: [[f64; 2]; 2], b: [[f64; 2]; 2]| {
+            let mut c = [[0.0; 2]; 2];
+            for i in 0..2 {
+                for j in 0..2 {
+                    c[i][j] = a[i][0] * b[0][j] + a[i][1] * b[1][j];
+                }
+            }
+            c
+        };
+        let m = mul(mul(r(0.5), [[3.0, 0.0], [0.0, 2.0]]), r(-1.1));
+        let (s1, s2) = singular_values(m);
+        assert!((s1 - 3.0).abs() < 1e-12, "{s1}");
+        assert!((s2 - 2.0).abs() < 1e-12, "{s2}");
+        // a reflection gives a negative second value
+        let (s1, s2) = singular_values([[0.0, 1.0], [1.0, 0.0]]);
+        assert!((s1 - 1.0).abs() < 1e-12 && (s2 + 1.0).abs() < 1e-12);
+        // a shear [[1, 1], [0, 1]]: σ = (√5 ± 1) / 2
+        let (s1, s2) = singular_values([[1.0, 1.0], [0.0, 1.0]]);
+        assert!((s1 - (5f64.sqrt() + 1.0) / 2.0).abs() < 1e-12);
+        assert!((s2 - (5f64.sqrt() - 1.0) / 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn facet_distortion_measures_the_map_in_the_facets_own_frame() {
+        // a triangle in a tilted plane, mapped to UV stretched 2× along its first edge
+        let x = [
+            DVec3::new(1.0, 1.0, 1.0),
+            DVec3::new(1.0, 1.0, 1.0) + DVec3::new(1.0, 1.0, 0.0).normalize() * 2.0,
+            DVec3::new(1.0, 1.0, 1.0) + DVec3::Z * 3.0,
+        ];
+        let u = [DVec2::ZERO, DVec2::new(4.0, 0.0), DVec2::new(0.0, 3.0)];
+        let (s1, s2) = facet_distortion(x, u).unwrap();
+        assert!(
+            (s1 - 2.0).abs() < 1e-12 && (s2 - 1.0).abs() < 1e-12,
+            "{s1} {s2}"
+        );
+        // isometric image: both 1
+        let u = [DVec2::ZERO, DVec2::new(0.0, 2.0), DVec2::new(-3.0, 0.0)];
+        let (s1, s2) = facet_distortion(x, u).unwrap();
+        assert!(
+            (s1 - 1.0).abs() < 1e-12 && (s2 - 1.0).abs() < 1e-12,
+            "{s1} {s2}"
+        );
+        // zero-area 3D triangle: no value
+        assert!(facet_distortion([DVec3::ZERO, DVec3::X, DVec3::X * 2.0], u).is_none());
+    }
+
+    fn square() -> FaceUv {
+        // 0 1 2 / 3 4 5 / 6 7 8 grid, 8 triangles, CCW
+        let mut uv = Vec::new();
+        for j in 0..3 {
+            for i in 0..3 {
+                uv.push(DVec2::new(i as f64, j as f64));
+            }
+        }
+        let mut tris = Vec::new();
+        for j in 0..2u32 {
+            for i in 0..2u32 {
+                let a = j * 3 + i;
+                tris.push([a, a + 1, a + 4]);
+                tris.push([a, a + 4, a + 3]);
+            }
+        }
+        FaceUv {
+            nodes: (0..9).map(NodeIdx).collect(),
+            tris,
+            uv,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn check_injective_accepts_a_valid_grid() {
+        let f = square();
+        let c = check_injective(&f);
+        assert_eq!(c, Injectivity::default());
+        assert!(c.is_injective());
+        assert_eq!(boundary_edges(&f.tris).len(), 8);
+    }
+
+    #[test]
+    fn check_injective_catches_a_flipped_triangle() {
+        let mut f = square();
+        // centre vertex pushed past the corner: folds triangles around it
+        f.uv[4] = DVec2::new(2.5, 2.5);
+        let c = check_injective(&f);
+        assert!(c.inverted > 0, "{c:?}");
+        assert!(!c.is_injective());
+        // a degenerate (collinear) triangle
+        let mut f = square();
+        f.uv[3] = f.uv[0];
+        let c = check_injective(&f);
+        assert!(c.degenerate + c.inverted > 0, "{c:?}");
+    }
+
+    #[test]
+    fn check_injective_catches_overlapping_boundaries() {
+        // a strip of triangles bent round so its far end lies over its start: every triangle is
+        // CCW, but the boundary crosses itself
+        let n = 12;
+        let mut uv = Vec::new();
+        for i in 0..=n {
+            let th = 1.9 * std::f64::consts::PI * i as f64 / n as f64 * 1.3;
+            let d = DVec2::new(th.cos(), th.sin());
+            uv.push(d * 2.0);
+            uv.push(d * 3.0);
+        }
+        let mut tris = Vec::new();
+        for i in 0..n as u32 {
+            let (a, b, c, d) = (2 * i, 2 * i + 2, 2 * i + 3, 2 * i + 1);
+            tris.push([a, d, c]);
+            tris.push([a, c, b]);
+        }
+        let f = FaceUv {
+            nodes: (0..uv.len() as u32).map(NodeIdx).collect(),
+            tris,
+            uv,
+            ..Default::default()
+        };
+        let c = check_injective(&f);
+        assert_eq!(c.inverted, 0, "{c:?}");
+        assert!(c.boundary_overlaps > 0, "{c:?}");
+        assert!(!c.is_injective());
+        // the same strip turned less than a full turn is fine
+        let mut g = f.clone();
+        for (k, p) in g.uv.iter_mut().enumerate() {
+            let i = k / 2;
+            let th = 1.5 * std::f64::consts::PI * i as f64 / n as f64;
+            *p = DVec2::new(th.cos(), th.sin()) * if k % 2 == 0 { 2.0 } else { 3.0 };
+        }
+        assert!(check_injective(&g).is_injective());
+    }
+
+    #[test]
+    fn segments_meet_is_exact_on_touching_and_collinear_cases() {
+        let p = |x: f64, y: f64| DVec2::new(x, y);
+        assert!(segments_meet(p(0., 0.), p(2., 0.), p(1., -1.), p(1., 1.)));
+        assert!(segments_meet(p(0., 0.), p(2., 0.), p(1., 0.), p(1., 1.)));
+        assert!(segments_meet(p(0., 0.), p(2., 0.), p(1., 0.), p(3., 0.)));
+        assert!(!segments_meet(p(0., 0.), p(2., 0.), p(2.5, 0.), p(3., 0.)));
+        assert!(!segments_meet(
+            p(0., 0.),
+            p(2., 0.),
+            p(1., 1e-300),
+            p(1., 1.)
+        ));
+    }
+
+    #[test]
+    fn zero_area_facets_with_a_degenerate_uv_are_excused() {
+        let mut f = square();
+        // a sliver (0, 1, 2) on the bottom edge: zero area in UV
+        f.tris.push([0, 2, 1]);
+        // no longer a valid boundary either way, but the orientation test is what we look at
+        let c = check_injective(&f);
+        assert_eq!(c.degenerate, 1, "{c:?}");
+        f.zero_area = vec![8];
+        let c = check_injective(&f);
+        assert_eq!(c.degenerate, 0, "{c:?}");
+        assert_eq!(c.excused, 1);
+    }
+}
