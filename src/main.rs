@@ -12,7 +12,8 @@ use orphan_remesh::deck::Format;
 use orphan_remesh::defs::MeshDefinitions;
 use orphan_remesh::generate::{panel_assembly, PanelOptions};
 use orphan_remesh::io::{self, CellData};
-use orphan_remesh::systems::partition;
+use orphan_remesh::systems::flatten::FlattenOptions;
+use orphan_remesh::systems::{domains, partition};
 use orphan_remesh::view::SurfaceView;
 use orphan_remesh::{info, quality};
 
@@ -130,6 +131,30 @@ enum Cmd {
         #[arg(long)]
         vtk: Option<PathBuf>,
     },
+    /// Flatten every virtual face of the patch to 2D (LSCM start, then ARAP; checked injective,
+    /// fallbacks and recuts where a map folds): distortion per face, iterations, fallbacks, time.
+    Flatten {
+        /// Input mesh or deck.
+        file: PathBuf,
+        /// The shells to flatten (as for `partition`). Default: the definitions file's, else all.
+        #[arg(long)]
+        patch: Option<String>,
+        /// Strong feature angle in degrees (default 40).
+        #[arg(long)]
+        feature_angle: Option<f64>,
+        /// Mesh definitions file (TOML).
+        #[arg(long)]
+        defs: Option<PathBuf>,
+        /// Freeze the edges between parts.
+        #[arg(long)]
+        by_part: bool,
+        /// Print the JSON report (schema `orphan-remesh.flatten/1`) instead of text.
+        #[arg(long)]
+        json: bool,
+        /// Write the 2D layouts side by side as VTK, coloured by distortion.
+        #[arg(long)]
+        vtk: Option<PathBuf>,
+    },
     /// Write a generated curved panel assembly (quads + some triangles, several parts), for
     /// benchmarks and trials.
     Generate {
@@ -183,6 +208,33 @@ fn read(path: &std::path::Path) -> Result<orphan_remesh::Deck, ExitCode> {
             Err(ExitCode::from(2))
         }
     }
+}
+
+/// Mesh definitions from `--defs` (or the defaults), overridden by the command-line options.
+fn definitions(
+    defs: Option<PathBuf>,
+    patch: Option<String>,
+    feature_angle: Option<f64>,
+    by_part: bool,
+) -> Result<MeshDefinitions, ExitCode> {
+    let mut d = match defs {
+        Some(p) => match MeshDefinitions::load(&p) {
+            Ok(d) => d,
+            Err(e) => {
+                eprintln!("error: {e}");
+                return Err(ExitCode::from(2));
+            }
+        },
+        None => MeshDefinitions::default(),
+    };
+    if let Some(p) = patch {
+        d.patch = p;
+    }
+    if let Some(a) = feature_angle {
+        d.feature_angle = a;
+    }
+    d.by_part |= by_part;
+    Ok(d)
 }
 
 fn run() -> Result<(), ExitCode> {
@@ -309,23 +361,7 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
             members,
             vtk,
         } => {
-            let mut d = match defs {
-                Some(p) => match MeshDefinitions::load(&p) {
-                    Ok(d) => d,
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return Err(ExitCode::from(2));
-                    }
-                },
-                None => MeshDefinitions::default(),
-            };
-            if let Some(p) = patch {
-                d.patch = p;
-            }
-            if let Some(a) = feature_angle {
-                d.feature_angle = a;
-            }
-            d.by_part |= by_part;
+            let d = definitions(defs, patch, feature_angle, by_part)?;
             let mut deck = timed_read(&file, prof)?;
             let opts = partition::options_from(&d);
             let n = deck.shell_count();
@@ -353,6 +389,66 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
                     return Err(ExitCode::from(1));
                 }
                 eprintln!("wrote {}", out.display());
+            }
+        }
+        Cmd::Flatten {
+            file,
+            patch,
+            feature_angle,
+            defs,
+            by_part,
+            json,
+            vtk,
+        } => {
+            let d = definitions(defs, patch, feature_angle, by_part)?;
+            let mut deck = timed_read(&file, prof)?;
+            let popts = partition::options_from(&d);
+            let n = deck.shell_count();
+            let mut run =
+                match prof.time("partition", |_| n, || partition::run(&mut deck, &d, &popts)) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return Err(ExitCode::from(1));
+                    }
+                };
+            let nf = run.result.facets.len();
+            let mut result = std::mem::take(&mut run.result);
+            let doms = prof.time(
+                "flatten",
+                |_| nf,
+                || {
+                    domains::flatten_patch(
+                        &run.input(),
+                        &mut result,
+                        &popts,
+                        &FlattenOptions::default(),
+                    )
+                },
+            );
+            let mut s = domains::summary(&result, &doms);
+            s.patch = Some(run.patch.report.clone());
+            if json {
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&s).expect("flatten serializes")
+                );
+            } else {
+                print!("{}", domains::render_text(&s));
+            }
+            if let Some(out) = vtk {
+                let bytes = domains::to_vtk_layout(&run.patch.view.positions, &doms);
+                if let Err(e) = std::fs::write(&out, bytes) {
+                    eprintln!("error: cannot write {}: {e}", out.display());
+                    return Err(ExitCode::from(1));
+                }
+                eprintln!("wrote {}", out.display());
+            }
+            if s.totals.not_injective > 0 {
+                eprintln!(
+                    "warning: {} face(s) could not be flattened injectively (see the report)",
+                    s.totals.not_injective
+                );
             }
         }
         Cmd::Generate {
