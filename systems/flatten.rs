@@ -966,7 +966,7 @@ impl Arap {
             if !e.is_finite() {
                 return it;
             }
-            if e <= 1e-24 * self.scale || (prev - e).abs() <= tol * prev.max(f64::MIN_POSITIVE) {
+            if e <= 1e-24 * self.scale || converged(prev, e, tol) {
                 return it;
             }
             prev = e;
@@ -974,6 +974,12 @@ impl Arap {
         }
         max
     }
+}
+
+/// Relative change of the energy from `prev` to `e` at most `tol` (never on the first iteration).
+#[inline]
+fn converged(prev: f64, e: f64, tol: f64) -> bool {
+    prev.is_finite() && (prev - e).abs() <= tol * prev.abs().max(f64::MIN_POSITIVE)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1488,7 +1494,7 @@ fn guarded(l: &Local, a: &mut Arap, uv: &mut [DVec2], steps: usize, tol: f64) ->
     let mut trial = uv.to_vec();
     for it in 0..steps {
         let e = a.local(l, uv);
-        if !e.is_finite() || (prev - e).abs() <= tol * prev.max(f64::MIN_POSITIVE) {
+        if !e.is_finite() || e <= 1e-24 * a.scale || converged(prev, e, tol) {
             return (it, kept);
         }
         prev = e;
