@@ -380,7 +380,8 @@ fn a_curved_plate_with_several_holes_flattens_injectively() {
         40,
         |i, j| {
             let square = (i % 8 >= 3 && i % 8 <= 5) && (j % 8 >= 3 && j % 8 <= 5) && i < 40;
-            let ell = (i >= 41 && i <= 45 && j >= 3 && j <= 20) || (i >= 41 && j >= 3 && j <= 5);
+            let ell = ((41..=45).contains(&i) && (3..=20).contains(&j))
+                || (i >= 41 && (3..=5).contains(&j));
             !(square || ell) || i >= 47
         },
         dome,
