@@ -54,7 +54,7 @@ use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
 };
-use faer::sparse::{SparseColMat, Triplet};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
@@ -621,6 +621,88 @@ fn boundary_loops(nv: usize, boundary: &[[u32; 2]]) -> Option<Vec<Vec<u32>>> {
 // ---------------------------------------------------------------------------------------------
 // Sparse Cholesky (faer, sequential)
 
+/// The lower triangle of a symmetric sparse matrix over the free unknowns of a local mesh, in CSC
+/// form with the pattern of the mesh's vertex adjacency: `block` unknowns a free vertex (1 for a
+/// Laplacian, 2 for LSCM's interleaved `(u, v)`), column-major, rows ascending. Values are summed
+/// in place ([`Lower::add`]), so assembly needs no triplet list.
+struct Lower {
+    n: usize,
+    col_ptr: Vec<usize>,
+    row: Vec<usize>,
+    val: Vec<f64>,
+}
+
+impl Lower {
+    /// The pattern of `tris` over the free vertices (`free[v]` its index, `u32::MAX` for none).
+    fn new(tris: &[[u32; 3]], free: &[u32], nfree: usize, block: usize) -> Lower {
+        let mut keys: Vec<u64> = Vec::with_capacity(3 * tris.len() + nfree);
+        for k in 0..nfree as u64 {
+            keys.push((k << 32) | k);
+        }
+        for t in tris {
+            for i in 0..3 {
+                let (a, b) = (free[t[i] as usize], free[t[(i + 1) % 3] as usize]);
+                if a != u32::MAX && b != u32::MAX {
+                    let (c, r) = if a < b { (a, b) } else { (b, a) };
+                    keys.push(((c as u64) << 32) | r as u64);
+                }
+            }
+        }
+        keys.sort_unstable();
+        keys.dedup();
+        let n = block * nfree;
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row = Vec::with_capacity(keys.len() * block * block);
+        col_ptr.push(0);
+        let mut s = 0;
+        for k in 0..nfree {
+            let mut e = s;
+            while e < keys.len() && (keys[e] >> 32) as usize == k {
+                e += 1;
+            }
+            for d in 0..block {
+                // rows of column block·k + d: the lower part of the diagonal block, then the blocks
+                // of the neighbours m > k (keys[s] is the diagonal)
+                for dd in d..block {
+                    row.push(block * k + dd);
+                }
+                for &key in &keys[s + 1..e] {
+                    let m = (key & 0xffff_ffff) as usize;
+                    for dd in 0..block {
+                        row.push(block * m + dd);
+                    }
+                }
+                col_ptr.push(row.len());
+            }
+            s = e;
+        }
+        let val = vec![0.0; row.len()];
+        Lower {
+            n,
+            col_ptr,
+            row,
+            val,
+        }
+    }
+
+    /// Add `v` at `(r, c)` (either triangle; the lower one is stored). An entry outside the pattern
+    /// is ignored (it cannot happen for the mesh the pattern was built from).
+    #[inline]
+    fn add(&mut self, r: usize, c: usize, v: f64) {
+        let (r, c) = if r >= c { (r, c) } else { (c, r) };
+        let (s, e) = (self.col_ptr[c], self.col_ptr[c + 1]);
+        if let Ok(i) = self.row[s..e].binary_search(&r) {
+            self.val[s + i] += v;
+        }
+    }
+
+    fn into_parts(self) -> (SymbolicSparseColMat<usize>, Vec<f64>) {
+        // valid by construction (rows ascending and in range in every column)
+        let sym = SymbolicSparseColMat::new_checked(self.n, self.n, self.col_ptr, None, self.row);
+        (sym, self.val)
+    }
+}
+
 struct Chol {
     sym: SymbolicCholesky<usize>,
     vals: Vec<f64>,
@@ -629,10 +711,11 @@ struct Chol {
 }
 
 impl Chol {
-    /// Factor the SPD matrix given by its lower-triangle triplets (duplicates summed).
-    fn factor(n: usize, lower: &[Triplet<usize, usize, f64>]) -> Result<Chol, String> {
-        let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, lower)
-            .map_err(|e| format!("sparse matrix assembly failed ({e:?})"))?;
+    /// Factor the SPD matrix whose lower triangle `a` holds.
+    fn factor(a: Lower) -> Result<Chol, String> {
+        let n = a.n;
+        let (sym_a, val) = a.into_parts();
+        let a = SparseColMatRef::new(sym_a.as_ref(), &val);
         let sym = factorize_symbolic_cholesky(
             a.symbolic(),
             Side::Lower,
@@ -648,7 +731,7 @@ impl Chol {
         let mut vals = vec![0.0; sym.len_val()];
         sym.factorize_numeric_llt::<f64>(
             &mut vals,
-            a.as_ref(),
+            a,
             Side::Lower,
             Default::default(),
             Par::Seq,
@@ -766,7 +849,10 @@ fn lscm(l: &Local, pins: &[(u32, DVec2)], uv: &mut [DVec2]) -> Result<(), String
         }
     }
     let n = 2 * m as usize;
-    let mut trip: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(l.tris.len() * 21);
+    let coded: Vec<u32> = (0..nv)
+        .map(|v| if pinned[v] { u32::MAX } else { free[v] })
+        .collect();
+    let mut mat = Lower::new(&l.tris, &coded, m as usize, 2);
     let mut rhs = vec![0.0; n];
     for (t, tri) in l.tris.iter().enumerate() {
         let x = &l.x[t];
@@ -796,7 +882,7 @@ fn lscm(l: &Local, pins: &[(u32, DVec2)], uv: &mut [DVec2]) -> Result<(), String
                     } else {
                         let col = 2 * free[vk] as usize + dk;
                         if row >= col {
-                            trip.push(Triplet::new(row, col, val));
+                            mat.add(row, col, val);
                         }
                     }
                 }
@@ -804,7 +890,7 @@ fn lscm(l: &Local, pins: &[(u32, DVec2)], uv: &mut [DVec2]) -> Result<(), String
         }
     }
     if n > 0 {
-        let mut ch = Chol::factor(n, &trip)?;
+        let mut ch = Chol::factor(mat)?;
         ch.solve(&mut rhs, 1);
     }
     for v in 0..nv {
@@ -850,7 +936,7 @@ impl Arap {
         }
         let m = m as usize;
         let w: Vec<[f64; 3]> = (0..l.tris.len()).map(|t| l.cot(t)).collect();
-        let mut trip: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(l.tris.len() * 9);
+        let mut mat = Lower::new(&l.tris, &free, m, 1);
         let mut scale = 0.0;
         for (t, tri) in l.tris.iter().enumerate() {
             for i in 0..3 {
@@ -859,18 +945,17 @@ impl Arap {
                 scale += wi.abs() * (l.x[t][i] - l.x[t][(i + 1) % 3]).length_squared();
                 let (fa, fb) = (free[a], free[b]);
                 if fa != u32::MAX {
-                    trip.push(Triplet::new(fa as usize, fa as usize, wi));
+                    mat.add(fa as usize, fa as usize, wi);
                 }
                 if fb != u32::MAX {
-                    trip.push(Triplet::new(fb as usize, fb as usize, wi));
+                    mat.add(fb as usize, fb as usize, wi);
                 }
                 if fa != u32::MAX && fb != u32::MAX {
-                    let (r, c) = if fa > fb { (fa, fb) } else { (fb, fa) };
-                    trip.push(Triplet::new(r as usize, c as usize, -wi));
+                    mat.add(fa as usize, fb as usize, -wi);
                 }
             }
         }
-        let chol = Chol::factor(m, &trip)?;
+        let chol = Chol::factor(mat)?;
         Ok(Arap {
             chol,
             free,
@@ -1017,7 +1102,7 @@ fn tutte(l: &Local, lp: &[u32], uv: &mut [DVec2]) -> Result<(), String> {
             m += 1;
         }
     }
-    let mut trip = Vec::with_capacity(l.tris.len() * 9);
+    let mut mat = Lower::new(&l.tris, &free, m, 1);
     let mut rhs = vec![0.0; 2 * m];
     for tri in &l.tris {
         for i in 0..3 {
@@ -1027,19 +1112,19 @@ fn tutte(l: &Local, lp: &[u32], uv: &mut [DVec2]) -> Result<(), String> {
                 if fp == u32::MAX {
                     continue;
                 }
-                trip.push(Triplet::new(fp as usize, fp as usize, 1.0));
+                mat.add(fp as usize, fp as usize, 1.0);
                 let fq = free[q];
                 if fq == u32::MAX {
                     rhs[fp as usize] += uv[q].x;
                     rhs[m + fp as usize] += uv[q].y;
                 } else if fp > fq {
-                    trip.push(Triplet::new(fp as usize, fq as usize, -1.0));
+                    mat.add(fp as usize, fq as usize, -1.0);
                 }
             }
         }
     }
     if m > 0 {
-        let mut ch = Chol::factor(m, &trip)?;
+        let mut ch = Chol::factor(mat)?;
         ch.solve(&mut rhs, 2);
     }
     for v in 0..nv {
