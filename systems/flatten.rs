@@ -1785,6 +1785,148 @@ mod tests {
         ));
     }
 
+    /// A one-face partition of a polar cap of a sphere of radius 100 and half-angle `deg`:
+    /// `n` rings of 6k vertices (a flat disk for `deg = 0`).
+    fn cap(deg: f64, n: usize) -> (SurfaceView, Partitioned) {
+        use crate::model::ShellKind;
+        use crate::systems::partition::{partition, PartitionInput, PartitionOptions};
+        use crate::view::Face;
+        let alpha = deg.to_radians();
+        let at = |rho: f64, phi: f64| {
+            if alpha == 0.0 {
+                DVec3::new(100.0 * rho * phi.cos(), 100.0 * rho * phi.sin(), 0.0)
+            } else {
+                let a = alpha * rho;
+                100.0 * DVec3::new(a.sin() * phi.cos(), a.sin() * phi.sin(), a.cos())
+            }
+        };
+        let mut v = SurfaceView::default();
+        v.positions.push(at(0.0, 0.0));
+        let mut start = vec![0u32];
+        for k in 1..=n {
+            start.push(v.positions.len() as u32);
+            for i in 0..6 * k {
+                let phi = std::f64::consts::TAU * i as f64 / (6 * k) as f64;
+                v.positions.push(at(k as f64 / n as f64, phi));
+            }
+        }
+        v.node_labels = (1..=v.positions.len() as u64).collect();
+        let mut tris = Vec::new();
+        for k in 0..n {
+            let (m, mm) = (if k == 0 { 1 } else { 6 * k }, 6 * (k + 1));
+            let a = |i: usize| start[k] + (i % m) as u32;
+            let b = |j: usize| start[k + 1] + (j % mm) as u32;
+            let (mut i, mut j) = (0, 0);
+            while i < m || j < mm {
+                let na = (i + 1) as f64 / m as f64;
+                let nb = (j + 1) as f64 / mm as f64;
+                if j < mm && (i == m || nb <= na) {
+                    tris.push([a(i), b(j), b(j + 1)]);
+                    j += 1;
+                } else {
+                    if m > 1 {
+                        tris.push([a(i), b(j), a(i + 1)]);
+                    }
+                    i += 1;
+                }
+            }
+        }
+        for (e, t) in tris.iter().enumerate() {
+            v.elems.push(Face {
+                n: [
+                    NodeIdx(t[0]),
+                    NodeIdx(t[1]),
+                    NodeIdx(t[2]),
+                    NodeIdx::INVALID,
+                ],
+            });
+            v.elem_labels.push(e as u64 + 1);
+            v.parts.push(1);
+            v.kinds.push(ShellKind::Tria3);
+        }
+        let p = partition(&PartitionInput::whole(&v), &PartitionOptions::default());
+        (v, p)
+    }
+
+    #[test]
+    fn tutte_embeds_a_strongly_curved_disk_without_flips_and_guarded_arap_keeps_it_valid() {
+        let (v, p) = cap(85.0, 12);
+        assert_eq!(p.partition.faces.len(), 1);
+        let l = Local::build(&v.positions, &p, 0).unwrap();
+        let loops = boundary_loops(l.nv(), &l.boundary).unwrap();
+        assert_eq!(loops.len(), 1);
+        let mut uv = vec![DVec2::ZERO; l.nv()];
+        tutte(&l, &loops[0], &mut uv).unwrap();
+        let start = check(&uv, &l.tris, &l.boundary, &l.zero);
+        assert!(start.is_injective(), "{start:?}");
+        // boundary on the circle
+        let r = uv[loops[0][0] as usize].length();
+        assert!(loops[0]
+            .iter()
+            .all(|&b| (uv[b as usize].length() - r).abs() < 1e-9 * r));
+        let before = {
+            let mut s = uv.clone();
+            scale_to_area(&l, &mut s);
+            distortion(&l, &s).0.max
+        };
+        let mut a = Arap::new(&l).unwrap();
+        let (steps, kept) = guarded(&l, &mut a, &mut uv, 20, 0.0);
+        assert!(steps > 0 && kept > 0, "{steps} {kept}");
+        assert!(check(&uv, &l.tris, &l.boundary, &l.zero).is_injective());
+        scale_to_area(&l, &mut uv);
+        let after = distortion(&l, &uv).0.max;
+        assert!(
+            after < before,
+            "guarded ARAP lowered the conformal distortion: {before} → {after}"
+        );
+    }
+
+    #[test]
+    fn lscm_maps_a_flat_disk_exactly_and_keeps_the_pins() {
+        let (v, p) = cap(0.0, 6);
+        let l = Local::build(&v.positions, &p, 0).unwrap();
+        let pins = lscm_pins(&l);
+        assert_eq!(pins.len(), 2);
+        // the farthest boundary pair of a hexagon-ish disk of radius 100 is a diameter
+        let d = (l.p3[pins[0].0 as usize] - l.p3[pins[1].0 as usize]).length();
+        assert!((d - 200.0).abs() < 1e-9, "{d}");
+        let mut uv = vec![DVec2::ZERO; l.nv()];
+        lscm(&l, &pins, &mut uv).unwrap();
+        assert_eq!(uv[pins[0].0 as usize], pins[0].1);
+        assert_eq!(uv[pins[1].0 as usize], pins[1].1);
+        let (conf, area, worse) = distortion(&l, &uv);
+        assert!(
+            conf.max < 1.0 + 1e-9 && (area.max - 1.0).abs() < 1e-9,
+            "{conf:?} {area:?}"
+        );
+        assert_eq!(worse, 0.0);
+    }
+
+    #[test]
+    fn arap_converges_on_a_flat_disk_in_few_iterations() {
+        let (v, p) = cap(0.0, 6);
+        let l = Local::build(&v.positions, &p, 0).unwrap();
+        let mut a = Arap::new(&l).unwrap();
+        // a start squashed to half height and twisted (turned by up to 30° with the radius):
+        // ARAP restores the shape
+        let mut uv: Vec<DVec2> =
+            l.p3.iter()
+                .map(|q| {
+                    let t = DVec2::from_angle(0.5 * q.length() / 100.0);
+                    t.rotate(DVec2::new(q.x, 0.5 * q.y))
+                })
+                .collect();
+        let (c0, _, _) = distortion(&l, &uv);
+        assert!(c0.max > 1.5, "{c0:?}");
+        let it = a.run(&l, &mut uv, 200, 1e-12);
+        assert!(it > 1 && it < 200, "{it}");
+        let (conf, area, _) = distortion(&l, &uv);
+        assert!(
+            conf.max < 1.0 + 1e-6 && (area.max - 1.0).abs() < 1e-6,
+            "{conf:?} {area:?}"
+        );
+    }
+
     #[test]
     fn zero_area_facets_with_a_degenerate_uv_are_excused() {
         let mut f = square();

@@ -541,6 +541,33 @@ fn an_out_of_range_face_is_reported_not_a_panic() {
     let f = flatten_face(&[DVec3::ZERO], &p, 0, &FlattenOptions::default());
     assert!(!f.report.injective);
     assert!(f.report.fallback.as_deref().unwrap().contains("positions"));
+    // a non-finite position
+    let mut pos = s.view.positions.clone();
+    pos[7] = DVec3::new(f64::NAN, 0.0, 0.0);
+    let f = flatten_face(&pos, &p, 0, &FlattenOptions::default());
+    assert!(!f.report.injective);
+    assert!(f.report.fallback.as_deref().unwrap().contains("non-finite"));
+}
+
+#[test]
+fn without_arap_iterations_the_lscm_map_is_kept_and_arap_improves_on_it() {
+    let v = grid(30, 30, |_, _| true, dome);
+    let p = part(&v);
+    let lscm_only = FlattenOptions {
+        arap_iterations: 0,
+        ..Default::default()
+    };
+    let l = flatten_face(&v.positions, &p, 0, &lscm_only);
+    assert_eq!(l.report.method, Method::Lscm);
+    assert_eq!(l.report.iterations, 0);
+    assert!(l.report.injective);
+    let a = flatten_face(&v.positions, &p, 0, &FlattenOptions::default());
+    assert_eq!(a.report.method, Method::Arap);
+    assert!(a.report.iterations > 0);
+    // LSCM is nearly conformal but lets the area drift; ARAP trades a little angle for area
+    eprintln!("lscm {:?}\narap {:?}", l.report, a.report);
+    let spread = |f: &FaceUv| f.report.area.max / f.report.area.min;
+    assert!(spread(&a) < spread(&l), "{} vs {}", spread(&a), spread(&l));
 }
 
 // ---------------------------------------------------------------------------------------------
