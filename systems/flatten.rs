@@ -25,13 +25,13 @@
 //!    and measure the **distortion** per facet: singular values `σ1 ≥ σ2` of the facet's 3D → 2D
 //!    linear map; conformal `σ1/σ2`, area `σ1·σ2`.
 //! 5. **Fallbacks**, in order, recorded in [`FlattenReport::fallback`]: ARAP folded → keep LSCM when
-//!    LSCM is injective; else more ARAP iterations ([`FlattenOptions::fallback_iterations`]); else,
+//!    LSCM is injective, improved by [`FlattenOptions::guarded_steps`] *flip-guarded* ARAP steps
+//!    (a step that would fold is halved, up to [`MAX_LINE_SEARCH`] times, toward the previous
+//!    injective state); else more ARAP iterations ([`FlattenOptions::fallback_iterations`]); else,
 //!    for a face with one boundary loop (a disk), a Tutte embedding (boundary on a circle by arc
-//!    length, uniform weights: flip-free by Tutte/Floater) followed by
-//!    [`FlattenOptions::guarded_steps`] ARAP steps, each shortened (halved up to
-//!    [`MAX_LINE_SEARCH`] times) toward the previous injective state when it would fold. A face that
-//!    still fails is returned with `injective = false` (the caller cuts it); its UV is the least
-//!    folded candidate, never silently.
+//!    length, uniform weights: flip-free by Tutte/Floater) followed by flip-guarded ARAP steps. A
+//!    face that still fails is returned with `injective = false` (the caller cuts it); its UV is
+//!    the least folded candidate, never silently.
 //!
 //! **Degenerate input.** Zero-area facets (kept by the facet stage with a zero normal) get their
 //! area floored at [`AREA_FLOOR`] times the face's mean facet area in every weight, which keeps each
@@ -121,6 +121,8 @@ pub enum Method {
     Lscm,
     /// ARAP from the LSCM start.
     Arap,
+    /// LSCM improved by flip-guarded ARAP steps (plain ARAP folded; LSCM did not).
+    LscmArap,
     /// Tutte embedding (boundary on a circle), no ARAP step kept.
     Tutte,
     /// Tutte embedding improved by flip-guarded ARAP steps.
@@ -1416,8 +1418,21 @@ fn flatten_local(l: &Local, opts: &FlattenOptions) -> FaceUv {
                 if c.check.is_injective() {
                     done = Some(c);
                 } else if lscm_c.check.is_injective() {
-                    notes.push(format!("arap folded ({}); kept lscm", describe(&c.check)));
-                    done = Some(lscm_c);
+                    // keep LSCM, improved by ARAP steps that never fold it
+                    let mut uv = lscm_c.uv.clone();
+                    let (steps, kept) = guarded(l, a, &mut uv, opts.guarded_steps, tol);
+                    iterations += steps;
+                    let g = evaluate(l, uv, Method::LscmArap);
+                    if kept > 0 && g.check.is_injective() {
+                        notes.push(format!(
+                            "arap folded ({}); lscm + {kept} flip-guarded arap steps",
+                            describe(&c.check)
+                        ));
+                        done = Some(g);
+                    } else {
+                        notes.push(format!("arap folded ({}); kept lscm", describe(&c.check)));
+                        done = Some(lscm_c);
+                    }
                 } else {
                     notes.push(format!(
                         "arap folded ({}), lscm folded ({})",

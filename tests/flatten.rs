@@ -585,3 +585,58 @@ fn a_20k_facet_face_flattens_injectively_and_reports_its_time() {
         f.report.seconds * 1e6 / 20_000.0
     );
 }
+
+// ---------------------------------------------------------------------------------------------
+// Fallbacks
+
+#[test]
+fn a_ruffled_c_shape_whose_isometric_image_overlaps_itself_gets_an_injective_fallback() {
+    // an annular sector (radius 20..40, 2π − 0.3 around) on the saddle z = r² cos 2θ / 40: the
+    // circles are longer than 2πr, so unrolled the sector turns more than once and its two ends
+    // overlap
+    let gap = 0.3;
+    let v = grid(
+        80,
+        8,
+        |_, _| true,
+        |u, w| {
+            let (r, th) = (20.0 + 20.0 * w, (TAU - gap) * u);
+            DVec3::new(r * th.cos(), r * th.sin(), r * r * (2.0 * th).cos() / 40.0)
+        },
+    );
+    let f = flatten_single(&v);
+    eprintln!("ruffled C: {:?}", f.report);
+    assert!(f.report.fallback.is_some(), "{:?}", f.report);
+    assert_ne!(f.report.method, Method::Arap);
+    assert_injective("ruffled_c", &f);
+}
+
+#[test]
+fn a_face_with_a_hole_that_cannot_be_flattened_is_reported_not_injective() {
+    // the ruffled C of the test above, a little flatter (so the partitioner does not cut it as a
+    // band), with a hole in it: no Tutte fallback (two loops); the overlap must be reported, not
+    // hidden
+    let gap = 0.3;
+    let v = grid(
+        80,
+        8,
+        |i, j| !((38..42).contains(&i) && (3..5).contains(&j)),
+        |u, w| {
+            let (r, th) = (20.0 + 20.0 * w, (TAU - gap) * u);
+            DVec3::new(r * th.cos(), r * th.sin(), r * r * (2.0 * th).cos() / 60.0)
+        },
+    );
+    let f = flatten_single(&v);
+    eprintln!("ruffled C with a hole: {:?}", f.report);
+    assert_eq!(f.report.loops, 2);
+    assert!(!f.report.injective, "{:?}", f.report);
+    let c = check_injective(&f);
+    assert!(!c.is_injective());
+    assert_eq!(c.boundary_overlaps, f.report.boundary_overlaps);
+    assert_eq!(c.inverted, f.report.inverted);
+    let why = f.report.fallback.as_deref().unwrap();
+    assert!(
+        why.contains("not a disk") && why.contains("cut the face"),
+        "{why}"
+    );
+}
