@@ -986,12 +986,10 @@ impl Arap {
                 s10 += w[i] * du.y * dx.x;
                 s11 += w[i] * du.y * dx.y;
             }
-            let ang = (s10 - s01).atan2(s00 + s11);
-            let r = if ang.is_finite() {
-                DVec2::new(ang.cos(), ang.sin())
-            } else {
-                DVec2::X
-            };
+            // closest rotation to S in 2D: the direction of (s00 + s11, s10 − s01)
+            let r = DVec2::new(s00 + s11, s10 - s01)
+                .try_normalize()
+                .unwrap_or(DVec2::X);
             self.rot[t] = r;
             for i in 0..3 {
                 let j = (i + 1) % 3;
