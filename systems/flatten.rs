@@ -1211,22 +1211,38 @@ fn boundary_overlaps(uv: &[DVec2], seg: &[[u32; 2]]) -> usize {
         nx = nx.div_ceil(2);
         ny = ny.div_ceil(2);
     }
-    let sx = if ext.x > 0.0 { nx as f64 / ext.x } else { 0.0 };
-    let sy = if ext.y > 0.0 { ny as f64 / ext.y } else { 0.0 };
-    let cell_of = |p: DVec2| -> (usize, usize) {
-        let i = (((p.x - lo.x) * sx) as usize).min(nx - 1);
-        let j = (((p.y - lo.y) * sy) as usize).min(ny - 1);
-        (i, j)
-    };
-    let range = |s: usize| -> [usize; 4] {
-        let (p, q) = (get(seg[s][0]), get(seg[s][1]));
-        let (i0, j0) = cell_of(p.min(q));
-        let (i1, j1) = cell_of(p.max(q));
-        [i0, j0, i1, j1]
+    // Cell ranges of the segments' boxes; coarsen while long segments (a badly folded map) would
+    // fill too many cells, so memory stays linear.
+    let max_entries = 32 * n + 1024;
+    let ranges = loop {
+        let sx = if ext.x > 0.0 { nx as f64 / ext.x } else { 0.0 };
+        let sy = if ext.y > 0.0 { ny as f64 / ext.y } else { 0.0 };
+        let cell_of = |p: DVec2| -> (usize, usize) {
+            let i = (((p.x - lo.x) * sx) as usize).min(nx - 1);
+            let j = (((p.y - lo.y) * sy) as usize).min(ny - 1);
+            (i, j)
+        };
+        let ranges: Vec<[usize; 4]> = seg
+            .iter()
+            .map(|&[a, b]| {
+                let (p, q) = (get(a), get(b));
+                let (i0, j0) = cell_of(p.min(q));
+                let (i1, j1) = cell_of(p.max(q));
+                [i0, j0, i1, j1]
+            })
+            .collect();
+        let entries: usize = ranges
+            .iter()
+            .map(|r| (r[2] - r[0] + 1) * (r[3] - r[1] + 1))
+            .sum();
+        if entries <= max_entries || nx * ny == 1 {
+            break ranges;
+        }
+        nx = nx.div_ceil(2);
+        ny = ny.div_ceil(2);
     };
     // CSR of segments per cell
     let mut cnt = vec![0u32; nx * ny + 1];
-    let ranges: Vec<[usize; 4]> = (0..n).map(range).collect();
     for r in &ranges {
         for j in r[1]..=r[3] {
             for i in r[0]..=r[2] {
@@ -1938,6 +1954,44 @@ mod tests {
             conf.max < 1.0 + 1e-6 && (area.max - 1.0).abs() < 1e-6,
             "{conf:?} {area:?}"
         );
+    }
+
+    #[test]
+    fn the_grid_counts_the_same_boundary_crossings_as_all_pairs() {
+        // random segments (short and long) in the unit square; compare with the O(n²) count
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for (n, long) in [(50, 0.5), (400, 0.05), (3000, 1.0)] {
+            let mut uv = Vec::new();
+            let mut seg = Vec::new();
+            for k in 0..n {
+                let p = DVec2::new(rnd(), rnd());
+                let q = p + long * DVec2::new(rnd() - 0.5, rnd() - 0.5);
+                uv.push(p);
+                uv.push(q);
+                seg.push([2 * k as u32, 2 * k as u32 + 1]);
+            }
+            // a few segments sharing a vertex (skipped as adjacent)
+            seg.push([0, 3]);
+            let mut brute = 0;
+            for i in 0..seg.len() {
+                for j in i + 1..seg.len() {
+                    let ([a, b], [p, q]) = (seg[i], seg[j]);
+                    if a == p || a == q || b == p || b == q {
+                        continue;
+                    }
+                    let g = |v: u32| uv[v as usize];
+                    brute += segments_meet(g(a), g(b), g(p), g(q)) as usize;
+                }
+            }
+            assert!(brute > 0);
+            assert_eq!(boundary_overlaps(&uv, &seg), brute, "n = {n}");
+        }
     }
 
     #[test]
