@@ -640,3 +640,52 @@ fn a_face_with_a_hole_that_cannot_be_flattened_is_reported_not_injective() {
         "{why}"
     );
 }
+
+#[test]
+fn a_closed_surface_put_into_one_face_is_reported_not_injective() {
+    // the closed box's six faces merged by hand: no boundary, no flat image
+    let s = shapes::closed_box(shapes::DEFAULT_H).unwrap();
+    let mut p = part(&s.view);
+    let nf = p.facets.len();
+    let flip: Vec<bool> = (0..nf).map(|f| p.partition.flip[f]).collect();
+    let mut one = p.partition.faces[0].clone();
+    one.facets = (0..nf as u32).collect();
+    one.loops.clear();
+    one.status = FaceStatus::Uncut;
+    p.partition.faces = vec![one];
+    p.partition.facet_face = vec![0; nf];
+    p.partition.flip = flip;
+    let f = flatten_face(&s.view.positions, &p, 0, &FlattenOptions::default());
+    eprintln!("closed: {:?}", f.report);
+    assert_eq!(f.report.loops, 0);
+    assert!(!f.report.injective);
+    assert!(!check_injective(&f).is_injective());
+    assert!(f.uv.iter().all(|q| q.is_finite()));
+    assert!(f.report.fallback.as_deref().unwrap().contains("not a disk"));
+}
+
+#[test]
+fn an_orientation_seam_splits_the_local_mesh_and_its_parts_are_laid_out_apart() {
+    // a flat grid with one facet marked reversed: it shares no consistently oriented edge with
+    // its neighbours, so it is a component of its own
+    let v = grid(
+        6,
+        6,
+        |_, _| true,
+        |u, w| DVec3::new(60.0 * u, 60.0 * w, 0.0),
+    );
+    let mut p = part(&v);
+    p.partition.flip[20] = !p.partition.flip[20];
+    let f = flatten_face(&v.positions, &p, 0, &FlattenOptions::default());
+    eprintln!("seam: {:?}", f.report);
+    assert_eq!(f.report.components, 2);
+    assert_eq!(f.nodes.len(), 49 + 3);
+    assert!(f
+        .report
+        .fallback
+        .as_deref()
+        .unwrap()
+        .contains("2 components"));
+    assert!(f.report.injective, "{:?}", f.report);
+    assert!(f.report.conformal.max < 1.0 + 1e-6);
+}
