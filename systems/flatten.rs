@@ -25,13 +25,13 @@
 //!    and measure the **distortion** per facet: singular values `σ1 ≥ σ2` of the facet's 3D → 2D
 //!    linear map; conformal `σ1/σ2`, area `σ1·σ2`.
 //! 5. **Fallbacks**, in order, recorded in [`FlattenReport::fallback`]: ARAP folded → keep LSCM when
-//!    LSCM is injective; else more ARAP iterations ([`FlattenOptions::fallback_iterations`]); else,
+//!    LSCM is injective, improved by [`FlattenOptions::guarded_steps`] *flip-guarded* ARAP steps
+//!    (a step that would fold is halved, up to [`MAX_LINE_SEARCH`] times, toward the previous
+//!    injective state); else more ARAP iterations ([`FlattenOptions::fallback_iterations`]); else,
 //!    for a face with one boundary loop (a disk), a Tutte embedding (boundary on a circle by arc
-//!    length, uniform weights: flip-free by Tutte/Floater) followed by
-//!    [`FlattenOptions::guarded_steps`] ARAP steps, each shortened (halved up to
-//!    [`MAX_LINE_SEARCH`] times) toward the previous injective state when it would fold. A face that
-//!    still fails is returned with `injective = false` (the caller cuts it); its UV is the least
-//!    folded candidate, never silently.
+//!    length, uniform weights: flip-free by Tutte/Floater) followed by flip-guarded ARAP steps. A
+//!    face that still fails is returned with `injective = false` (the caller cuts it); its UV is
+//!    the least folded candidate, never silently.
 //!
 //! **Degenerate input.** Zero-area facets (kept by the facet stage with a zero normal) get their
 //! area floored at [`AREA_FLOOR`] times the face's mean facet area in every weight, which keeps each
@@ -54,7 +54,7 @@ use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
 };
-use faer::sparse::{SparseColMat, Triplet};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side};
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
@@ -121,6 +121,8 @@ pub enum Method {
     Lscm,
     /// ARAP from the LSCM start.
     Arap,
+    /// LSCM improved by flip-guarded ARAP steps (plain ARAP folded; LSCM did not).
+    LscmArap,
     /// Tutte embedding (boundary on a circle), no ARAP step kept.
     Tutte,
     /// Tutte embedding improved by flip-guarded ARAP steps.
@@ -621,6 +623,88 @@ fn boundary_loops(nv: usize, boundary: &[[u32; 2]]) -> Option<Vec<Vec<u32>>> {
 // ---------------------------------------------------------------------------------------------
 // Sparse Cholesky (faer, sequential)
 
+/// The lower triangle of a symmetric sparse matrix over the free unknowns of a local mesh, in CSC
+/// form with the pattern of the mesh's vertex adjacency: `block` unknowns a free vertex (1 for a
+/// Laplacian, 2 for LSCM's interleaved `(u, v)`), column-major, rows ascending. Values are summed
+/// in place ([`Lower::add`]), so assembly needs no triplet list.
+struct Lower {
+    n: usize,
+    col_ptr: Vec<usize>,
+    row: Vec<usize>,
+    val: Vec<f64>,
+}
+
+impl Lower {
+    /// The pattern of `tris` over the free vertices (`free[v]` its index, `u32::MAX` for none).
+    fn new(tris: &[[u32; 3]], free: &[u32], nfree: usize, block: usize) -> Lower {
+        let mut keys: Vec<u64> = Vec::with_capacity(3 * tris.len() + nfree);
+        for k in 0..nfree as u64 {
+            keys.push((k << 32) | k);
+        }
+        for t in tris {
+            for i in 0..3 {
+                let (a, b) = (free[t[i] as usize], free[t[(i + 1) % 3] as usize]);
+                if a != u32::MAX && b != u32::MAX {
+                    let (c, r) = if a < b { (a, b) } else { (b, a) };
+                    keys.push(((c as u64) << 32) | r as u64);
+                }
+            }
+        }
+        keys.sort_unstable();
+        keys.dedup();
+        let n = block * nfree;
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row = Vec::with_capacity(keys.len() * block * block);
+        col_ptr.push(0);
+        let mut s = 0;
+        for k in 0..nfree {
+            let mut e = s;
+            while e < keys.len() && (keys[e] >> 32) as usize == k {
+                e += 1;
+            }
+            for d in 0..block {
+                // rows of column block·k + d: the lower part of the diagonal block, then the blocks
+                // of the neighbours m > k (keys[s] is the diagonal)
+                for dd in d..block {
+                    row.push(block * k + dd);
+                }
+                for &key in &keys[s + 1..e] {
+                    let m = (key & 0xffff_ffff) as usize;
+                    for dd in 0..block {
+                        row.push(block * m + dd);
+                    }
+                }
+                col_ptr.push(row.len());
+            }
+            s = e;
+        }
+        let val = vec![0.0; row.len()];
+        Lower {
+            n,
+            col_ptr,
+            row,
+            val,
+        }
+    }
+
+    /// Add `v` at `(r, c)` (either triangle; the lower one is stored). An entry outside the pattern
+    /// is ignored (it cannot happen for the mesh the pattern was built from).
+    #[inline]
+    fn add(&mut self, r: usize, c: usize, v: f64) {
+        let (r, c) = if r >= c { (r, c) } else { (c, r) };
+        let (s, e) = (self.col_ptr[c], self.col_ptr[c + 1]);
+        if let Ok(i) = self.row[s..e].binary_search(&r) {
+            self.val[s + i] += v;
+        }
+    }
+
+    fn into_parts(self) -> (SymbolicSparseColMat<usize>, Vec<f64>) {
+        // valid by construction (rows ascending and in range in every column)
+        let sym = SymbolicSparseColMat::new_checked(self.n, self.n, self.col_ptr, None, self.row);
+        (sym, self.val)
+    }
+}
+
 struct Chol {
     sym: SymbolicCholesky<usize>,
     vals: Vec<f64>,
@@ -629,10 +713,11 @@ struct Chol {
 }
 
 impl Chol {
-    /// Factor the SPD matrix given by its lower-triangle triplets (duplicates summed).
-    fn factor(n: usize, lower: &[Triplet<usize, usize, f64>]) -> Result<Chol, String> {
-        let a = SparseColMat::<usize, f64>::try_new_from_triplets(n, n, lower)
-            .map_err(|e| format!("sparse matrix assembly failed ({e:?})"))?;
+    /// Factor the SPD matrix whose lower triangle `a` holds.
+    fn factor(a: Lower) -> Result<Chol, String> {
+        let n = a.n;
+        let (sym_a, val) = a.into_parts();
+        let a = SparseColMatRef::new(sym_a.as_ref(), &val);
         let sym = factorize_symbolic_cholesky(
             a.symbolic(),
             Side::Lower,
@@ -648,7 +733,7 @@ impl Chol {
         let mut vals = vec![0.0; sym.len_val()];
         sym.factorize_numeric_llt::<f64>(
             &mut vals,
-            a.as_ref(),
+            a,
             Side::Lower,
             Default::default(),
             Par::Seq,
@@ -766,7 +851,10 @@ fn lscm(l: &Local, pins: &[(u32, DVec2)], uv: &mut [DVec2]) -> Result<(), String
         }
     }
     let n = 2 * m as usize;
-    let mut trip: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(l.tris.len() * 21);
+    let coded: Vec<u32> = (0..nv)
+        .map(|v| if pinned[v] { u32::MAX } else { free[v] })
+        .collect();
+    let mut mat = Lower::new(&l.tris, &coded, m as usize, 2);
     let mut rhs = vec![0.0; n];
     for (t, tri) in l.tris.iter().enumerate() {
         let x = &l.x[t];
@@ -796,7 +884,7 @@ fn lscm(l: &Local, pins: &[(u32, DVec2)], uv: &mut [DVec2]) -> Result<(), String
                     } else {
                         let col = 2 * free[vk] as usize + dk;
                         if row >= col {
-                            trip.push(Triplet::new(row, col, val));
+                            mat.add(row, col, val);
                         }
                     }
                 }
@@ -804,7 +892,7 @@ fn lscm(l: &Local, pins: &[(u32, DVec2)], uv: &mut [DVec2]) -> Result<(), String
         }
     }
     if n > 0 {
-        let mut ch = Chol::factor(n, &trip)?;
+        let mut ch = Chol::factor(mat)?;
         ch.solve(&mut rhs, 1);
     }
     for v in 0..nv {
@@ -850,7 +938,7 @@ impl Arap {
         }
         let m = m as usize;
         let w: Vec<[f64; 3]> = (0..l.tris.len()).map(|t| l.cot(t)).collect();
-        let mut trip: Vec<Triplet<usize, usize, f64>> = Vec::with_capacity(l.tris.len() * 9);
+        let mut mat = Lower::new(&l.tris, &free, m, 1);
         let mut scale = 0.0;
         for (t, tri) in l.tris.iter().enumerate() {
             for i in 0..3 {
@@ -859,18 +947,17 @@ impl Arap {
                 scale += wi.abs() * (l.x[t][i] - l.x[t][(i + 1) % 3]).length_squared();
                 let (fa, fb) = (free[a], free[b]);
                 if fa != u32::MAX {
-                    trip.push(Triplet::new(fa as usize, fa as usize, wi));
+                    mat.add(fa as usize, fa as usize, wi);
                 }
                 if fb != u32::MAX {
-                    trip.push(Triplet::new(fb as usize, fb as usize, wi));
+                    mat.add(fb as usize, fb as usize, wi);
                 }
                 if fa != u32::MAX && fb != u32::MAX {
-                    let (r, c) = if fa > fb { (fa, fb) } else { (fb, fa) };
-                    trip.push(Triplet::new(r as usize, c as usize, -wi));
+                    mat.add(fa as usize, fb as usize, -wi);
                 }
             }
         }
-        let chol = Chol::factor(m, &trip)?;
+        let chol = Chol::factor(mat)?;
         Ok(Arap {
             chol,
             free,
@@ -899,12 +986,10 @@ impl Arap {
                 s10 += w[i] * du.y * dx.x;
                 s11 += w[i] * du.y * dx.y;
             }
-            let ang = (s10 - s01).atan2(s00 + s11);
-            let r = if ang.is_finite() {
-                DVec2::new(ang.cos(), ang.sin())
-            } else {
-                DVec2::X
-            };
+            // closest rotation to S in 2D: the direction of (s00 + s11, s10 − s01)
+            let r = DVec2::new(s00 + s11, s10 - s01)
+                .try_normalize()
+                .unwrap_or(DVec2::X);
             self.rot[t] = r;
             for i in 0..3 {
                 let j = (i + 1) % 3;
@@ -966,7 +1051,7 @@ impl Arap {
             if !e.is_finite() {
                 return it;
             }
-            if e <= 1e-24 * self.scale || (prev - e).abs() <= tol * prev.max(f64::MIN_POSITIVE) {
+            if e <= 1e-24 * self.scale || converged(prev, e, tol) {
                 return it;
             }
             prev = e;
@@ -974,6 +1059,12 @@ impl Arap {
         }
         max
     }
+}
+
+/// Relative change of the energy from `prev` to `e` at most `tol` (never on the first iteration).
+#[inline]
+fn converged(prev: f64, e: f64, tol: f64) -> bool {
+    prev.is_finite() && (prev - e).abs() <= tol * prev.abs().max(f64::MIN_POSITIVE)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -1011,7 +1102,7 @@ fn tutte(l: &Local, lp: &[u32], uv: &mut [DVec2]) -> Result<(), String> {
             m += 1;
         }
     }
-    let mut trip = Vec::with_capacity(l.tris.len() * 9);
+    let mut mat = Lower::new(&l.tris, &free, m, 1);
     let mut rhs = vec![0.0; 2 * m];
     for tri in &l.tris {
         for i in 0..3 {
@@ -1021,19 +1112,19 @@ fn tutte(l: &Local, lp: &[u32], uv: &mut [DVec2]) -> Result<(), String> {
                 if fp == u32::MAX {
                     continue;
                 }
-                trip.push(Triplet::new(fp as usize, fp as usize, 1.0));
+                mat.add(fp as usize, fp as usize, 1.0);
                 let fq = free[q];
                 if fq == u32::MAX {
                     rhs[fp as usize] += uv[q].x;
                     rhs[m + fp as usize] += uv[q].y;
                 } else if fp > fq {
-                    trip.push(Triplet::new(fp as usize, fq as usize, -1.0));
+                    mat.add(fp as usize, fq as usize, -1.0);
                 }
             }
         }
     }
     if m > 0 {
-        let mut ch = Chol::factor(m, &trip)?;
+        let mut ch = Chol::factor(mat)?;
         ch.solve(&mut rhs, 2);
     }
     for v in 0..nv {
@@ -1120,22 +1211,38 @@ fn boundary_overlaps(uv: &[DVec2], seg: &[[u32; 2]]) -> usize {
         nx = nx.div_ceil(2);
         ny = ny.div_ceil(2);
     }
-    let sx = if ext.x > 0.0 { nx as f64 / ext.x } else { 0.0 };
-    let sy = if ext.y > 0.0 { ny as f64 / ext.y } else { 0.0 };
-    let cell_of = |p: DVec2| -> (usize, usize) {
-        let i = (((p.x - lo.x) * sx) as usize).min(nx - 1);
-        let j = (((p.y - lo.y) * sy) as usize).min(ny - 1);
-        (i, j)
-    };
-    let range = |s: usize| -> [usize; 4] {
-        let (p, q) = (get(seg[s][0]), get(seg[s][1]));
-        let (i0, j0) = cell_of(p.min(q));
-        let (i1, j1) = cell_of(p.max(q));
-        [i0, j0, i1, j1]
+    // Cell ranges of the segments' boxes; coarsen while long segments (a badly folded map) would
+    // fill too many cells, so memory stays linear.
+    let max_entries = 32 * n + 1024;
+    let ranges = loop {
+        let sx = if ext.x > 0.0 { nx as f64 / ext.x } else { 0.0 };
+        let sy = if ext.y > 0.0 { ny as f64 / ext.y } else { 0.0 };
+        let cell_of = |p: DVec2| -> (usize, usize) {
+            let i = (((p.x - lo.x) * sx) as usize).min(nx - 1);
+            let j = (((p.y - lo.y) * sy) as usize).min(ny - 1);
+            (i, j)
+        };
+        let ranges: Vec<[usize; 4]> = seg
+            .iter()
+            .map(|&[a, b]| {
+                let (p, q) = (get(a), get(b));
+                let (i0, j0) = cell_of(p.min(q));
+                let (i1, j1) = cell_of(p.max(q));
+                [i0, j0, i1, j1]
+            })
+            .collect();
+        let entries: usize = ranges
+            .iter()
+            .map(|r| (r[2] - r[0] + 1) * (r[3] - r[1] + 1))
+            .sum();
+        if entries <= max_entries || nx * ny == 1 {
+            break ranges;
+        }
+        nx = nx.div_ceil(2);
+        ny = ny.div_ceil(2);
     };
     // CSR of segments per cell
     let mut cnt = vec![0u32; nx * ny + 1];
-    let ranges: Vec<[usize; 4]> = (0..n).map(range).collect();
     for r in &ranges {
         for j in r[1]..=r[3] {
             for i in r[0]..=r[2] {
@@ -1325,8 +1432,21 @@ fn flatten_local(l: &Local, opts: &FlattenOptions) -> FaceUv {
                 if c.check.is_injective() {
                     done = Some(c);
                 } else if lscm_c.check.is_injective() {
-                    notes.push(format!("arap folded ({}); kept lscm", describe(&c.check)));
-                    done = Some(lscm_c);
+                    // keep LSCM, improved by ARAP steps that never fold it
+                    let mut uv = lscm_c.uv.clone();
+                    let (steps, kept) = guarded(l, a, &mut uv, opts.guarded_steps, tol);
+                    iterations += steps;
+                    let g = evaluate(l, uv, Method::LscmArap);
+                    if kept > 0 && g.check.is_injective() {
+                        notes.push(format!(
+                            "arap folded ({}); lscm + {kept} flip-guarded arap steps",
+                            describe(&c.check)
+                        ));
+                        done = Some(g);
+                    } else {
+                        notes.push(format!("arap folded ({}); kept lscm", describe(&c.check)));
+                        done = Some(lscm_c);
+                    }
                 } else {
                     notes.push(format!(
                         "arap folded ({}), lscm folded ({})",
@@ -1488,7 +1608,7 @@ fn guarded(l: &Local, a: &mut Arap, uv: &mut [DVec2], steps: usize, tol: f64) ->
     let mut trial = uv.to_vec();
     for it in 0..steps {
         let e = a.local(l, uv);
-        if !e.is_finite() || (prev - e).abs() <= tol * prev.max(f64::MIN_POSITIVE) {
+        if !e.is_finite() || e <= 1e-24 * a.scale || converged(prev, e, tol) {
             return (it, kept);
         }
         prev = e;
@@ -1692,6 +1812,186 @@ mod tests {
             p(1., 1e-300),
             p(1., 1.)
         ));
+    }
+
+    /// A one-face partition of a polar cap of a sphere of radius 100 and half-angle `deg`:
+    /// `n` rings of 6k vertices (a flat disk for `deg = 0`).
+    fn cap(deg: f64, n: usize) -> (SurfaceView, Partitioned) {
+        use crate::model::ShellKind;
+        use crate::systems::partition::{partition, PartitionInput, PartitionOptions};
+        use crate::view::Face;
+        let alpha = deg.to_radians();
+        let at = |rho: f64, phi: f64| {
+            if alpha == 0.0 {
+                DVec3::new(100.0 * rho * phi.cos(), 100.0 * rho * phi.sin(), 0.0)
+            } else {
+                let a = alpha * rho;
+                100.0 * DVec3::new(a.sin() * phi.cos(), a.sin() * phi.sin(), a.cos())
+            }
+        };
+        let mut v = SurfaceView::default();
+        v.positions.push(at(0.0, 0.0));
+        let mut start = vec![0u32];
+        for k in 1..=n {
+            start.push(v.positions.len() as u32);
+            for i in 0..6 * k {
+                let phi = std::f64::consts::TAU * i as f64 / (6 * k) as f64;
+                v.positions.push(at(k as f64 / n as f64, phi));
+            }
+        }
+        v.node_labels = (1..=v.positions.len() as u64).collect();
+        let mut tris = Vec::new();
+        for k in 0..n {
+            let (m, mm) = (if k == 0 { 1 } else { 6 * k }, 6 * (k + 1));
+            let a = |i: usize| start[k] + (i % m) as u32;
+            let b = |j: usize| start[k + 1] + (j % mm) as u32;
+            let (mut i, mut j) = (0, 0);
+            while i < m || j < mm {
+                let na = (i + 1) as f64 / m as f64;
+                let nb = (j + 1) as f64 / mm as f64;
+                if j < mm && (i == m || nb <= na) {
+                    tris.push([a(i), b(j), b(j + 1)]);
+                    j += 1;
+                } else {
+                    if m > 1 {
+                        tris.push([a(i), b(j), a(i + 1)]);
+                    }
+                    i += 1;
+                }
+            }
+        }
+        for (e, t) in tris.iter().enumerate() {
+            v.elems.push(Face {
+                n: [
+                    NodeIdx(t[0]),
+                    NodeIdx(t[1]),
+                    NodeIdx(t[2]),
+                    NodeIdx::INVALID,
+                ],
+            });
+            v.elem_labels.push(e as u64 + 1);
+            v.parts.push(1);
+            v.kinds.push(ShellKind::Tria3);
+        }
+        let p = partition(&PartitionInput::whole(&v), &PartitionOptions::default());
+        (v, p)
+    }
+
+    #[test]
+    fn tutte_embeds_a_strongly_curved_disk_without_flips_and_guarded_arap_keeps_it_valid() {
+        let (v, p) = cap(85.0, 12);
+        assert_eq!(p.partition.faces.len(), 1);
+        let l = Local::build(&v.positions, &p, 0).unwrap();
+        let loops = boundary_loops(l.nv(), &l.boundary).unwrap();
+        assert_eq!(loops.len(), 1);
+        let mut uv = vec![DVec2::ZERO; l.nv()];
+        tutte(&l, &loops[0], &mut uv).unwrap();
+        let start = check(&uv, &l.tris, &l.boundary, &l.zero);
+        assert!(start.is_injective(), "{start:?}");
+        // boundary on the circle
+        let r = uv[loops[0][0] as usize].length();
+        assert!(loops[0]
+            .iter()
+            .all(|&b| (uv[b as usize].length() - r).abs() < 1e-9 * r));
+        let before = {
+            let mut s = uv.clone();
+            scale_to_area(&l, &mut s);
+            distortion(&l, &s).0.max
+        };
+        let mut a = Arap::new(&l).unwrap();
+        let (steps, kept) = guarded(&l, &mut a, &mut uv, 20, 0.0);
+        assert!(steps > 0 && kept > 0, "{steps} {kept}");
+        assert!(check(&uv, &l.tris, &l.boundary, &l.zero).is_injective());
+        scale_to_area(&l, &mut uv);
+        let after = distortion(&l, &uv).0.max;
+        assert!(
+            after < before,
+            "guarded ARAP lowered the conformal distortion: {before} → {after}"
+        );
+    }
+
+    #[test]
+    fn lscm_maps_a_flat_disk_exactly_and_keeps_the_pins() {
+        let (v, p) = cap(0.0, 6);
+        let l = Local::build(&v.positions, &p, 0).unwrap();
+        let pins = lscm_pins(&l);
+        assert_eq!(pins.len(), 2);
+        // the farthest boundary pair of a hexagon-ish disk of radius 100 is a diameter
+        let d = (l.p3[pins[0].0 as usize] - l.p3[pins[1].0 as usize]).length();
+        assert!((d - 200.0).abs() < 1e-9, "{d}");
+        let mut uv = vec![DVec2::ZERO; l.nv()];
+        lscm(&l, &pins, &mut uv).unwrap();
+        assert_eq!(uv[pins[0].0 as usize], pins[0].1);
+        assert_eq!(uv[pins[1].0 as usize], pins[1].1);
+        let (conf, area, worse) = distortion(&l, &uv);
+        assert!(
+            conf.max < 1.0 + 1e-9 && (area.max - 1.0).abs() < 1e-9,
+            "{conf:?} {area:?}"
+        );
+        assert_eq!(worse, 0.0);
+    }
+
+    #[test]
+    fn arap_converges_on_a_flat_disk_in_few_iterations() {
+        let (v, p) = cap(0.0, 6);
+        let l = Local::build(&v.positions, &p, 0).unwrap();
+        let mut a = Arap::new(&l).unwrap();
+        // a start squashed to half height and twisted (turned by up to 30° with the radius):
+        // ARAP restores the shape
+        let mut uv: Vec<DVec2> =
+            l.p3.iter()
+                .map(|q| {
+                    let t = DVec2::from_angle(0.5 * q.length() / 100.0);
+                    t.rotate(DVec2::new(q.x, 0.5 * q.y))
+                })
+                .collect();
+        let (c0, _, _) = distortion(&l, &uv);
+        assert!(c0.max > 1.5, "{c0:?}");
+        let it = a.run(&l, &mut uv, 200, 1e-12);
+        assert!(it > 1 && it < 200, "{it}");
+        let (conf, area, _) = distortion(&l, &uv);
+        assert!(
+            conf.max < 1.0 + 1e-6 && (area.max - 1.0).abs() < 1e-6,
+            "{conf:?} {area:?}"
+        );
+    }
+
+    #[test]
+    fn the_grid_counts_the_same_boundary_crossings_as_all_pairs() {
+        // random segments (short and long) in the unit square; compare with the O(n²) count
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for (n, long) in [(50, 0.5), (400, 0.05), (3000, 1.0)] {
+            let mut uv = Vec::new();
+            let mut seg = Vec::new();
+            for k in 0..n {
+                let p = DVec2::new(rnd(), rnd());
+                let q = p + long * DVec2::new(rnd() - 0.5, rnd() - 0.5);
+                uv.push(p);
+                uv.push(q);
+                seg.push([2 * k as u32, 2 * k as u32 + 1]);
+            }
+            // a few segments sharing a vertex (skipped as adjacent)
+            seg.push([0, 3]);
+            let mut brute = 0;
+            for i in 0..seg.len() {
+                for j in i + 1..seg.len() {
+                    let ([a, b], [p, q]) = (seg[i], seg[j]);
+                    if a == p || a == q || b == p || b == q {
+                        continue;
+                    }
+                    let g = |v: u32| uv[v as usize];
+                    brute += segments_meet(g(a), g(b), g(p), g(q)) as usize;
+                }
+            }
+            assert!(brute > 0);
+            assert_eq!(boundary_overlaps(&uv, &seg), brute, "n = {n}");
+        }
     }
 
     #[test]
