@@ -48,17 +48,29 @@ fn bench_flatten(c: &mut Criterion) {
                 lo = lo.min(*q);
                 hi = hi.max(*q);
             }
+            // the lift's workload: points inside the domain (random triangle, random barycentric),
+            // plus 1% anywhere in the bounding box (some outside: clamped to the boundary)
             let n = 200_000usize;
             let mut s = 0x9E37_79B9_7F4A_7C15u64;
+            let mut r = || {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 11) as f64 / (1u64 << 53) as f64
+            };
             let pts: Vec<DVec2> = (0..n)
-                .map(|_| {
-                    let mut r = || {
-                        s ^= s << 13;
-                        s ^= s >> 7;
-                        s ^= s << 17;
-                        (s >> 11) as f64 / (1u64 << 53) as f64
-                    };
-                    lo + (hi - lo) * DVec2::new(r(), r())
+                .map(|i| {
+                    if i % 100 == 0 {
+                        return lo + (hi - lo) * DVec2::new(r(), r());
+                    }
+                    let t = f.tris[(r() * f.tris.len() as f64) as usize % f.tris.len()];
+                    let (mut a, mut b) = (r(), r());
+                    if a + b > 1.0 {
+                        (a, b) = (1.0 - a, 1.0 - b);
+                    }
+                    f.uv[t[0] as usize] * (1.0 - a - b)
+                        + f.uv[t[1] as usize] * a
+                        + f.uv[t[2] as usize] * b
                 })
                 .collect();
             g.throughput(Throughput::Elements(n as u64));

@@ -5,7 +5,8 @@
 //! overlaps it (CSR arrays, built once per face in O(n)). A query tests the triangles of its cell;
 //! a point outside every triangle (just off the boundary, from rounding, or outside the domain)
 //! gets the closest point of the nearest triangle (searched ring by ring around its cell until no
-//! closer cell can remain; ties go to the smaller triangle index), and is flagged as clamped. Queries are read-only, so many threads can share one index.
+//! closer cell can remain, or, when the first rings are empty, among the boundary triangles; ties
+//! go to the smaller triangle index), and is flagged as clamped. Queries are read-only, so many threads can share one index.
 //!
 //! Cell size: about the root of the mean triangle area times [`UvIndexOptions::cell_factor`]
 //! (default 1.5), so a cell holds a handful of triangles.
@@ -57,8 +58,15 @@ pub struct UvIndex {
     ny: usize,
     offsets: Vec<u32>,
     items: Vec<u32>,
+    /// Triangles with an edge no other triangle has (the domain's boundary), for points far
+    /// outside.
+    boundary: Vec<u32>,
     tol: f64,
 }
+
+/// Rings searched around a point's cell before the nearest triangle is looked for among the
+/// boundary triangles only (a point that far out is nearest to the boundary).
+const RING_LIMIT: usize = 3;
 
 #[inline]
 fn cross(a: DVec2, b: DVec2) -> f64 {
@@ -174,6 +182,25 @@ impl UvIndex {
         }
         ix.offsets = counts;
         ix.items = items;
+        // boundary triangles: an edge (sorted pair) used once
+        let mut edges: Vec<(u64, u32)> = Vec::with_capacity(tris.len() * 3);
+        for (ti, t) in tris.iter().enumerate() {
+            for s in 0..3 {
+                let (a, b) = (t[s], t[(s + 1) % 3]);
+                let (a, b) = if a < b { (a, b) } else { (b, a) };
+                edges.push((((a as u64) << 32) | b as u64, ti as u32));
+            }
+        }
+        edges.sort_unstable();
+        let mut bt = Vec::new();
+        for g in edges.chunk_by(|x, y| x.0 == y.0) {
+            if g.len() == 1 {
+                bt.push(g[0].1);
+            }
+        }
+        bt.sort_unstable();
+        bt.dedup();
+        ix.boundary = bt;
         ix
     }
 
@@ -237,6 +264,17 @@ impl UvIndex {
         let max_r = self.nx.max(self.ny);
         let cell = 1.0 / self.inv_cell;
         for r in 0..=max_r {
+            if r > RING_LIMIT && best.is_none() {
+                // far outside: the nearest triangle is a boundary one
+                for &t in &self.boundary {
+                    let q = self.closest_on(t, p);
+                    let d = (q - p).length_squared();
+                    if best.is_none_or(|(bd, bt, _)| d < bd || (d == bd && t < bt)) {
+                        best = Some((d, t, q));
+                    }
+                }
+                break;
+            }
             let (i0, i1) = (ci.saturating_sub(r), (ci + r).min(self.nx - 1));
             let (j0, j1) = (cj.saturating_sub(r), (cj + r).min(self.ny - 1));
             for j in j0..=j1 {
