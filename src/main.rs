@@ -66,6 +66,27 @@ impl Profile {
     }
 }
 
+/// The patch and partition options shared by `partition` and `flatten`.
+#[derive(clap::Args)]
+struct PatchArgs {
+    /// The shells to work on: all, pid:3,5, elements:100-250,300 or
+    /// box:xmin,ymin,zmin,xmax,ymax,zmax (element centroid inside). Default: the definitions
+    /// file's `patch`, else all.
+    #[arg(long)]
+    patch: Option<String>,
+    /// Strong feature (dihedral) angle in degrees (default 40); the weak one is half of it
+    /// unless the definitions file sets `weak_angle`.
+    #[arg(long)]
+    feature_angle: Option<f64>,
+    /// Mesh definitions file (TOML): patch, feature_angle, weak_angle, clue_edges, by_part.
+    /// Command-line options override it.
+    #[arg(long)]
+    defs: Option<PathBuf>,
+    /// Freeze the edges between parts (remesh each part on its own).
+    #[arg(long)]
+    by_part: bool,
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// What a deck holds: nodes, shells by type and part, connectors and references, free and
@@ -105,22 +126,8 @@ enum Cmd {
     Partition {
         /// Input mesh or deck.
         file: PathBuf,
-        /// The shells to partition: all, pid:3,5, elements:100-250,300 or
-        /// box:xmin,ymin,zmin,xmax,ymax,zmax (element centroid inside). Default: the definitions
-        /// file's `patch`, else all.
-        #[arg(long)]
-        patch: Option<String>,
-        /// Strong feature (dihedral) angle in degrees (default 40); the weak one is half of it
-        /// unless the definitions file sets `weak_angle`.
-        #[arg(long)]
-        feature_angle: Option<f64>,
-        /// Mesh definitions file (TOML): patch, feature_angle, weak_angle, clue_edges, by_part.
-        /// Command-line options override it.
-        #[arg(long)]
-        defs: Option<PathBuf>,
-        /// Freeze the edges between parts (remesh each part on its own).
-        #[arg(long)]
-        by_part: bool,
+        #[command(flatten)]
+        sel: PatchArgs,
         /// Print the JSON report (schema `orphan-remesh.partition/1`) instead of text.
         #[arg(long)]
         json: bool,
@@ -136,18 +143,8 @@ enum Cmd {
     Flatten {
         /// Input mesh or deck.
         file: PathBuf,
-        /// The shells to flatten (as for `partition`). Default: the definitions file's, else all.
-        #[arg(long)]
-        patch: Option<String>,
-        /// Strong feature angle in degrees (default 40).
-        #[arg(long)]
-        feature_angle: Option<f64>,
-        /// Mesh definitions file (TOML).
-        #[arg(long)]
-        defs: Option<PathBuf>,
-        /// Freeze the edges between parts.
-        #[arg(long)]
-        by_part: bool,
+        #[command(flatten)]
+        sel: PatchArgs,
         /// Print the JSON report (schema `orphan-remesh.flatten/1`) instead of text.
         #[arg(long)]
         json: bool,
@@ -211,12 +208,13 @@ fn read(path: &std::path::Path) -> Result<orphan_remesh::Deck, ExitCode> {
 }
 
 /// Mesh definitions from `--defs` (or the defaults), overridden by the command-line options.
-fn definitions(
-    defs: Option<PathBuf>,
-    patch: Option<String>,
-    feature_angle: Option<f64>,
-    by_part: bool,
-) -> Result<MeshDefinitions, ExitCode> {
+fn definitions(a: PatchArgs) -> Result<MeshDefinitions, ExitCode> {
+    let PatchArgs {
+        patch,
+        feature_angle,
+        defs,
+        by_part,
+    } = a;
     let mut d = match defs {
         Some(p) => match MeshDefinitions::load(&p) {
             Ok(d) => d,
@@ -353,15 +351,12 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
         }
         Cmd::Partition {
             file,
-            patch,
-            feature_angle,
-            defs,
-            by_part,
+            sel,
             json,
             members,
             vtk,
         } => {
-            let d = definitions(defs, patch, feature_angle, by_part)?;
+            let d = definitions(sel)?;
             let mut deck = timed_read(&file, prof)?;
             let opts = partition::options_from(&d);
             let n = deck.shell_count();
@@ -393,14 +388,11 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
         }
         Cmd::Flatten {
             file,
-            patch,
-            feature_angle,
-            defs,
-            by_part,
+            sel,
             json,
             vtk,
         } => {
-            let d = definitions(defs, patch, feature_angle, by_part)?;
+            let d = definitions(sel)?;
             let mut deck = timed_read(&file, prof)?;
             let popts = partition::options_from(&d);
             let n = deck.shell_count();
