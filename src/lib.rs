@@ -37,6 +37,20 @@
 //!   label-sorted `u32`-indexed arrays once; metrics, topology and exporters run on it, so their
 //!   results do not depend on entity allocation order or on the thread count.
 
+//! - **Stages compute on arrays, then commit entities.** The partitioner (stages 1–4) works on a
+//!   patch [`view::SurfaceView`] and its facet arrays ([`systems::partition::Partitioned`]); the
+//!   result is then spawned as `FeatureEdge`, `VirtualEdge`, `NodeLoop` and `VirtualFace`
+//!   entities ([`systems::partition::commit`]) that refer to the node and shell entities. The design
+//!   reference has the systems query the world directly; building the arrays once is what makes
+//!   a 1M-facet partition take about 0.6 s, and the entities stay the hand-over to users.
+//! - **A later stage can send a face back.** A face whose flattening still folds after its
+//!   fallbacks is cut by a plane and re-flattened ([`systems::domains::flatten_patch`],
+//!   [`systems::partition::recut`]), so no folded domain reaches the mesher and the partition
+//!   records the cut.
+//! - **One class per feature edge, by priority** (frozen > free > non-manifold > part change >
+//!   clue > strong): a T-junction between two parts is a non-manifold edge. The class decides the
+//!   virtual edge's treatment later (a frozen edge keeps its nodes).
+
 pub mod deck;
 pub mod defs;
 pub mod error;

@@ -7,7 +7,7 @@
 //!                         keep LSCM ◀── more ARAP ◀── Tutte + flip-guarded ARAP ◀──┘ (single loop)
 //! ```
 //!
-//! 1. **Local mesh.** A face's facets (oriented by [`Partition::flip`]) become local triangles. Facet
+//! 1. **Local mesh.** A face's facets (oriented by [`crate::systems::faces::Partition::flip`]) become local triangles. Facet
 //!    corners are merged into one local vertex across every edge shared by two facets of the face
 //!    that run it in opposite directions; so a node where the face touches itself (two facet fans)
 //!    gives two local vertices, and an orientation seam opens. Local vertices are numbered by first

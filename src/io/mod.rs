@@ -130,7 +130,7 @@ pub fn write(
     write_with(deck, out, format, |_| cells.clone())
 }
 
-/// [`write`], with the cell data of an export computed from the view the export is built on
+/// [`write()`], with the cell data of an export computed from the view the export is built on
 /// (e.g. quality metrics for VTK), so the view is built once. `cells` is not called when the deck
 /// is written in its own format.
 pub fn write_with(
