@@ -14,12 +14,15 @@
 //!   VTK of the 2D layouts.
 //! - [`flatten`]: stage 5, a valid low-distortion UV domain per virtual face (LSCM → ARAP, checks,
 //!   fallbacks, distortion report).
+//! - [`mesh2d`]: stage 7, the 2D triangle mesher: closed loops + constraints + hard points →
+//!   triangles at a size field (spade CDT kernel, frontal point placement, smoothing).
 
 pub mod domains;
 pub mod faces;
 pub mod facets;
 pub mod features;
 pub mod flatten;
+pub mod mesh2d;
 pub mod partition;
 pub mod patch;
 pub mod topology;

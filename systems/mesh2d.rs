@@ -1,0 +1,1103 @@
+//! Stage 7, **2D triangle mesher** (paper §7, issue 5 step 3): fill a planar domain given as
+//! closed loops of fixed boundary points (plus interior constraint segments and hard points) with
+//! triangles at a size field.
+//!
+//! ```text
+//! Domain2d ──validate──▶ CDT of the fixed points + segments (spade) ──▶ frontal point insertion
+//!   (exact predicates)        │ classify faces (flood fill + winding)      │ (size field, Rebay)
+//!                             ▼                                            ▼
+//!                 Mesh2d + report ◀── re-Delaunay (rebuild CDT) ◀── smooth the new points
+//! ```
+//!
+//! 1. **Validation** (exact `robust::orient2d`): finite coordinates, distinct points, indices in
+//!    range, no zero-length segment, no two segments (loop sides and constraints) crossing,
+//!    touching or overlapping except at a shared end point, no point lying inside a segment, every
+//!    point that is not on a loop inside the domain and every constraint inside it. Each error names
+//!    the offending points and says how to fix the input.
+//! 2. **Domain.** A point is inside when an *odd* number of loops wind around it (non-zero winding
+//!    number per loop), so loops may come in any orientation: a loop inside nothing is an outer
+//!    boundary, a loop inside one loop is a hole, a loop inside a hole is an island, and so on.
+//! 3. **Kernel.** spade's `ConstrainedDelaunayTriangulation`, bulk loaded with the input points in
+//!    input order (so vertex `i` is point `i`) and every loop side and constraint as a constraint
+//!    edge. spade's own `refine` is *not* used (one global area, and it can leave bad triangles
+//!    next to unsplittable edges, see the reference §1a). No point is ever inserted on a
+//!    constraint edge, so boundary and constraint segments are never split.
+//! 4. **Point placement: frontal Delaunay** (Rebay 1993, as in gmsh's "Frontal-Delaunay"). A
+//!    triangle is *accepted* when its circumradius is at most [`Mesh2dOptions::accept_ratio`] times
+//!    the circumradius `h/√3` of the equilateral triangle of side `h = size(centroid)` and its
+//!    smallest angle is at least [`Mesh2dOptions::angle_limit_deg`]. An unaccepted triangle next to
+//!    the front (a segment or an accepted triangle) gets a new point on the perpendicular bisector
+//!    of its front edge, at the distance that makes the new triangle on that edge have the target
+//!    circumradius (never beyond the old triangle's circumcircle). The worst such triangle goes
+//!    first (a binary heap keyed by the ratio, ties by vertex index: deterministic). A point is
+//!    refused when it is not reachable from its triangle without crossing a segment, lies on a
+//!    segment, falls inside the diametral circle of a nearby segment (it would need a split), or is
+//!    closer than [`Mesh2dOptions::min_distance`]` · size` to a nearby vertex. Triangles left
+//!    unaccepted after the front has swept the domain get their circumcentre (same refusals), a few
+//!    sweeps at most ([`MAX_SWEEPS`]).
+//! 5. **Improvement.** [`Mesh2dOptions::smoothing_passes`] passes of Laplacian smoothing of the new
+//!    points only (Gauss–Seidel in index order). A move (full step, then halved twice) is taken
+//!    only when every triangle of the point's star stays counter-clockwise (exact `orient2d`) and the
+//!    star's worst scaled Jacobian does not decrease. Each pass is followed by a rebuild of the CDT
+//!    from all points (re-Delaunay), the input points keeping their indices.
+//! 6. **Checks** on the result: every segment is an edge, every triangle is strictly
+//!    counter-clockwise (exact), every point is a vertex; a failure is an error, never a bad mesh.
+//!
+//! **Partial success** is data: [`Mesh2dReport::complete`] is false (with a note) when the point
+//! budget [`Mesh2dOptions::max_new_points`] ran out; the mesh is still valid.
+//!
+//! **Cost.** Every insertion is local (spade's walk + a star update); the heap holds each face at
+//! most a few times. Validation is a sweep over x-sorted bounding boxes. Everything is sequential
+//! and ordered by index, so the result is the same bytes whatever the thread count.
+
+// Numeric code indexes several parallel arrays by the same id.
+#![allow(clippy::needless_range_loop)]
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use glam::{DVec2, DVec3};
+use robust::{orient2d, Coord};
+use serde::Serialize;
+use spade::handles::{FixedFaceHandle, FixedVertexHandle, InnerTag};
+use spade::{ConstrainedDelaunayTriangulation, Point2, PositionInTriangulation, Triangulation};
+
+use crate::quality::tri_scaled_jacobian;
+
+type Cdt = ConstrainedDelaunayTriangulation<Point2<f64>>;
+
+/// Default [`Mesh2dOptions::accept_ratio`] (dimensionless).
+pub const DEFAULT_ACCEPT_RATIO: f64 = 1.3;
+/// Default [`Mesh2dOptions::angle_limit_deg`] (degrees).
+pub const DEFAULT_ANGLE_LIMIT_DEG: f64 = 30.0;
+/// Default [`Mesh2dOptions::min_distance`] (fraction of the local size).
+pub const DEFAULT_MIN_DISTANCE: f64 = 0.6;
+/// Default [`Mesh2dOptions::max_new_points`] (points).
+pub const DEFAULT_MAX_NEW_POINTS: usize = 10_000_000;
+/// Default [`Mesh2dOptions::smoothing_passes`] (passes).
+pub const DEFAULT_SMOOTHING_PASSES: usize = 6;
+/// Circumcentre sweeps after the front has emptied (each sweep visits every unaccepted triangle).
+pub const MAX_SWEEPS: usize = 4;
+
+/// Options of [`triangulate`]. `Default` gives the documented defaults.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Mesh2dOptions {
+    /// A triangle is accepted (left alone) when its circumradius is at most this many times the
+    /// circumradius of the equilateral triangle of side `size(centroid)`. Dimensionless, > 1;
+    /// default [`DEFAULT_ACCEPT_RATIO`]. Smaller gives more, slightly shorter edges.
+    pub accept_ratio: f64,
+    /// A triangle whose smallest angle is below this is refined even when small enough (when a
+    /// point can be placed without splitting a segment). Degrees, in [0, 35]; default
+    /// [`DEFAULT_ANGLE_LIMIT_DEG`].
+    pub angle_limit_deg: f64,
+    /// A new point closer than this fraction of the local size to a nearby vertex is refused.
+    /// Fraction of `size(p)`, in (0, 1]; default [`DEFAULT_MIN_DISTANCE`].
+    pub min_distance: f64,
+    /// Safety limit on inserted points; when reached the mesh is returned valid but with
+    /// `complete = false`. Points; default [`DEFAULT_MAX_NEW_POINTS`].
+    pub max_new_points: usize,
+    /// Smoothing + re-Delaunay passes over the new points. Passes; default
+    /// [`DEFAULT_SMOOTHING_PASSES`]; 0 turns improvement off.
+    pub smoothing_passes: usize,
+}
+
+impl Default for Mesh2dOptions {
+    fn default() -> Self {
+        Mesh2dOptions {
+            accept_ratio: DEFAULT_ACCEPT_RATIO,
+            angle_limit_deg: DEFAULT_ANGLE_LIMIT_DEG,
+            min_distance: DEFAULT_MIN_DISTANCE,
+            max_new_points: DEFAULT_MAX_NEW_POINTS,
+            smoothing_passes: DEFAULT_SMOOTHING_PASSES,
+        }
+    }
+}
+
+/// A planar domain: closed loops of fixed points, interior constraints and hard points.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Domain2d {
+    /// Boundary points, interior hard points, constraint end points (UV units). Every one becomes
+    /// a node of the mesh with the same index.
+    pub points: Vec<DVec2>,
+    /// Closed loops of point indices (the first is not repeated at the end); any orientation.
+    /// Outer boundaries and holes are told apart by nesting (odd winding parity = inside).
+    pub loops: Vec<Vec<u32>>,
+    /// Interior constraint segments (e.g. a crease inside a face): edges of the output, never split.
+    pub constraints: Vec<[u32; 2]>,
+    /// Interior points that must be nodes (points on no loop and no constraint are hard points
+    /// anyway; listing them here documents the intent).
+    pub hard_points: Vec<u32>,
+}
+
+/// min / mean / max of a quantity (NaN when there is no sample).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Stat {
+    /// Smallest sample.
+    pub min: f64,
+    /// Arithmetic mean.
+    pub mean: f64,
+    /// Largest sample.
+    pub max: f64,
+    /// Number of samples.
+    pub count: usize,
+}
+
+impl Stat {
+    fn of(it: impl Iterator<Item = f64>) -> Stat {
+        let (mut min, mut max, mut sum, mut n) = (f64::INFINITY, f64::NEG_INFINITY, 0.0, 0usize);
+        for v in it {
+            min = min.min(v);
+            max = max.max(v);
+            sum += v;
+            n += 1;
+        }
+        if n == 0 {
+            return Stat { min: f64::NAN, mean: f64::NAN, max: f64::NAN, count: 0 };
+        }
+        Stat { min, mean: sum / n as f64, max, count: n }
+    }
+}
+
+/// What [`triangulate`] did and the quality it reached.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Mesh2dReport {
+    /// Input points (all kept, same indices).
+    pub input_points: usize,
+    /// Points the mesher added (indices `input_points..`).
+    pub new_points: usize,
+    /// Output triangles.
+    pub triangles: usize,
+    /// Smallest triangle angle (degrees).
+    pub min_angle_deg: f64,
+    /// Triangle scaled Jacobian (Verdict, `crate::quality::tri_scaled_jacobian` on z = 0).
+    pub scaled_jacobian: Stat,
+    /// Triangles whose smallest angle is below the option's angle limit.
+    pub below_angle_limit: usize,
+    /// Edge length / `size(midpoint)`, every edge.
+    pub edge_size: Stat,
+    /// Edge length / `size(midpoint)`, edges between two new points (away from the boundary).
+    pub interior_edge_size: Stat,
+    /// Accepted smoothing moves over all passes.
+    pub smoothing_moves: usize,
+    /// False when the point budget ran out (the mesh is valid but may be coarser than asked).
+    pub complete: bool,
+    /// Human-readable remarks (budget, refused points, ...).
+    pub notes: Vec<String>,
+}
+
+/// The mesh of a [`Domain2d`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Mesh2d {
+    /// The input points first (same indices), then the new ones.
+    pub points: Vec<DVec2>,
+    /// Triangles, counter-clockwise, indices into `points`.
+    pub tris: Vec<[u32; 3]>,
+    /// Counts and quality.
+    pub report: Mesh2dReport,
+}
+
+/// Why a domain could not be meshed. Every message names the offending input and the fix.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Mesh2dError {
+    /// Not enough input to make a domain.
+    #[error("too few points: {what}; give at least one closed loop of 3 or more distinct points")]
+    TooFew {
+        /// What is missing.
+        what: String,
+    },
+    /// An index past the end of `points`.
+    #[error("{context} refers to point {point}, but there are only {count} points; fix the index")]
+    BadIndex {
+        /// Where the index appears (loop k, constraint k, hard point k).
+        context: String,
+        /// The index.
+        point: u32,
+        /// `points.len()`.
+        count: usize,
+    },
+    /// A coordinate is NaN or infinite.
+    #[error("point {point} has a non-finite coordinate ({x}, {y}); fix the flattening or drop the point")]
+    NonFinite {
+        /// The point.
+        point: u32,
+        /// Its x.
+        x: f64,
+        /// Its y.
+        y: f64,
+    },
+    /// Two points at the same position.
+    #[error("points {a} and {b} coincide at ({x}, {y}); merge them (use one index for both)")]
+    Duplicate {
+        /// Lower index.
+        a: u32,
+        /// Higher index.
+        b: u32,
+        /// Position x.
+        x: f64,
+        /// Position y.
+        y: f64,
+    },
+    /// A segment from a point to itself.
+    #[error("{context} has a zero-length segment at point {point}; remove the repeated index")]
+    ZeroSegment {
+        /// Where (loop k, constraint k).
+        context: String,
+        /// The point.
+        point: u32,
+    },
+    /// Two segments cross, touch or overlap away from a shared end point.
+    #[error(
+        "segment {}-{} crosses, touches or overlaps segment {}-{}; loops and constraints must \
+         not self-intersect or cross each other: fix the point order or split them at a shared point",
+        a[0], a[1], b[0], b[1]
+    )]
+    Crossing {
+        /// First segment (point indices).
+        a: [u32; 2],
+        /// Second segment (point indices).
+        b: [u32; 2],
+    },
+    /// A point lies inside a segment it is not an end of.
+    #[error(
+        "point {point} lies on segment {}-{} without being one of its ends; insert it into the \
+         loop (or constraint) between them, or move it", seg[0], seg[1]
+    )]
+    PointOnSegment {
+        /// The point.
+        point: u32,
+        /// The segment.
+        seg: [u32; 2],
+    },
+    /// A hard or constraint point outside every outer loop or inside a hole.
+    #[error("point {point} at ({x}, {y}) is outside the domain (outside the outer loops or inside a hole); drop it or fix the loops")]
+    Outside {
+        /// The point.
+        point: u32,
+        /// Position x.
+        x: f64,
+        /// Position y.
+        y: f64,
+    },
+    /// A constraint running outside the domain.
+    #[error("constraint {}-{} runs outside the domain; drop it or move its ends inside", seg[0], seg[1])]
+    ConstraintOutside {
+        /// The constraint.
+        seg: [u32; 2],
+    },
+    /// The size field gave a non-finite or non-positive value.
+    #[error("the size field gives {value} at ({x}, {y}); it must be finite and > 0 everywhere in the domain")]
+    BadSize {
+        /// Where x.
+        x: f64,
+        /// Where y.
+        y: f64,
+        /// What it gave.
+        value: f64,
+    },
+    /// An option out of its range.
+    #[error("option {name} = {value} is out of range ({range}); use the documented default")]
+    BadOption {
+        /// Field name.
+        name: &'static str,
+        /// Given value.
+        value: f64,
+        /// Allowed range.
+        range: &'static str,
+    },
+    /// The CDT kernel or a final check failed (a bug: please report with the domain).
+    #[error("internal mesher failure: {what}; please report it with the input domain")]
+    Internal {
+        /// What went wrong.
+        what: String,
+    },
+}
+
+// ---------------------------------------------------------------------------------------------
+// exact geometry helpers
+
+#[inline]
+fn c(p: DVec2) -> Coord<f64> {
+    Coord { x: p.x, y: p.y }
+}
+
+/// Exact orientation: > 0 when `a, b, q` turn counter-clockwise.
+#[inline]
+fn orient(a: DVec2, b: DVec2, q: DVec2) -> f64 {
+    orient2d(c(a), c(b), c(q))
+}
+
+/// `q` (known collinear with `a, b`) lies in the closed box of `a, b`.
+#[inline]
+fn in_box(a: DVec2, b: DVec2, q: DVec2) -> bool {
+    q.x >= a.x.min(b.x) && q.x <= a.x.max(b.x) && q.y >= a.y.min(b.y) && q.y <= a.y.max(b.y)
+}
+
+/// Two segments conflict: they share a point that is not a common end, or overlap.
+fn seg_conflict(p: &[DVec2], s: [u32; 2], t: [u32; 2]) -> bool {
+    let same = |a: u32, b: u32| a == b;
+    if (same(s[0], t[0]) && same(s[1], t[1])) || (same(s[0], t[1]) && same(s[1], t[0])) {
+        return true;
+    }
+    for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+        if s[i] == t[j] {
+            let k = p[s[i] as usize];
+            let a = p[s[1 - i] as usize];
+            let b = p[t[1 - j] as usize];
+            return orient(k, a, b) == 0.0 && (a - k).dot(b - k) > 0.0;
+        }
+    }
+    let (a, b, c2, d) = (p[s[0] as usize], p[s[1] as usize], p[t[0] as usize], p[t[1] as usize]);
+    let o1 = orient(a, b, c2);
+    let o2 = orient(a, b, d);
+    let o3 = orient(c2, d, a);
+    let o4 = orient(c2, d, b);
+    if ((o1 > 0.0 && o2 < 0.0) || (o1 < 0.0 && o2 > 0.0))
+        && ((o3 > 0.0 && o4 < 0.0) || (o3 < 0.0 && o4 > 0.0))
+    {
+        return true;
+    }
+    (o1 == 0.0 && in_box(a, b, c2))
+        || (o2 == 0.0 && in_box(a, b, d))
+        || (o3 == 0.0 && in_box(c2, d, a))
+        || (o4 == 0.0 && in_box(c2, d, b))
+}
+
+/// Loops winding (non-zero) around `q`, counted; odd = inside. `q` must not lie on a loop.
+fn inside(p: &[DVec2], loops: &[Vec<u32>], q: DVec2) -> bool {
+    let mut odd = false;
+    for l in loops {
+        let mut wn = 0i64;
+        for k in 0..l.len() {
+            let a = p[l[k] as usize];
+            let b = p[l[(k + 1) % l.len()] as usize];
+            if a.y <= q.y {
+                if b.y > q.y && orient(a, b, q) > 0.0 {
+                    wn += 1;
+                }
+            } else if b.y <= q.y && orient(a, b, q) < 0.0 {
+                wn -= 1;
+            }
+        }
+        if wn != 0 {
+            odd = !odd;
+        }
+    }
+    odd
+}
+
+fn angles_deg(t: [DVec2; 3]) -> f64 {
+    let mut m = f64::INFINITY;
+    for i in 0..3 {
+        let u = t[(i + 1) % 3] - t[i];
+        let v = t[(i + 2) % 3] - t[i];
+        let cs = (u.dot(v) / (u.length() * v.length())).clamp(-1.0, 1.0);
+        m = m.min(cs.acos().to_degrees());
+    }
+    m
+}
+
+#[inline]
+fn sj(t: [DVec2; 3]) -> f64 {
+    tri_scaled_jacobian([t[0].extend(0.0), t[1].extend(0.0), t[2].extend(0.0)])
+}
+
+fn circumcircle(t: [DVec2; 3]) -> Option<(DVec2, f64)> {
+    let b = t[1] - t[0];
+    let cc = t[2] - t[0];
+    let d = 2.0 * b.perp_dot(cc);
+    if d == 0.0 || !d.is_finite() {
+        return None;
+    }
+    let (lb, lc) = (b.length_squared(), cc.length_squared());
+    let o = DVec2::new(cc.y * lb - b.y * lc, b.x * lc - cc.x * lb) / d;
+    let centre = t[0] + o;
+    (centre.is_finite()).then(|| (centre, o.length()))
+}
+
+// ---------------------------------------------------------------------------------------------
+// validation
+
+/// All segments (loop sides, then constraints), each with its context for messages.
+fn segments(d: &Domain2d) -> Result<Vec<[u32; 2]>, Mesh2dError> {
+    let n = d.points.len();
+    let check = |context: &dyn Fn() -> String, i: u32| -> Result<(), Mesh2dError> {
+        if (i as usize) < n {
+            Ok(())
+        } else {
+            Err(Mesh2dError::BadIndex { context: context(), point: i, count: n })
+        }
+    };
+    let mut segs = Vec::new();
+    for (li, l) in d.loops.iter().enumerate() {
+        if l.len() < 3 {
+            return Err(Mesh2dError::TooFew {
+                what: format!("loop {li} has {} point(s)", l.len()),
+            });
+        }
+        for k in 0..l.len() {
+            check(&|| format!("loop {li}"), l[k])?;
+            let s = [l[k], l[(k + 1) % l.len()]];
+            if s[0] == s[1] {
+                return Err(Mesh2dError::ZeroSegment { context: format!("loop {li}"), point: s[0] });
+            }
+            segs.push(s);
+        }
+    }
+    for (ci, s) in d.constraints.iter().enumerate() {
+        check(&|| format!("constraint {ci}"), s[0])?;
+        check(&|| format!("constraint {ci}"), s[1])?;
+        if s[0] == s[1] {
+            return Err(Mesh2dError::ZeroSegment {
+                context: format!("constraint {ci}"),
+                point: s[0],
+            });
+        }
+        segs.push(*s);
+    }
+    for (hi, &h) in d.hard_points.iter().enumerate() {
+        check(&|| format!("hard point {hi}"), h)?;
+    }
+    Ok(segs)
+}
+
+fn validate(d: &Domain2d, segs: &[[u32; 2]]) -> Result<(), Mesh2dError> {
+    let p = &d.points;
+    if p.len() < 3 {
+        return Err(Mesh2dError::TooFew { what: format!("{} point(s) given", p.len()) });
+    }
+    if d.loops.is_empty() {
+        return Err(Mesh2dError::TooFew { what: "no loop given".into() });
+    }
+    for (i, q) in p.iter().enumerate() {
+        if !q.is_finite() {
+            return Err(Mesh2dError::NonFinite { point: i as u32, x: q.x, y: q.y });
+        }
+    }
+    // duplicates
+    let mut order: Vec<u32> = (0..p.len() as u32).collect();
+    order.sort_by(|&a, &b| {
+        let (pa, pb) = (p[a as usize], p[b as usize]);
+        pa.x.total_cmp(&pb.x).then(pa.y.total_cmp(&pb.y)).then(a.cmp(&b))
+    });
+    for w in order.windows(2) {
+        if p[w[0] as usize] == p[w[1] as usize] {
+            let (a, b) = (w[0].min(w[1]), w[0].max(w[1]));
+            let q = p[a as usize];
+            return Err(Mesh2dError::Duplicate { a, b, x: q.x, y: q.y });
+        }
+    }
+    // sweep over x-sorted boxes: segments against segments, points against segments
+    #[derive(Clone, Copy)]
+    enum Item {
+        Seg([u32; 2]),
+        Pt(u32),
+    }
+    let mut items: Vec<(f64, f64, Item)> = Vec::with_capacity(segs.len() + p.len());
+    for &s in segs {
+        let (a, b) = (p[s[0] as usize], p[s[1] as usize]);
+        items.push((a.x.min(b.x), a.x.max(b.x), Item::Seg(s)));
+    }
+    for i in 0..p.len() {
+        items.push((p[i].x, p[i].x, Item::Pt(i as u32)));
+    }
+    items.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let ybox = |it: &Item| -> (f64, f64) {
+        match *it {
+            Item::Seg(s) => {
+                let (a, b) = (p[s[0] as usize], p[s[1] as usize]);
+                (a.y.min(b.y), a.y.max(b.y))
+            }
+            Item::Pt(i) => (p[i as usize].y, p[i as usize].y),
+        }
+    };
+    for i in 0..items.len() {
+        let (_, xmax, a) = items[i];
+        let ya = ybox(&a);
+        for j in i + 1..items.len() {
+            let (xmin_b, _, b) = items[j];
+            if xmin_b > xmax {
+                break;
+            }
+            let yb = ybox(&b);
+            if yb.0 > ya.1 || yb.1 < ya.0 {
+                continue;
+            }
+            match (a, b) {
+                (Item::Seg(s), Item::Seg(t)) => {
+                    if seg_conflict(p, s, t) {
+                        return Err(Mesh2dError::Crossing { a: s, b: t });
+                    }
+                }
+                (Item::Seg(s), Item::Pt(q)) | (Item::Pt(q), Item::Seg(s)) => {
+                    if q != s[0] && q != s[1] {
+                        let (sa, sb, pq) = (p[s[0] as usize], p[s[1] as usize], p[q as usize]);
+                        if orient(sa, sb, pq) == 0.0 && in_box(sa, sb, pq) {
+                            return Err(Mesh2dError::PointOnSegment { point: q, seg: s });
+                        }
+                    }
+                }
+                (Item::Pt(_), Item::Pt(_)) => {}
+            }
+        }
+    }
+    // points off the loops must be inside; constraints must run inside
+    let mut on_loop = vec![false; p.len()];
+    for l in &d.loops {
+        for &i in l {
+            on_loop[i as usize] = true;
+        }
+    }
+    for i in 0..p.len() {
+        if !on_loop[i] && !inside(p, &d.loops, p[i]) {
+            return Err(Mesh2dError::Outside { point: i as u32, x: p[i].x, y: p[i].y });
+        }
+    }
+    for s in &d.constraints {
+        let m = (p[s[0] as usize] + p[s[1] as usize]) * 0.5;
+        if !inside(p, &d.loops, m) {
+            return Err(Mesh2dError::ConstraintOutside { seg: *s });
+        }
+    }
+    Ok(())
+}
+
+fn check_options(o: &Mesh2dOptions) -> Result<(), Mesh2dError> {
+    let bad = |name, value, range| Err(Mesh2dError::BadOption { name, value, range });
+    if !(o.accept_ratio > 1.0 && o.accept_ratio <= 10.0) {
+        return bad("accept_ratio", o.accept_ratio, "(1, 10]");
+    }
+    if !(0.0..=35.0).contains(&o.angle_limit_deg) {
+        return bad("angle_limit_deg", o.angle_limit_deg, "[0, 35]");
+    }
+    if !(o.min_distance > 0.0 && o.min_distance <= 1.0) {
+        return bad("min_distance", o.min_distance, "(0, 1]");
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// kernel
+
+fn sp(p: DVec2) -> Point2<f64> {
+    Point2::new(p.x, p.y)
+}
+
+fn dv(p: Point2<f64>) -> DVec2 {
+    DVec2::new(p.x, p.y)
+}
+
+/// Bulk-load the CDT of `pts` with `segs` as constraints; vertex `i` must be point `i`.
+fn build(pts: &[DVec2], segs: &[[u32; 2]]) -> Result<Cdt, Mesh2dError> {
+    let verts: Vec<Point2<f64>> = pts.iter().map(|&p| sp(p)).collect();
+    let edges: Vec<[usize; 2]> = segs.iter().map(|s| [s[0] as usize, s[1] as usize]).collect();
+    let mut conflict = None;
+    let cdt = Cdt::try_bulk_load_cdt(verts, edges, |e| {
+        conflict.get_or_insert(e);
+    })
+    .map_err(|e| Mesh2dError::Internal { what: format!("spade bulk load: {e:?}") })?;
+    if let Some(e) = conflict {
+        return Err(Mesh2dError::Internal {
+            what: format!("spade found constraint {}-{} in conflict", e[0], e[1]),
+        });
+    }
+    if cdt.num_vertices() != pts.len() {
+        return Err(Mesh2dError::Internal {
+            what: format!("CDT has {} vertices for {} points", cdt.num_vertices(), pts.len()),
+        });
+    }
+    for (i, v) in cdt.vertices().enumerate() {
+        if dv(v.position()) != pts[i] {
+            return Err(Mesh2dError::Internal { what: format!("CDT renumbered point {i}") });
+        }
+    }
+    Ok(cdt)
+}
+
+/// Inside flag per inner face index (index 0 = outer face, false): components of faces joined
+/// across non-constraint edges, each classified by the winding parity of one face's centroid.
+fn classify(cdt: &Cdt, d: &Domain2d) -> Vec<bool> {
+    let nf = cdt.num_all_faces();
+    let mut state = vec![0u8; nf]; // 0 unseen, 1 inside, 2 outside
+    state[0] = 2;
+    let mut stack = Vec::new();
+    let mut comp = Vec::new();
+    for f in cdt.inner_faces() {
+        let fi = f.fix().index();
+        if state[fi] != 0 {
+            continue;
+        }
+        let ps = f.positions().map(dv);
+        let g = (ps[0] + ps[1] + ps[2]) / 3.0;
+        let flag = if inside(&d.points, &d.loops, g) { 1 } else { 2 };
+        comp.clear();
+        stack.push(f.fix());
+        state[fi] = flag;
+        while let Some(h) = stack.pop() {
+            comp.push(h);
+            for e in cdt.face(h).adjacent_edges() {
+                if e.is_constraint_edge() {
+                    continue;
+                }
+                if let Some(n) = e.rev().face().as_inner() {
+                    let ni = n.fix().index();
+                    if state[ni] == 0 {
+                        state[ni] = flag;
+                        stack.push(n.fix());
+                    }
+                }
+            }
+        }
+    }
+    state.into_iter().map(|s| s == 1).collect()
+}
+
+/// A heap entry: a face by its vertex triple (smallest first, counter-clockwise), keyed by badness.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Item {
+    bad: f64,
+    tri: [u32; 3],
+}
+impl Eq for Item {}
+impl Ord for Item {
+    fn cmp(&self, o: &Self) -> Ordering {
+        self.bad.total_cmp(&o.bad).then_with(|| o.tri.cmp(&self.tri))
+    }
+}
+impl PartialOrd for Item {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+
+fn canon(v: [u32; 3]) -> [u32; 3] {
+    let k = (0..3).min_by_key(|&i| v[i]).unwrap_or(0);
+    [v[k], v[(k + 1) % 3], v[(k + 2) % 3]]
+}
+
+struct Mesher<'a> {
+    size: &'a dyn Fn(DVec2) -> f64,
+    o: &'a Mesh2dOptions,
+    cdt: Cdt,
+    added: usize,
+    refused: usize,
+    budget_hit: bool,
+}
+
+impl Mesher<'_> {
+    fn h(&self, p: DVec2) -> Result<f64, Mesh2dError> {
+        let v = (self.size)(p);
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(Mesh2dError::BadSize { x: p.x, y: p.y, value: v })
+        }
+    }
+
+    fn pos(&self, f: FixedFaceHandle<InnerTag>) -> [DVec2; 3] {
+        self.cdt.face(f).positions().map(dv)
+    }
+
+    /// Ratio of circumradius to the target one (`h/√3`), and whether the face is accepted.
+    fn badness(&self, f: FixedFaceHandle<InnerTag>) -> Result<(f64, bool), Mesh2dError> {
+        let t = self.pos(f);
+        let g = (t[0] + t[1] + t[2]) / 3.0;
+        let h = self.h(g)?;
+        let r = circumcircle(t).map(|c| c.1).unwrap_or(f64::INFINITY);
+        let rho = r * 3f64.sqrt() / h;
+        let ok = rho <= self.o.accept_ratio && angles_deg(t) >= self.o.angle_limit_deg;
+        Ok((rho, ok))
+    }
+
+    fn find(&self, tri: [u32; 3]) -> Option<FixedFaceHandle<InnerTag>> {
+        let v = |i: u32| FixedVertexHandle::from_index(i as usize);
+        let e = self.cdt.get_edge_from_neighbors(v(tri[0]), v(tri[1]))?;
+        let f = e.face().as_inner()?;
+        (e.opposite_vertex()?.fix().index() == tri[2] as usize).then(|| f.fix())
+    }
+
+    fn item(&self, f: FixedFaceHandle<InnerTag>) -> Result<Item, Mesh2dError> {
+        let (bad, _) = self.badness(f)?;
+        let vs = self.cdt.face(f).vertices().map(|v| v.fix().index() as u32);
+        Ok(Item { bad, tri: canon(vs) })
+    }
+
+    /// Whether point `x`, proposed from face `from`, may be inserted.
+    fn admissible(&self, from: FixedFaceHandle<InnerTag>, x: DVec2) -> Result<bool, Mesh2dError> {
+        if !x.is_finite() {
+            return Ok(false);
+        }
+        let t = self.pos(from);
+        let g = (t[0] + t[1] + t[2]) / 3.0;
+        if self.cdt.intersects_constraint(sp(g), sp(x)) {
+            return Ok(false);
+        }
+        let faces: Vec<FixedFaceHandle<InnerTag>> = match self.cdt.locate(sp(x)) {
+            PositionInTriangulation::OnFace(f) => vec![f],
+            PositionInTriangulation::OnEdge(e) => {
+                let e = self.cdt.directed_edge(e);
+                if e.is_constraint_edge() {
+                    return Ok(false);
+                }
+                [e.face(), e.rev().face()].iter().filter_map(|f| f.as_inner()).map(|f| f.fix()).collect()
+            }
+            _ => return Ok(false),
+        };
+        let hx = self.h(x)?;
+        let dmin = self.o.min_distance * hx;
+        for f in faces {
+            let fh = self.cdt.face(f);
+            let mut near = vec![fh];
+            for e in fh.adjacent_edges() {
+                if let Some(n) = e.rev().face().as_inner() {
+                    near.push(n);
+                }
+            }
+            for nf in near {
+                for v in nf.vertices() {
+                    if dv(v.position()).distance(x) < dmin {
+                        return Ok(false);
+                    }
+                }
+                for e in nf.adjacent_edges() {
+                    if e.is_constraint_edge() {
+                        let [a, b] = e.positions().map(dv);
+                        if (a - x).dot(b - x) <= 0.0 {
+                            return Ok(false);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(true)
+    }
+
+    /// Candidate points for an unaccepted face: Rebay points on its front edges (shortest first),
+    /// then (when `forced` or no front) its circumcentre.
+    fn candidates(&self, f: FixedFaceHandle<InnerTag>, forced: bool) -> Result<Vec<DVec2>, Mesh2dError> {
+        let fh = self.cdt.face(f);
+        let t = self.pos(f);
+        let Some((cc, r)) = circumcircle(t) else { return Ok(Vec::new()) };
+        let mut fronts: Vec<(f64, DVec2, DVec2, DVec2)> = Vec::new();
+        for e in fh.adjacent_edges() {
+            let front = if e.is_constraint_edge() {
+                true
+            } else {
+                match e.rev().face().as_inner() {
+                    Some(n) => self.badness(n.fix())?.1,
+                    None => false,
+                }
+            };
+            if front {
+                let [a, b] = e.positions().map(dv);
+                let apex = dv(e.opposite_vertex().map(|v| v.position()).unwrap_or(sp(cc)));
+                fronts.push(((b - a).length(), a, b, apex));
+            }
+        }
+        fronts.sort_by(|x, y| x.0.total_cmp(&y.0));
+        let mut out = Vec::new();
+        for &(l, a, b, _apex) in &fronts {
+            let m = (a + b) * 0.5;
+            // inward normal: the face is on the left of a→b (counter-clockwise)
+            let n = (b - a).perp() / l;
+            let half = 0.5 * l;
+            let q = (cc - m).dot(n);
+            let hm = self.h(m)? / 3f64.sqrt();
+            let rho_m = if q > 0.0 {
+                hm.max(half).min((half * half + q * q) / (2.0 * q))
+            } else {
+                hm.max(half)
+            };
+            let dist = rho_m + (rho_m * rho_m - half * half).max(0.0).sqrt();
+            let x = m + n * dist;
+            // stay inside the old circumcircle so the face is destroyed
+            if x.distance(cc) < r {
+                out.push(x);
+            }
+        }
+        if forced || fronts.is_empty() || out.is_empty() {
+            out.push(cc);
+        }
+        Ok(out)
+    }
+
+    fn push_star(&self, v: FixedVertexHandle, heap: &mut BinaryHeap<Item>) -> Result<(), Mesh2dError> {
+        let vh = self.cdt.vertex(v);
+        for e in vh.out_edges() {
+            if let Some(f) = e.face().as_inner() {
+                heap.push(self.item(f.fix())?);
+                for fe in f.adjacent_edges() {
+                    if fe.is_constraint_edge() {
+                        continue;
+                    }
+                    if let Some(n) = fe.rev().face().as_inner() {
+                        heap.push(self.item(n.fix())?);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Process the heap; `forced` lets faces without a front use their circumcentre.
+    fn run(&mut self, heap: &mut BinaryHeap<Item>, forced: bool) -> Result<usize, Mesh2dError> {
+        let mut inserted = 0;
+        while let Some(it) = heap.pop() {
+            let Some(f) = self.find(it.tri) else { continue };
+            let (_, ok) = self.badness(f)?;
+            if ok {
+                continue;
+            }
+            let fh = self.cdt.face(f);
+            let has_front = fh.adjacent_edges().iter().any(|e| e.is_constraint_edge())
+                || fh
+                    .adjacent_edges()
+                    .iter()
+                    .filter_map(|e| e.rev().face().as_inner())
+                    .map(|n| self.badness(n.fix()).map(|b| b.1))
+                    .collect::<Result<Vec<_>, _>>()?
+                    .into_iter()
+                    .any(|b| b);
+            if !has_front && !forced {
+                continue;
+            }
+            let mut done = false;
+            for x in self.candidates(f, forced)? {
+                if self.admissible(f, x)? {
+                    if self.added >= self.o.max_new_points {
+                        self.budget_hit = true;
+                        return Ok(inserted);
+                    }
+                    let before = self.cdt.num_vertices();
+                    let v = self
+                        .cdt
+                        .insert(sp(x))
+                        .map_err(|e| Mesh2dError::Internal { what: format!("spade insert: {e:?}") })?;
+                    if v.index() < before {
+                        continue; // landed on an existing vertex: nothing added
+                    }
+                    self.added += 1;
+                    inserted += 1;
+                    self.push_star(v, heap)?;
+                    done = true;
+                    break;
+                }
+            }
+            if !done {
+                self.refused += 1;
+            }
+        }
+        Ok(inserted)
+    }
+}
+
+/// Star rings (counter-clockwise neighbours) of the new vertices `n0..`.
+fn rings(cdt: &Cdt, n0: usize) -> Vec<Vec<u32>> {
+    (n0..cdt.num_vertices())
+        .map(|i| {
+            let v = cdt.vertex(FixedVertexHandle::from_index(i));
+            v.out_edges().map(|e| e.to().fix().index() as u32).collect()
+        })
+        .collect()
+}
+
+fn star_ok(pts: &[DVec2], ring: &[u32], x: DVec2) -> Option<f64> {
+    let mut q = f64::INFINITY;
+    for k in 0..ring.len() {
+        let a = pts[ring[k] as usize];
+        let b = pts[ring[(k + 1) % ring.len()] as usize];
+        if orient(x, a, b) <= 0.0 {
+            return None;
+        }
+        q = q.min(sj([x, a, b]));
+    }
+    Some(q)
+}
+
+/// Mesh the domain `d` with triangles of edge length about `size(p)` (UV units) at `p`.
+///
+/// Every input point is a node with its index; every loop side and constraint is an edge, never
+/// split; no triangle lies outside the outer loops or inside a hole; every triangle is strictly
+/// counter-clockwise (exact predicate). See the module notes for the method.
+///
+/// # Errors
+/// Invalid input ([`Mesh2dError`] names the offending points and the fix), a size field that is
+/// not finite and positive, options out of range, or an internal kernel failure.
+pub fn triangulate(
+    d: &Domain2d,
+    size: &dyn Fn(DVec2) -> f64,
+    o: &Mesh2dOptions,
+) -> Result<Mesh2d, Mesh2dError> {
+    check_options(o)?;
+    let segs = segments(d)?;
+    validate(d, &segs)?;
+    let n0 = d.points.len();
+    let cdt = build(&d.points, &segs)?;
+    let mut m = Mesher { size, o, cdt, added: 0, refused: 0, budget_hit: false };
+
+    // frontal insertion
+    let inside_f = classify(&m.cdt, d);
+    let mut heap = BinaryHeap::new();
+    for f in m.cdt.inner_faces() {
+        if inside_f[f.fix().index()] {
+            heap.push(m.item(f.fix())?);
+        }
+    }
+    m.run(&mut heap, false)?;
+    for _ in 0..MAX_SWEEPS {
+        if m.budget_hit {
+            break;
+        }
+        let inside_f = classify(&m.cdt, d);
+        let mut heap = BinaryHeap::new();
+        for f in m.cdt.inner_faces() {
+            if inside_f[f.fix().index()] && !m.badness(f.fix())?.1 {
+                heap.push(m.item(f.fix())?);
+            }
+        }
+        if heap.is_empty() || m.run(&mut heap, true)? == 0 {
+            break;
+        }
+    }
+    let (refused, budget_hit) = (m.refused, m.budget_hit);
+    let mut cdt = m.cdt;
+    let mut pts: Vec<DVec2> = cdt.vertices().map(|v| dv(v.position())).collect();
+
+    // smoothing + re-Delaunay
+    let mut moves = 0usize;
+    for _ in 0..o.smoothing_passes {
+        if pts.len() == n0 {
+            break;
+        }
+        let rs = rings(&cdt, n0);
+        let mut moved = 0usize;
+        for (k, ring) in rs.iter().enumerate() {
+            let i = n0 + k;
+            let p = pts[i];
+            let Some(q0) = star_ok(&pts, ring, p) else { continue };
+            let mut target = DVec2::ZERO;
+            for &j in ring {
+                target += pts[j as usize];
+            }
+            target /= ring.len().max(1) as f64;
+            for step in [1.0, 0.5, 0.25] {
+                let x = p + (target - p) * step;
+                if let Some(q) = star_ok(&pts, ring, x) {
+                    if q >= q0 && x != p {
+                        pts[i] = x;
+                        moved += 1;
+                        break;
+                    }
+                }
+            }
+        }
+        moves += moved;
+        cdt = build(&pts, &segs)?;
+        if moved == 0 {
+            break;
+        }
+    }
+
+    // output and checks
+    let inside_f = classify(&cdt, d);
+    let mut tris = Vec::new();
+    for f in cdt.inner_faces() {
+        if inside_f[f.fix().index()] {
+            tris.push(f.vertices().map(|v| v.fix().index() as u32));
+        }
+    }
+    for s in &segs {
+        let (a, b) = (FixedVertexHandle::from_index(s[0] as usize), FixedVertexHandle::from_index(s[1] as usize));
+        if !cdt.exists_constraint(a, b) {
+            return Err(Mesh2dError::Internal { what: format!("segment {}-{} is not an edge", s[0], s[1]) });
+        }
+    }
+    let mut used = vec![false; pts.len()];
+    for t in &tris {
+        let [a, b, cc] = t.map(|i| pts[i as usize]);
+        if orient(a, b, cc) <= 0.0 {
+            return Err(Mesh2dError::Internal { what: format!("triangle {t:?} is not counter-clockwise") });
+        }
+        for &i in t {
+            used[i as usize] = true;
+        }
+    }
+    if let Some(i) = used.iter().position(|u| !u) {
+        return Err(Mesh2dError::Internal { what: format!("point {i} is in no triangle") });
+    }
+
+    let mut notes = Vec::new();
+    if budget_hit {
+        notes.push(format!(
+            "point budget max_new_points = {} reached: the mesh is valid but coarser than the size field",
+            o.max_new_points
+        ));
+    }
+    if refused > 0 {
+        notes.push(format!(
+            "{refused} unaccepted triangle visit(s) found no admissible point (next to unsplittable segments)"
+        ));
+    }
+    let report = report(&pts, &tris, n0, size, o, moves, !budget_hit, notes)?;
+    Ok(Mesh2d { points: pts, tris, report })
+}
+
+#[allow(clippy::too_many_arguments)]
+fn report(
+    pts: &[DVec2],
+    tris: &[[u32; 3]],
+    n0: usize,
+    size: &dyn Fn(DVec2) -> f64,
+    o: &Mesh2dOptions,
+    moves: usize,
+    complete: bool,
+    notes: Vec<String>,
+) -> Result<Mesh2dReport, Mesh2dError> {
+    let tp = |t: &[u32; 3]| t.map(|i| pts[i as usize]);
+    let mut min_angle = f64::INFINITY;
+    let mut below = 0;
+    for t in tris {
+        let a = angles_deg(tp(t));
+        min_angle = min_angle.min(a);
+        if a < o.angle_limit_deg {
+            below += 1;
+        }
+    }
+    let sjs = Stat::of(tris.iter().map(|t| {
+        let p = tp(t);
+        tri_scaled_jacobian(p.map(|q| DVec3::new(q.x, q.y, 0.0)))
+    }));
+    let mut edges: Vec<[u32; 2]> = tris
+        .iter()
+        .flat_map(|t| (0..3).map(move |k| [t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3])]))
+        .collect();
+    edges.sort_unstable();
+    edges.dedup();
+    let mut ratios = Vec::with_capacity(edges.len());
+    let mut inner = Vec::new();
+    for e in &edges {
+        let (a, b) = (pts[e[0] as usize], pts[e[1] as usize]);
+        let m = (a + b) * 0.5;
+        let h = size(m);
+        if !(h.is_finite() && h > 0.0) {
+            return Err(Mesh2dError::BadSize { x: m.x, y: m.y, value: h });
+        }
+        let r = a.distance(b) / h;
+        ratios.push(r);
+        if e[0] as usize >= n0 && e[1] as usize >= n0 {
+            inner.push(r);
+        }
+    }
+    Ok(Mesh2dReport {
+        input_points: n0,
+        new_points: pts.len() - n0,
+        triangles: tris.len(),
+        min_angle_deg: if tris.is_empty() { f64::NAN } else { min_angle },
+        scaled_jacobian: sjs,
+        below_angle_limit: below,
+        edge_size: Stat::of(ratios.into_iter()),
+        interior_edge_size: Stat::of(inner.into_iter()),
+        smoothing_moves: moves,
+        complete,
+        notes,
+    })
+}
