@@ -152,9 +152,19 @@ impl Stat {
             n += 1;
         }
         if n == 0 {
-            return Stat { min: f64::NAN, mean: f64::NAN, max: f64::NAN, count: 0 };
+            return Stat {
+                min: f64::NAN,
+                mean: f64::NAN,
+                max: f64::NAN,
+                count: 0,
+            };
         }
-        Stat { min, mean: sum / n as f64, max, count: n }
+        Stat {
+            min,
+            mean: sum / n as f64,
+            max,
+            count: n,
+        }
     }
 }
 
@@ -346,7 +356,12 @@ fn seg_conflict(p: &[DVec2], s: [u32; 2], t: [u32; 2]) -> bool {
             return orient(k, a, b) == 0.0 && (a - k).dot(b - k) > 0.0;
         }
     }
-    let (a, b, c2, d) = (p[s[0] as usize], p[s[1] as usize], p[t[0] as usize], p[t[1] as usize]);
+    let (a, b, c2, d) = (
+        p[s[0] as usize],
+        p[s[1] as usize],
+        p[t[0] as usize],
+        p[t[1] as usize],
+    );
     let o1 = orient(a, b, c2);
     let o2 = orient(a, b, d);
     let o3 = orient(c2, d, a);
@@ -424,7 +439,11 @@ fn segments(d: &Domain2d) -> Result<Vec<[u32; 2]>, Mesh2dError> {
         if (i as usize) < n {
             Ok(())
         } else {
-            Err(Mesh2dError::BadIndex { context: context(), point: i, count: n })
+            Err(Mesh2dError::BadIndex {
+                context: context(),
+                point: i,
+                count: n,
+            })
         }
     };
     let mut segs = Vec::new();
@@ -438,7 +457,10 @@ fn segments(d: &Domain2d) -> Result<Vec<[u32; 2]>, Mesh2dError> {
             check(&|| format!("loop {li}"), l[k])?;
             let s = [l[k], l[(k + 1) % l.len()]];
             if s[0] == s[1] {
-                return Err(Mesh2dError::ZeroSegment { context: format!("loop {li}"), point: s[0] });
+                return Err(Mesh2dError::ZeroSegment {
+                    context: format!("loop {li}"),
+                    point: s[0],
+                });
             }
             segs.push(s);
         }
@@ -463,27 +485,42 @@ fn segments(d: &Domain2d) -> Result<Vec<[u32; 2]>, Mesh2dError> {
 fn validate(d: &Domain2d, segs: &[[u32; 2]]) -> Result<(), Mesh2dError> {
     let p = &d.points;
     if p.len() < 3 {
-        return Err(Mesh2dError::TooFew { what: format!("{} point(s) given", p.len()) });
+        return Err(Mesh2dError::TooFew {
+            what: format!("{} point(s) given", p.len()),
+        });
     }
     if d.loops.is_empty() {
-        return Err(Mesh2dError::TooFew { what: "no loop given".into() });
+        return Err(Mesh2dError::TooFew {
+            what: "no loop given".into(),
+        });
     }
     for (i, q) in p.iter().enumerate() {
         if !q.is_finite() {
-            return Err(Mesh2dError::NonFinite { point: i as u32, x: q.x, y: q.y });
+            return Err(Mesh2dError::NonFinite {
+                point: i as u32,
+                x: q.x,
+                y: q.y,
+            });
         }
     }
     // duplicates
     let mut order: Vec<u32> = (0..p.len() as u32).collect();
     order.sort_by(|&a, &b| {
         let (pa, pb) = (p[a as usize], p[b as usize]);
-        pa.x.total_cmp(&pb.x).then(pa.y.total_cmp(&pb.y)).then(a.cmp(&b))
+        pa.x.total_cmp(&pb.x)
+            .then(pa.y.total_cmp(&pb.y))
+            .then(a.cmp(&b))
     });
     for w in order.windows(2) {
         if p[w[0] as usize] == p[w[1] as usize] {
             let (a, b) = (w[0].min(w[1]), w[0].max(w[1]));
             let q = p[a as usize];
-            return Err(Mesh2dError::Duplicate { a, b, x: q.x, y: q.y });
+            return Err(Mesh2dError::Duplicate {
+                a,
+                b,
+                x: q.x,
+                y: q.y,
+            });
         }
     }
     // sweep over x-sorted boxes: segments against segments, points against segments
@@ -549,7 +586,11 @@ fn validate(d: &Domain2d, segs: &[[u32; 2]]) -> Result<(), Mesh2dError> {
     }
     for i in 0..p.len() {
         if !on_loop[i] && !inside(p, &d.loops, p[i]) {
-            return Err(Mesh2dError::Outside { point: i as u32, x: p[i].x, y: p[i].y });
+            return Err(Mesh2dError::Outside {
+                point: i as u32,
+                x: p[i].x,
+                y: p[i].y,
+            });
         }
     }
     for s in &d.constraints {
@@ -589,12 +630,17 @@ fn dv(p: Point2<f64>) -> DVec2 {
 /// Bulk-load the CDT of `pts` with `segs` as constraints; vertex `i` must be point `i`.
 fn build(pts: &[DVec2], segs: &[[u32; 2]]) -> Result<Cdt, Mesh2dError> {
     let verts: Vec<Point2<f64>> = pts.iter().map(|&p| sp(p)).collect();
-    let edges: Vec<[usize; 2]> = segs.iter().map(|s| [s[0] as usize, s[1] as usize]).collect();
+    let edges: Vec<[usize; 2]> = segs
+        .iter()
+        .map(|s| [s[0] as usize, s[1] as usize])
+        .collect();
     let mut conflict = None;
     let cdt = Cdt::try_bulk_load_cdt(verts, edges, |e| {
         conflict.get_or_insert(e);
     })
-    .map_err(|e| Mesh2dError::Internal { what: format!("spade bulk load: {e:?}") })?;
+    .map_err(|e| Mesh2dError::Internal {
+        what: format!("spade bulk load: {e:?}"),
+    })?;
     if let Some(e) = conflict {
         return Err(Mesh2dError::Internal {
             what: format!("spade found constraint {}-{} in conflict", e[0], e[1]),
@@ -602,12 +648,18 @@ fn build(pts: &[DVec2], segs: &[[u32; 2]]) -> Result<Cdt, Mesh2dError> {
     }
     if cdt.num_vertices() != pts.len() {
         return Err(Mesh2dError::Internal {
-            what: format!("CDT has {} vertices for {} points", cdt.num_vertices(), pts.len()),
+            what: format!(
+                "CDT has {} vertices for {} points",
+                cdt.num_vertices(),
+                pts.len()
+            ),
         });
     }
     for (i, v) in cdt.vertices().enumerate() {
         if dv(v.position()) != pts[i] {
-            return Err(Mesh2dError::Internal { what: format!("CDT renumbered point {i}") });
+            return Err(Mesh2dError::Internal {
+                what: format!("CDT renumbered point {i}"),
+            });
         }
     }
     Ok(cdt)
@@ -660,7 +712,9 @@ struct Item {
 impl Eq for Item {}
 impl Ord for Item {
     fn cmp(&self, o: &Self) -> Ordering {
-        self.bad.total_cmp(&o.bad).then_with(|| o.tri.cmp(&self.tri))
+        self.bad
+            .total_cmp(&o.bad)
+            .then_with(|| o.tri.cmp(&self.tri))
     }
 }
 impl PartialOrd for Item {
@@ -689,7 +743,11 @@ impl Mesher<'_> {
         if v.is_finite() && v > 0.0 {
             Ok(v)
         } else {
-            Err(Mesh2dError::BadSize { x: p.x, y: p.y, value: v })
+            Err(Mesh2dError::BadSize {
+                x: p.x,
+                y: p.y,
+                value: v,
+            })
         }
     }
 
@@ -718,7 +776,10 @@ impl Mesher<'_> {
     fn item(&self, f: FixedFaceHandle<InnerTag>) -> Result<Item, Mesh2dError> {
         let (bad, _) = self.badness(f)?;
         let vs = self.cdt.face(f).vertices().map(|v| v.fix().index() as u32);
-        Ok(Item { bad, tri: canon(vs) })
+        Ok(Item {
+            bad,
+            tri: canon(vs),
+        })
     }
 
     /// Whether point `x`, proposed from face `from`, may be inserted.
@@ -738,7 +799,11 @@ impl Mesher<'_> {
                 if e.is_constraint_edge() {
                     return Ok(false);
                 }
-                [e.face(), e.rev().face()].iter().filter_map(|f| f.as_inner()).map(|f| f.fix()).collect()
+                [e.face(), e.rev().face()]
+                    .iter()
+                    .filter_map(|f| f.as_inner())
+                    .map(|f| f.fix())
+                    .collect()
             }
             _ => return Ok(false),
         };
@@ -773,10 +838,16 @@ impl Mesher<'_> {
 
     /// Candidate points for an unaccepted face: Rebay points on its front edges (shortest first),
     /// then (when `forced` or no front) its circumcentre.
-    fn candidates(&self, f: FixedFaceHandle<InnerTag>, forced: bool) -> Result<Vec<DVec2>, Mesh2dError> {
+    fn candidates(
+        &self,
+        f: FixedFaceHandle<InnerTag>,
+        forced: bool,
+    ) -> Result<Vec<DVec2>, Mesh2dError> {
         let fh = self.cdt.face(f);
         let t = self.pos(f);
-        let Some((cc, r)) = circumcircle(t) else { return Ok(Vec::new()) };
+        let Some((cc, r)) = circumcircle(t) else {
+            return Ok(Vec::new());
+        };
         let mut fronts: Vec<(f64, DVec2, DVec2, DVec2)> = Vec::new();
         for e in fh.adjacent_edges() {
             let front = if e.is_constraint_edge() {
@@ -820,7 +891,11 @@ impl Mesher<'_> {
         Ok(out)
     }
 
-    fn push_star(&self, v: FixedVertexHandle, heap: &mut BinaryHeap<Item>) -> Result<(), Mesh2dError> {
+    fn push_star(
+        &self,
+        v: FixedVertexHandle,
+        heap: &mut BinaryHeap<Item>,
+    ) -> Result<(), Mesh2dError> {
         let vh = self.cdt.vertex(v);
         for e in vh.out_edges() {
             if let Some(f) = e.face().as_inner() {
@@ -868,10 +943,9 @@ impl Mesher<'_> {
                         return Ok(inserted);
                     }
                     let before = self.cdt.num_vertices();
-                    let v = self
-                        .cdt
-                        .insert(sp(x))
-                        .map_err(|e| Mesh2dError::Internal { what: format!("spade insert: {e:?}") })?;
+                    let v = self.cdt.insert(sp(x)).map_err(|e| Mesh2dError::Internal {
+                        what: format!("spade insert: {e:?}"),
+                    })?;
                     if v.index() < before {
                         continue; // landed on an existing vertex: nothing added
                     }
@@ -932,7 +1006,14 @@ pub fn triangulate(
     validate(d, &segs)?;
     let n0 = d.points.len();
     let cdt = build(&d.points, &segs)?;
-    let mut m = Mesher { size, o, cdt, added: 0, refused: 0, budget_hit: false };
+    let mut m = Mesher {
+        size,
+        o,
+        cdt,
+        added: 0,
+        refused: 0,
+        budget_hit: false,
+    };
 
     // frontal insertion
     let inside_f = classify(&m.cdt, d);
@@ -973,7 +1054,9 @@ pub fn triangulate(
         for (k, ring) in rs.iter().enumerate() {
             let i = n0 + k;
             let p = pts[i];
-            let Some(q0) = star_ok(&pts, ring, p) else { continue };
+            let Some(q0) = star_ok(&pts, ring, p) else {
+                continue;
+            };
             let mut target = DVec2::ZERO;
             for &j in ring {
                 target += pts[j as usize];
@@ -1006,23 +1089,32 @@ pub fn triangulate(
         }
     }
     for s in &segs {
-        let (a, b) = (FixedVertexHandle::from_index(s[0] as usize), FixedVertexHandle::from_index(s[1] as usize));
+        let (a, b) = (
+            FixedVertexHandle::from_index(s[0] as usize),
+            FixedVertexHandle::from_index(s[1] as usize),
+        );
         if !cdt.exists_constraint(a, b) {
-            return Err(Mesh2dError::Internal { what: format!("segment {}-{} is not an edge", s[0], s[1]) });
+            return Err(Mesh2dError::Internal {
+                what: format!("segment {}-{} is not an edge", s[0], s[1]),
+            });
         }
     }
     let mut used = vec![false; pts.len()];
     for t in &tris {
         let [a, b, cc] = t.map(|i| pts[i as usize]);
         if orient(a, b, cc) <= 0.0 {
-            return Err(Mesh2dError::Internal { what: format!("triangle {t:?} is not counter-clockwise") });
+            return Err(Mesh2dError::Internal {
+                what: format!("triangle {t:?} is not counter-clockwise"),
+            });
         }
         for &i in t {
             used[i as usize] = true;
         }
     }
     if let Some(i) = used.iter().position(|u| !u) {
-        return Err(Mesh2dError::Internal { what: format!("point {i} is in no triangle") });
+        return Err(Mesh2dError::Internal {
+            what: format!("point {i} is in no triangle"),
+        });
     }
 
     let mut notes = Vec::new();
@@ -1038,7 +1130,11 @@ pub fn triangulate(
         ));
     }
     let report = report(&pts, &tris, n0, size, o, moves, !budget_hit, notes)?;
-    Ok(Mesh2d { points: pts, tris, report })
+    Ok(Mesh2d {
+        points: pts,
+        tris,
+        report,
+    })
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1079,7 +1175,11 @@ fn report(
         let m = (a + b) * 0.5;
         let h = size(m);
         if !(h.is_finite() && h > 0.0) {
-            return Err(Mesh2dError::BadSize { x: m.x, y: m.y, value: h });
+            return Err(Mesh2dError::BadSize {
+                x: m.x,
+                y: m.y,
+                value: h,
+            });
         }
         let r = a.distance(b) / h;
         ratios.push(r);

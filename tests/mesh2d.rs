@@ -59,7 +59,11 @@ fn split(a: DVec2, b: DVec2, h: &dyn Fn(DVec2) -> f64) -> Vec<DVec2> {
         while j < steps && cum[j + 1] < target {
             j += 1;
         }
-        let f = if cum[j + 1] > cum[j] { (target - cum[j]) / (cum[j + 1] - cum[j]) } else { 0.0 };
+        let f = if cum[j + 1] > cum[j] {
+            (target - cum[j]) / (cum[j + 1] - cum[j])
+        } else {
+            0.0
+        };
         let s = (j as f64 + f) / steps as f64;
         out.push(if k == 0 { a } else { a + (b - a) * s });
     }
@@ -106,14 +110,22 @@ fn square_two_holes() -> Domain2d {
 
 fn l_shape() -> Domain2d {
     let mut d = Domain2d::default();
-    let c = vec![v(0.0, 0.0), v(10.0, 0.0), v(10.0, 5.0), v(5.0, 5.0), v(5.0, 10.0), v(0.0, 10.0)];
+    let c = vec![
+        v(0.0, 0.0),
+        v(10.0, 0.0),
+        v(10.0, 5.0),
+        v(5.0, 5.0),
+        v(5.0, 10.0),
+        v(0.0, 10.0),
+    ];
     poly(&mut d, &c, &|_| H);
     d
 }
 
 fn comb() -> Domain2d {
     let mut d = Domain2d::default();
-    // base 0..12 x 0..2, four teeth of width 1.5 and height 5, gaps of 1.5
+    // base 0..12 x 0..2, four teeth of width 1.5 and height 5 (at x 1.5, 4.5, 7.5, 10.5),
+    // gaps of 1.5
     let mut c = vec![v(0.0, 0.0), v(12.0, 0.0), v(12.0, 7.0)];
     let xs = [12.0, 10.5, 9.0, 7.5, 6.0, 4.5, 3.0, 1.5];
     for (k, w) in xs.windows(2).enumerate() {
@@ -125,8 +137,7 @@ fn comb() -> Domain2d {
             c.push(v(w[1], 7.0));
         }
     }
-    c.push(v(0.0, 7.0));
-    c.dedup();
+    c.push(v(0.0, 2.0));
     poly(&mut d, &c, &|_| H);
     d
 }
@@ -176,20 +187,31 @@ fn signed_area(p: &[DVec2], l: &[u32]) -> f64 {
 
 /// Domain area for one outer loop (the largest) and holes inside it.
 fn domain_area(d: &Domain2d) -> f64 {
-    let areas: Vec<f64> = d.loops.iter().map(|l| signed_area(&d.points, l).abs()).collect();
+    let areas: Vec<f64> = d
+        .loops
+        .iter()
+        .map(|l| signed_area(&d.points, l).abs())
+        .collect();
     let outer = areas.iter().cloned().fold(0.0, f64::max);
     2.0 * outer - areas.iter().sum::<f64>()
 }
 
 /// The rules every mesh must satisfy, whatever its quality.
 fn assert_valid(d: &Domain2d, m: &Mesh2d) {
-    assert_eq!(&m.points[..d.points.len()], &d.points[..], "input points moved or renumbered");
+    assert_eq!(
+        &m.points[..d.points.len()],
+        &d.points[..],
+        "input points moved or renumbered"
+    );
     let mut area = 0.0;
     let mut edges = std::collections::BTreeSet::new();
     let mut used = vec![false; m.points.len()];
     for t in &m.tris {
         let [a, b, c] = t.map(|i| m.points[i as usize]);
-        assert!(orient(a, b, c) > 0.0, "triangle {t:?} is not strictly counter-clockwise");
+        assert!(
+            orient(a, b, c) > 0.0,
+            "triangle {t:?} is not strictly counter-clockwise"
+        );
         area += 0.5 * (b - a).perp_dot(c - a);
         for k in 0..3 {
             edges.insert((t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3])));
@@ -198,7 +220,10 @@ fn assert_valid(d: &Domain2d, m: &Mesh2d) {
     }
     assert!(used.iter().all(|&u| u), "a point is in no triangle");
     let want = domain_area(d);
-    assert!((area - want).abs() <= 1e-9 * want, "triangles cover {area}, domain is {want}");
+    assert!(
+        (area - want).abs() <= 1e-9 * want,
+        "triangles cover {area}, domain is {want}"
+    );
     let mut segs: Vec<[u32; 2]> = d.constraints.clone();
     for l in &d.loops {
         for k in 0..l.len() {
@@ -221,10 +246,21 @@ fn assert_quality(name: &str, m: &Mesh2d) {
         r.edge_size.mean, r.interior_edge_size.mean
     );
     assert!(r.complete, "{name}: incomplete: {:?}", r.notes);
-    assert!(r.scaled_jacobian.min >= 0.5, "{name}: scaled Jacobian min {}", r.scaled_jacobian.min);
-    assert!(r.scaled_jacobian.mean >= 0.9, "{name}: scaled Jacobian mean {}", r.scaled_jacobian.mean);
+    assert!(
+        r.scaled_jacobian.min >= 0.5,
+        "{name}: scaled Jacobian min {}",
+        r.scaled_jacobian.min
+    );
+    assert!(
+        r.scaled_jacobian.mean >= 0.9,
+        "{name}: scaled Jacobian mean {}",
+        r.scaled_jacobian.mean
+    );
     let e = r.interior_edge_size.mean;
-    assert!((0.9..=1.1).contains(&e), "{name}: interior edge/size mean {e}");
+    assert!(
+        (0.9..=1.1).contains(&e),
+        "{name}: interior edge/size mean {e}"
+    );
 }
 
 fn r3(x: f64) -> f64 {
@@ -283,11 +319,17 @@ fn hard_points_and_crease_constraints_become_nodes_and_unsplit_edges() {
     let m = mesh(&d);
     assert_valid(&d, &m);
     for &h in &d.hard_points {
-        assert!(m.tris.iter().any(|t| t.contains(&h)), "hard point {h} is not a node");
+        assert!(
+            m.tris.iter().any(|t| t.contains(&h)),
+            "hard point {h} is not a node"
+        );
     }
     // no new point on the crease line y = 5, 2 <= x <= 8
     for p in &m.points[d.points.len()..] {
-        assert!(!(p.y == 5.0 && (2.0..=8.0).contains(&p.x)), "new point {p} on the crease");
+        assert!(
+            !(p.y == 5.0 && (2.0..=8.0).contains(&p.x)),
+            "new point {p} on the crease"
+        );
     }
 }
 
@@ -301,7 +343,11 @@ fn graded_size_field_gives_a_smooth_transition_without_angles_below_25_degrees()
     let r = &m.report;
     eprintln!("graded: {:?}", r);
     assert!(r.min_angle_deg >= 25.0, "min angle {}", r.min_angle_deg);
-    assert!(r.scaled_jacobian.mean >= 0.9, "sj mean {}", r.scaled_jacobian.mean);
+    assert!(
+        r.scaled_jacobian.mean >= 0.9,
+        "sj mean {}",
+        r.scaled_jacobian.mean
+    );
     let e = r.interior_edge_size.mean;
     assert!((0.9..=1.1).contains(&e), "interior edge/size mean {e}");
     // smooth: the mean edge length per x band grows monotonically (within noise) from ~1 to ~4
@@ -316,7 +362,10 @@ fn graded_size_field_gives_a_smooth_transition_without_angles_below_25_degrees()
     }
     let means: Vec<f64> = band.iter().map(|b| b.0 / b.1 as f64).collect();
     for w in means.windows(2) {
-        assert!(w[1] > w[0] && w[1] < 1.6 * w[0], "edge length per band not graded smoothly: {means:?}");
+        assert!(
+            w[1] > w[0] && w[1] < 1.6 * w[0],
+            "edge length per band not graded smoothly: {means:?}"
+        );
     }
     common::snapshot_settings().bind(|| insta::assert_yaml_snapshot!("mesh2d_graded", summary(&m)));
 }
@@ -342,7 +391,10 @@ fn coarse_boundary_four_times_the_size_still_gives_a_valid_mesh() {
 fn the_same_domain_gives_the_same_bytes_every_run_and_any_thread_count() {
     let d = square_two_holes();
     let a = mesh(&d);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
     let b = pool.install(|| mesh(&d));
     assert_eq!(a, b);
 }
@@ -350,7 +402,10 @@ fn the_same_domain_gives_the_same_bytes_every_run_and_any_thread_count() {
 #[test]
 fn the_point_budget_stops_early_with_a_valid_mesh_reported_incomplete() {
     let d = square();
-    let o = Mesh2dOptions { max_new_points: 50, ..Mesh2dOptions::default() };
+    let o = Mesh2dOptions {
+        max_new_points: 50,
+        ..Mesh2dOptions::default()
+    };
     let m = triangulate(&d, &|_| H, &o).expect("budget mesh");
     assert_valid(&d, &m);
     assert!(!m.report.complete);
@@ -365,7 +420,8 @@ fn islands_inside_holes_are_meshed_and_holes_are_not() {
     circle(&mut d, v(5.0, 5.0), 1.0, H);
     let m = mesh(&d);
     // domain area: square - hole + island
-    let want = 100.0 - signed_area(&d.points, &d.loops[1]).abs() + signed_area(&d.points, &d.loops[2]).abs();
+    let want = 100.0 - signed_area(&d.points, &d.loops[1]).abs()
+        + signed_area(&d.points, &d.loops[2]).abs();
     let area: f64 = m
         .tris
         .iter()
@@ -427,7 +483,10 @@ fn a_constraint_crossing_the_boundary_is_refused() {
     d.points.push(v(12.0, 5.0));
     let n = d.points.len() as u32;
     d.constraints.push([n - 2, n - 1]);
-    assert!(matches!(err(&d), Mesh2dError::Crossing { .. } | Mesh2dError::Outside { .. }));
+    assert!(matches!(
+        err(&d),
+        Mesh2dError::Crossing { .. } | Mesh2dError::Outside { .. }
+    ));
 }
 
 #[test]
@@ -460,9 +519,16 @@ fn non_finite_duplicate_and_on_segment_points_are_refused() {
 
 #[test]
 fn too_few_points_bad_indices_and_a_bad_size_field_are_refused() {
-    let d = Domain2d { points: vec![v(0.0, 0.0), v(1.0, 0.0)], loops: vec![vec![0, 1]], ..Default::default() };
+    let d = Domain2d {
+        points: vec![v(0.0, 0.0), v(1.0, 0.0)],
+        loops: vec![vec![0, 1]],
+        ..Default::default()
+    };
     assert!(matches!(err(&d), Mesh2dError::TooFew { .. }));
-    let d = Domain2d { points: vec![v(0.0, 0.0), v(1.0, 0.0), v(0.0, 1.0)], ..Default::default() };
+    let d = Domain2d {
+        points: vec![v(0.0, 0.0), v(1.0, 0.0), v(0.0, 1.0)],
+        ..Default::default()
+    };
     assert!(matches!(err(&d), Mesh2dError::TooFew { .. }));
     let d = Domain2d {
         points: vec![v(0.0, 0.0), v(1.0, 0.0), v(0.0, 1.0)],
@@ -471,7 +537,11 @@ fn too_few_points_bad_indices_and_a_bad_size_field_are_refused() {
     };
     assert!(matches!(err(&d), Mesh2dError::BadIndex { point: 7, .. }));
     let d = square();
-    let e = triangulate(&d, &|p| if p.x > 5.0 { f64::NAN } else { H }, &Mesh2dOptions::default());
+    let e = triangulate(
+        &d,
+        &|p| if p.x > 5.0 { f64::NAN } else { H },
+        &Mesh2dOptions::default(),
+    );
     assert!(matches!(e, Err(Mesh2dError::BadSize { .. })), "{e:?}");
     let e = triangulate(&d, &|_| -1.0, &Mesh2dOptions::default());
     assert!(matches!(e, Err(Mesh2dError::BadSize { .. })), "{e:?}");
@@ -488,8 +558,15 @@ fn a_domain_of_about_100k_triangles_meshes_validly_and_reports_its_debug_time() 
     let t0 = std::time::Instant::now();
     let m = triangulate(&d, &|_| 1.0, &Mesh2dOptions::default()).expect("large mesh");
     let s = t0.elapsed().as_secs_f64();
-    eprintln!("100k: {} triangles in {s:.2} s (debug build, deps opt-level 2)", m.tris.len());
-    assert!(m.tris.len() > 90_000 && m.tris.len() < 110_000, "{} triangles", m.tris.len());
+    eprintln!(
+        "100k: {} triangles in {s:.2} s (debug build, deps opt-level 2)",
+        m.tris.len()
+    );
+    assert!(
+        m.tris.len() > 90_000 && m.tris.len() < 110_000,
+        "{} triangles",
+        m.tris.len()
+    );
     assert_valid(&d, &m);
     assert!(m.report.scaled_jacobian.min >= 0.5 && m.report.scaled_jacobian.mean >= 0.9);
 }
