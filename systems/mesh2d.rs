@@ -837,16 +837,18 @@ impl Mesher<'_> {
     }
 
     /// Candidate points for an unaccepted face: Rebay points on its front edges (shortest first),
-    /// then (when `forced` or no front) its circumcentre.
+    /// then (when `forced`, or when no front point stays in the circumcircle) its circumcentre.
+    /// Also says whether the face has a front edge (a segment or an accepted neighbour); without
+    /// one and not `forced`, no candidate is given (the face waits for the front).
     fn candidates(
         &self,
         f: FixedFaceHandle<InnerTag>,
         forced: bool,
-    ) -> Result<Vec<DVec2>, Mesh2dError> {
+    ) -> Result<(bool, Vec<DVec2>), Mesh2dError> {
         let fh = self.cdt.face(f);
         let t = self.pos(f);
         let Some((cc, r)) = circumcircle(t) else {
-            return Ok(Vec::new());
+            return Ok((false, Vec::new()));
         };
         let mut fronts: Vec<(f64, DVec2, DVec2, DVec2)> = Vec::new();
         for e in fh.adjacent_edges() {
@@ -885,10 +887,13 @@ impl Mesher<'_> {
                 out.push(x);
             }
         }
-        if forced || fronts.is_empty() || out.is_empty() {
+        if !forced && fronts.is_empty() {
+            return Ok((false, out));
+        }
+        if forced || out.is_empty() {
             out.push(cc);
         }
-        Ok(out)
+        Ok((true, out))
     }
 
     fn push_star(
@@ -900,11 +905,11 @@ impl Mesher<'_> {
         for e in vh.out_edges() {
             if let Some(f) = e.face().as_inner() {
                 heap.push(self.item(f.fix())?);
-                for fe in f.adjacent_edges() {
-                    if fe.is_constraint_edge() {
-                        continue;
-                    }
-                    if let Some(n) = fe.rev().face().as_inner() {
+                // the star's other faces are pushed by their own out-edge; only the face across
+                // the side opposite `v` can have changed its front status
+                let opp = e.next();
+                if !opp.is_constraint_edge() {
+                    if let Some(n) = opp.rev().face().as_inner() {
                         heap.push(self.item(n.fix())?);
                     }
                 }
@@ -922,21 +927,12 @@ impl Mesher<'_> {
             if ok {
                 continue;
             }
-            let fh = self.cdt.face(f);
-            let has_front = fh.adjacent_edges().iter().any(|e| e.is_constraint_edge())
-                || fh
-                    .adjacent_edges()
-                    .iter()
-                    .filter_map(|e| e.rev().face().as_inner())
-                    .map(|n| self.badness(n.fix()).map(|b| b.1))
-                    .collect::<Result<Vec<_>, _>>()?
-                    .into_iter()
-                    .any(|b| b);
+            let (has_front, cands) = self.candidates(f, forced)?;
             if !has_front && !forced {
                 continue;
             }
             let mut done = false;
-            for x in self.candidates(f, forced)? {
+            for x in cands {
                 if self.admissible(f, x)? {
                     if self.added >= self.o.max_new_points {
                         self.budget_hit = true;
@@ -1200,4 +1196,153 @@ fn report(
         complete,
         notes,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v(x: f64, y: f64) -> DVec2 {
+        DVec2::new(x, y)
+    }
+
+    #[test]
+    fn segments_sharing_only_an_end_do_not_conflict_but_collinear_overlaps_do() {
+        let p = [
+            v(0.0, 0.0),
+            v(1.0, 0.0),
+            v(2.0, 0.0),
+            v(1.0, 1.0),
+            v(0.5, 0.0),
+        ];
+        assert!(
+            !seg_conflict(&p, [0, 1], [1, 2]),
+            "a straight continuation is fine"
+        );
+        assert!(!seg_conflict(&p, [0, 1], [1, 3]), "a corner is fine");
+        assert!(seg_conflict(&p, [0, 2], [4, 1]), "collinear overlap");
+        assert!(seg_conflict(&p, [0, 1], [1, 0]), "the same segment twice");
+        assert!(
+            seg_conflict(&p, [0, 2], [1, 0]),
+            "overlap from a shared end"
+        );
+        assert!(seg_conflict(&p, [0, 2], [3, 4]), "touching inside");
+    }
+
+    #[test]
+    fn crossing_is_decided_exactly_for_nearly_collinear_segments() {
+        // c lies a hair below the line a-b, d a hair above: a proper crossing that a
+        // floating-point cross product with cancellation would get wrong
+        let e = f64::EPSILON;
+        let p = [
+            v(0.0, 0.0),
+            v(1e8, 1e8),
+            v(5e7, 5e7 - 8.0 * e * 5e7),
+            v(5e7, 5e7 + 8.0 * e * 5e7),
+            v(-1.0, 3.0),
+        ];
+        assert!(seg_conflict(&p, [0, 1], [2, 3]));
+        assert!(!seg_conflict(&p, [0, 1], [3, 4]));
+    }
+
+    #[test]
+    fn winding_parity_makes_holes_and_islands_whatever_the_orientation() {
+        let p = vec![
+            v(0.0, 0.0),
+            v(10.0, 0.0),
+            v(10.0, 10.0),
+            v(0.0, 10.0), // outer, CCW
+            v(2.0, 2.0),
+            v(8.0, 2.0),
+            v(8.0, 8.0),
+            v(2.0, 8.0), // hole, CCW too
+            v(4.0, 4.0),
+            v(4.0, 6.0),
+            v(6.0, 6.0),
+            v(6.0, 4.0), // island, CW
+        ];
+        let loops = vec![vec![0, 1, 2, 3], vec![4, 5, 6, 7], vec![8, 9, 10, 11]];
+        assert!(inside(&p, &loops, v(1.0, 5.0)));
+        assert!(!inside(&p, &loops, v(3.0, 5.0)));
+        assert!(inside(&p, &loops, v(5.0, 5.0)));
+        assert!(!inside(&p, &loops, v(11.0, 5.0)));
+    }
+
+    #[test]
+    fn heap_order_is_worst_first_then_lowest_vertex_indices() {
+        let mut h = BinaryHeap::new();
+        h.push(Item {
+            bad: 1.0,
+            tri: [3, 4, 5],
+        });
+        h.push(Item {
+            bad: 2.0,
+            tri: [7, 8, 9],
+        });
+        h.push(Item {
+            bad: 1.0,
+            tri: [0, 1, 2],
+        });
+        let order: Vec<[u32; 3]> = std::iter::from_fn(|| h.pop().map(|i| i.tri)).collect();
+        assert_eq!(order, vec![[7, 8, 9], [0, 1, 2], [3, 4, 5]]);
+        assert_eq!(canon([5, 2, 9]), [2, 9, 5]);
+    }
+
+    #[test]
+    fn options_out_of_range_are_refused_by_name() {
+        let d = Domain2d {
+            points: vec![v(0.0, 0.0), v(1.0, 0.0), v(0.0, 1.0)],
+            loops: vec![vec![0, 1, 2]],
+            ..Default::default()
+        };
+        let o = Mesh2dOptions {
+            accept_ratio: 0.5,
+            ..Default::default()
+        };
+        match triangulate(&d, &|_| 1.0, &o) {
+            Err(Mesh2dError::BadOption { name, .. }) => assert_eq!(name, "accept_ratio"),
+            r => panic!("expected BadOption, got {r:?}"),
+        }
+    }
+
+    #[test]
+    fn a_domain_smaller_than_the_size_is_its_own_triangulation() {
+        let d = Domain2d {
+            points: vec![v(0.0, 0.0), v(1.0, 0.0), v(1.0, 1.0), v(0.0, 1.0)],
+            loops: vec![vec![3, 2, 1, 0]], // clockwise
+            ..Default::default()
+        };
+        let m = triangulate(&d, &|_| 5.0, &Mesh2dOptions::default()).expect("tiny domain");
+        assert_eq!(m.report.new_points, 0);
+        assert_eq!(m.tris.len(), 2);
+        for t in &m.tris {
+            let [a, b, c] = t.map(|i| m.points[i as usize]);
+            assert!(orient(a, b, c) > 0.0);
+        }
+    }
+
+    #[test]
+    fn two_disjoint_outer_loops_are_both_meshed() {
+        let mut d = Domain2d::default();
+        for x0 in [0.0, 5.0] {
+            let b = d.points.len() as u32;
+            d.points
+                .extend([v(x0, 0.0), v(x0 + 2.0, 0.0), v(x0 + 2.0, 2.0), v(x0, 2.0)]);
+            d.loops.push(vec![b, b + 1, b + 2, b + 3]);
+        }
+        let m = triangulate(&d, &|_| 0.5, &Mesh2dOptions::default()).expect("two squares");
+        let area: f64 = m
+            .tris
+            .iter()
+            .map(|t| {
+                let [a, b, c] = t.map(|i| m.points[i as usize]);
+                0.5 * (b - a).perp_dot(c - a)
+            })
+            .sum();
+        assert!((area - 8.0).abs() < 1e-9, "area {area}");
+        assert!(m.tris.iter().all(|t| {
+            let g = t.iter().map(|&i| m.points[i as usize]).sum::<DVec2>() / 3.0;
+            !(g.x > 2.0 && g.x < 5.0)
+        }));
+    }
 }
