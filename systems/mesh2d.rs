@@ -789,7 +789,7 @@ impl Mesher<'_> {
         }
         let t = self.pos(from);
         let g = (t[0] + t[1] + t[2]) / 3.0;
-        if self.cdt.intersects_constraint(sp(g), sp(x)) {
+        if x != g && self.cdt.intersects_constraint(sp(g), sp(x)) {
             return Ok(false);
         }
         let faces: Vec<FixedFaceHandle<InnerTag>> = match self.cdt.locate(sp(x)) {

@@ -570,3 +570,79 @@ fn a_domain_of_about_100k_triangles_meshes_validly_and_reports_its_debug_time() 
     assert_valid(&d, &m);
     assert!(m.report.scaled_jacobian.min >= 0.5 && m.report.scaled_jacobian.mean >= 0.9);
 }
+
+// ---------------------------------------------------------------------------------------------
+// Robustness
+
+fn unit(r: &mut common::Rng) -> f64 {
+    (r.next() >> 11) as f64 / (1u64 << 53) as f64
+}
+
+#[test]
+fn random_star_shaped_domains_with_holes_and_hard_points_always_mesh_validly() {
+    let mut rng = common::Rng(0x9E37_79B9_7F4A_7C15);
+    for case in 0..20 {
+        let mut d = Domain2d::default();
+        let n = 8 + (rng.next() % 40) as usize;
+        let mut l = Vec::new();
+        for k in 0..n {
+            let a = TAU * (k as f64 + 0.3 * unit(&mut rng)) / n as f64;
+            let r = 6.0 + 3.0 * unit(&mut rng);
+            l.push(d.points.len() as u32);
+            d.points.push(r * DVec2::new(a.cos(), a.sin()));
+        }
+        d.loops.push(l);
+        if case % 2 == 0 {
+            circle(
+                &mut d,
+                v(0.0, 0.0),
+                1.0 + 2.0 * unit(&mut rng),
+                0.4 + unit(&mut rng),
+            );
+        }
+        for _ in 0..(rng.next() % 4) {
+            let a = TAU * unit(&mut rng);
+            d.hard_points.push(d.points.len() as u32);
+            d.points.push(4.5 * DVec2::new(a.cos(), a.sin()));
+        }
+        let h = 0.3 + unit(&mut rng);
+        let m = match triangulate(
+            &d,
+            &|p| h * (1.0 + 0.05 * p.x.abs()),
+            &Mesh2dOptions::default(),
+        ) {
+            Ok(m) => m,
+            Err(e) => panic!("case {case}: {e}"),
+        };
+        assert_valid(&d, &m);
+        assert!(m.report.scaled_jacobian.min > 0.0, "case {case}");
+    }
+}
+
+#[test]
+fn random_garbage_domains_give_an_error_or_a_valid_mesh_never_a_panic() {
+    let mut rng = common::Rng(12345);
+    for _ in 0..200 {
+        let np = (rng.next() % 9) as usize;
+        let mut d = Domain2d::default();
+        for _ in 0..np {
+            let q = v((rng.next() % 5) as f64, (rng.next() % 5) as f64);
+            d.points.push(q);
+        }
+        for _ in 0..(rng.next() % 3) {
+            let len = (rng.next() % 6) as usize;
+            d.loops.push(
+                (0..len)
+                    .map(|_| (rng.next() % (np as u64 + 1)) as u32)
+                    .collect(),
+            );
+        }
+        if rng.next() % 3 == 0 {
+            d.constraints
+                .push([(rng.next() % 9) as u32, (rng.next() % 9) as u32]);
+        }
+        if let Ok(m) = triangulate(&d, &|_| 0.7, &Mesh2dOptions::default()) {
+            assert_valid(&d, &m);
+        }
+    }
+}
