@@ -592,7 +592,7 @@ fn random_star_shaped_domains_with_holes_and_hard_points_always_mesh_validly() {
             d.points.push(r * DVec2::new(a.cos(), a.sin()));
         }
         d.loops.push(l);
-        if case % 2 == 0 {
+        if case.is_multiple_of(2) {
             circle(
                 &mut d,
                 v(0.0, 0.0),
@@ -637,7 +637,7 @@ fn random_garbage_domains_give_an_error_or_a_valid_mesh_never_a_panic() {
                     .collect(),
             );
         }
-        if rng.next() % 3 == 0 {
+        if rng.next().is_multiple_of(3) {
             d.constraints
                 .push([(rng.next() % 9) as u32, (rng.next() % 9) as u32]);
         }
