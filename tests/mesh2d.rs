@@ -581,7 +581,7 @@ fn unit(r: &mut common::Rng) -> f64 {
 #[test]
 fn random_star_shaped_domains_with_holes_and_hard_points_always_mesh_validly() {
     let mut rng = common::Rng(0x9E37_79B9_7F4A_7C15);
-    for case in 0..20 {
+    for case in 0..20u32 {
         let mut d = Domain2d::default();
         let n = 8 + (rng.next() % 40) as usize;
         let mut l = Vec::new();
