@@ -646,3 +646,13 @@ fn random_garbage_domains_give_an_error_or_a_valid_mesh_never_a_panic() {
         }
     }
 }
+
+#[test]
+fn reversing_every_loop_gives_the_same_mesh() {
+    let d = square_two_holes();
+    let mut r = d.clone();
+    for l in &mut r.loops {
+        l.reverse();
+    }
+    assert_eq!(mesh(&d), mesh(&r));
+}
