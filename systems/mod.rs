@@ -10,11 +10,14 @@
 //! - [`features`]: stage 3, feature edges by class (dihedral hysteresis, ridges, clues, boundaries).
 //! - [`faces`]: stage 4, virtual faces, cuts, node loops, scars, virtual edges.
 //! - [`partition`]: stages 1–4 in one call, invariants, report, VTK, ECS commit.
+//! - [`discretize`]: issue 5 system 1: virtual edges resampled at the target size (frozen edges
+//!   kept), and each face's 2D boundary (UV loops, constraints, hard points) for the mesher.
 //! - [`domains`]: stage 5 over a patch: flatten every face, recut faces whose map folds, report,
 //!   VTK of the 2D layouts.
 //! - [`flatten`]: stage 5, a valid low-distortion UV domain per virtual face (LSCM → ARAP, checks,
 //!   fallbacks, distortion report).
 
+pub mod discretize;
 pub mod domains;
 pub mod faces;
 pub mod facets;

@@ -1,0 +1,1329 @@
+//! Issue 5 system 1, **discretize** the virtual edges, and hand each face's 2D boundary to the
+//! mesher (paper §4 steps VII–VIII, §9 frozen boundary edges, §11 conformity for the stitch).
+//!
+//! ## Discretization ([`discretize`])
+//! Every virtual edge of the partition is discretized **once**, so the faces on its sides share
+//! its points and conform.
+//! - A **frozen** edge ([`EdgeClass::Frozen`]) keeps exactly its original nodes: every point is an
+//!   [`EdgePoint::Node`] and its position is the node's position, bit for bit.
+//! - Every other edge (free, sharp, clue, part change, cut, non-manifold) is **resampled** along
+//!   its 3D polyline. The edge is first split at its kept nodes: its ends (corners), and every
+//!   frozen or hard node inside it ([`VEdge::fixed`], and any node the input flags frozen or
+//!   hard). Each piece gets `n = max(1, round(∫ ds / size))` segments, the integral of the inverse
+//!   target size along the arc length (midpoint rule on
+//!   [`DiscretizeOptions::samples_per_edge`] equal sub-intervals of every mesh edge), and its
+//!   new points are placed at equal steps of that integral. So a graded size field gives graded
+//!   spacing, and the point count is about length / size.
+//! - An edge that closes on itself (its first node is its last) gets at least
+//!   [`DiscretizeOptions::min_closed_segments`] segments (default 3), and every loop of a face at
+//!   least 3 segments in total, so no loop collapses to a point or a digon. Segments are added
+//!   where the integral per segment is largest (the first such piece on a tie).
+//! - New points lie exactly on the original polyline: an [`EdgePoint::OnEdge`] names a mesh edge
+//!   of the [`FacetMesh`] and a parameter `t` from its first node to its second; its position is
+//!   `lerp(p0, p1, t)` (so it is on the facet edge up to rounding).
+//! - The size field is sampled through `size(p)`. A sample that is not finite and positive (or
+//!   whose inverse is not finite) is replaced by the length of its piece (one segment's worth) and
+//!   counted in [`EdgeDiscretization::invalid_sizes`]; a piece asking for more than
+//!   [`DiscretizeOptions::max_segments`] segments is capped ([`EdgeDiscretization::capped`]).
+//!   A virtual edge whose nodes and mesh edges do not agree (a partition that does not belong to
+//!   the view) keeps its nodes and says why in [`EdgeDiscretization::error`]. Nothing panics.
+//!
+//! ## Face boundary ([`face_boundary`])
+//! For one face, the UV of every point of its loops, interior constraint edges and hard points,
+//! in the face's flattening ([`FaceUv`]). A point on mesh edge `(a, b)` at `t` maps to
+//! `lerp(uv(a), uv(b), t)`, where `uv(a)`, `uv(b)` are the local vertices of the facet on the
+//! face's side of that edge (a node may have two local vertices at a pinch, so the facet decides,
+//! not a node map). Points are shared within the face by local vertex (nodes) or by virtual edge
+//! point and facet (new points); [`FaceBoundary2d::refs`] names the global point, equal for the
+//! two faces of a shared edge. The loops are then checked with exact predicates
+//! (`robust::orient2d`): each is closed with at least 3 points, visits no point twice, no two
+//! of its segments cross or touch except consecutive ones at their common point, no two loops
+//! cross or overlap (they may share a point), no constraint segment crosses a loop or another
+//! constraint, and no hard point lies on a segment or on another hard point. A failure is a
+//! [`DiscretizeError`] naming the face and the loop.
+
+// Index-heavy geometry code over parallel arrays.
+#![allow(clippy::needless_range_loop)]
+
+use glam::{DVec2, DVec3};
+use rustc_hash::FxHashMap;
+use serde::Serialize;
+
+use crate::systems::faces::VEdge;
+use crate::systems::features::{EdgeClass, HalfEdge};
+use crate::systems::flatten::FaceUv;
+use crate::systems::partition::{PartitionInput, Partitioned};
+use crate::view::NodeIdx;
+
+/// Default [`DiscretizeOptions::samples_per_edge`].
+pub const DEFAULT_SAMPLES_PER_EDGE: u32 = 4;
+/// Default [`DiscretizeOptions::min_closed_segments`].
+pub const DEFAULT_MIN_CLOSED_SEGMENTS: u32 = 3;
+/// Default [`DiscretizeOptions::max_segments`].
+pub const DEFAULT_MAX_SEGMENTS: u32 = 1_000_000;
+/// Fewest segments of a face loop (a loop with fewer is a point or a digon).
+pub const MIN_LOOP_SEGMENTS: u32 = 3;
+
+/// Options of the discretization.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DiscretizeOptions {
+    /// Size samples per mesh edge for the integral of 1/size along a virtual edge (midpoint rule
+    /// on this many equal sub-intervals of each mesh edge; at least 1). Default
+    /// [`DEFAULT_SAMPLES_PER_EDGE`] (4). Count, no unit.
+    pub samples_per_edge: u32,
+    /// Fewest segments of a resampled virtual edge whose first node is its last (a closed
+    /// edge). Default [`DEFAULT_MIN_CLOSED_SEGMENTS`] (3). Count; values below 3 are raised to 3.
+    pub min_closed_segments: u32,
+    /// Most segments of one piece of a virtual edge (between two kept nodes); a size field asking
+    /// for more is capped and the edge is flagged [`EdgeDiscretization::capped`]. Default
+    /// [`DEFAULT_MAX_SEGMENTS`] (10⁶). Count.
+    pub max_segments: u32,
+}
+
+impl Default for DiscretizeOptions {
+    fn default() -> Self {
+        DiscretizeOptions {
+            samples_per_edge: DEFAULT_SAMPLES_PER_EDGE,
+            min_closed_segments: DEFAULT_MIN_CLOSED_SEGMENTS,
+            max_segments: DEFAULT_MAX_SEGMENTS,
+        }
+    }
+}
+
+/// Serialize a node index as its number.
+fn ser_node<S: serde::Serializer>(n: &NodeIdx, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_u32(n.0)
+}
+
+/// A point of a discretized virtual edge.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum EdgePoint {
+    /// An existing node kept (a corner, a frozen-edge node, a frozen or hard node).
+    Node(#[serde(serialize_with = "ser_node")] NodeIdx),
+    /// A new point on mesh edge `edge` (a [`crate::systems::features::FacetMesh`] edge id) at
+    /// parameter `t` in [0, 1] from `edges[edge][0]` to `edges[edge][1]`.
+    OnEdge {
+        /// Mesh edge id.
+        edge: u32,
+        /// Parameter from the edge's first node (0) to its second (1).
+        t: f64,
+    },
+}
+
+/// The discretization of one virtual edge, ordered from `vedge.nodes[0]` to its last node (for an
+/// edge whose first node is its last, that node is not repeated).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct EdgeDiscretization {
+    /// The points in order.
+    pub points: Vec<EdgePoint>,
+    /// Their 3D positions (a kept node's position bit for bit; `lerp` on the mesh edge for a new
+    /// point).
+    pub pos: Vec<DVec3>,
+    /// Size samples that were not finite and positive and were replaced (see the module docs).
+    pub invalid_sizes: u32,
+    /// True when a piece asked for more than [`DiscretizeOptions::max_segments`] segments.
+    pub capped: bool,
+    /// Set when the edge's data was inconsistent and its nodes were kept as they are (why, and
+    /// what to fix).
+    pub error: Option<String>,
+}
+
+impl EdgeDiscretization {
+    /// Number of segments (points − 1 for an open edge, points for one that closes on itself).
+    pub fn segments(&self, closes: bool) -> usize {
+        if closes {
+            self.points.len()
+        } else {
+            self.points.len().saturating_sub(1)
+        }
+    }
+}
+
+/// Which global point a face boundary point is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+pub enum PointRef {
+    /// An existing node (kept: corner, frozen, hard).
+    Node(#[serde(serialize_with = "ser_node")] NodeIdx),
+    /// Point `index` of virtual edge `vedge`'s [`EdgeDiscretization::points`] (a new point).
+    EdgePoint {
+        /// Virtual edge id.
+        vedge: u32,
+        /// Index in its points.
+        index: u32,
+    },
+}
+
+/// What the 2D mesher needs for one face, in the face's UV.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct FaceBoundary2d {
+    /// UV of every boundary, constraint and hard point.
+    pub points: Vec<DVec2>,
+    /// Per point: which global point it is (faces sharing a virtual edge share its points).
+    pub refs: Vec<PointRef>,
+    /// One per node loop of the face, outer first, in loop order (face on the left): indices into
+    /// `points`, not repeated at the end.
+    pub loops: Vec<Vec<u32>>,
+    /// Segments of the face's interior virtual edges (indices into `points`).
+    pub constraints: Vec<[u32; 2]>,
+    /// The face's interior hard points (indices into `points`).
+    pub hard_points: Vec<u32>,
+}
+
+/// Why a face's 2D boundary could not be built.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum DiscretizeError {
+    /// The face id is out of range.
+    #[error(
+        "face {face} does not exist: the partition has {faces} faces; pass a face id below {faces}"
+    )]
+    NoFace {
+        /// The face asked for.
+        face: usize,
+        /// How many faces there are.
+        faces: usize,
+    },
+    /// The UV domain is not the face's (or its flattening failed).
+    #[error(
+        "face {face}: the UV domain has {tris} triangles but the face has {facets} facets; pass the \
+         face's own FaceUv from flatten_patch (a failed flattening has none: leave the face as it is)"
+    )]
+    UvMismatch {
+        /// The face.
+        face: usize,
+        /// Triangles of the UV domain given.
+        tris: usize,
+        /// Facets of the face.
+        facets: usize,
+    },
+    /// The edge discretizations are not those of this partition.
+    #[error(
+        "{given} edge discretizations for {vedges} virtual edges: pass the output of discretize on \
+         this partition (after any recut)"
+    )]
+    EdgesMismatch {
+        /// Discretizations given.
+        given: usize,
+        /// Virtual edges of the partition.
+        vedges: usize,
+    },
+    /// The partition or discretization data of a loop do not agree.
+    #[error(
+        "face {face}, loop {loop_id}: {detail}; discretize and flatten this very partition again"
+    )]
+    Inconsistent {
+        /// The face.
+        face: usize,
+        /// The loop (index into `Partition::loops`), or `u32::MAX` for an interior edge or hard
+        /// point.
+        loop_id: u32,
+        /// What does not agree.
+        detail: String,
+    },
+    /// A point's UV is not finite.
+    #[error("face {face}, loop {loop_id}: the UV of {point:?} is not finite; the face's flattening failed, leave the face as it is")]
+    NonFiniteUv {
+        /// The face.
+        face: usize,
+        /// The loop, or `u32::MAX` for an interior edge or hard point.
+        loop_id: u32,
+        /// The point.
+        point: PointRef,
+    },
+    /// A loop is not a simple closed polygon in UV.
+    #[error("face {face}, loop {loop_id} is not simple in UV: {detail}; refine the size field near it or recut the face")]
+    LoopNotSimple {
+        /// The face.
+        face: usize,
+        /// The loop.
+        loop_id: u32,
+        /// What is wrong (which points or segments).
+        detail: String,
+    },
+    /// Two loops of the face cross or overlap in UV.
+    #[error("face {face}: loops {a} and {b} cross or overlap in UV: {detail}; refine the size field near them or recut the face")]
+    LoopsCross {
+        /// The face.
+        face: usize,
+        /// One loop.
+        a: u32,
+        /// The other loop.
+        b: u32,
+        /// Where.
+        detail: String,
+    },
+    /// An interior constraint edge or hard point crosses or touches a loop, another constraint or
+    /// another hard point.
+    #[error("face {face}: {what} crosses or touches {other} in UV: {detail}; refine the size field near it")]
+    ConstraintCrosses {
+        /// The face.
+        face: usize,
+        /// The constraint (`interior edge V` or `hard point N`).
+        what: String,
+        /// What it meets (`loop L`, `interior edge V`, `hard point N`).
+        other: String,
+        /// Where.
+        detail: String,
+    },
+}
+
+// ---------------------------------------------------------------------------------------------
+// Discretization
+
+/// One piece of a virtual edge between two kept nodes: from node index `a` of the vedge.
+#[derive(Clone, Debug)]
+struct Piece {
+    a: usize,
+    /// Cumulative integral of 1/size over the sub-intervals, `k·(b − a) + 1` values from 0.
+    cum: Vec<f64>,
+    /// Segments.
+    n: u32,
+}
+
+impl Piece {
+    fn total(&self) -> f64 {
+        self.cum.last().copied().unwrap_or(0.0)
+    }
+    fn per_segment(&self) -> f64 {
+        self.total() / self.n.max(1) as f64
+    }
+}
+
+/// The plan of one virtual edge before its points are placed.
+#[derive(Clone, Debug, Default)]
+struct Plan {
+    /// `None` for an edge that keeps its nodes (frozen or inconsistent).
+    pieces: Option<Vec<Piece>>,
+    invalid_sizes: u32,
+    capped: bool,
+    error: Option<String>,
+}
+
+impl Plan {
+    fn segments(&self, v: &VEdge) -> u64 {
+        match &self.pieces {
+            Some(p) => p.iter().map(|x| x.n as u64).sum(),
+            None => v.edges.len() as u64,
+        }
+    }
+    /// Add one segment to the piece with the largest integral per segment; false when it cannot.
+    fn bump(&mut self, max: u32) -> bool {
+        let Some(pieces) = &mut self.pieces else {
+            return false;
+        };
+        let mut best: Option<usize> = None;
+        for (i, p) in pieces.iter().enumerate() {
+            if p.n >= max {
+                continue;
+            }
+            if best.is_none_or(|b| p.per_segment() > pieces[b].per_segment()) {
+                best = Some(i);
+            }
+        }
+        match best {
+            Some(i) => {
+                pieces[i].n += 1;
+                true
+            }
+            None => false,
+        }
+    }
+}
+
+#[inline]
+fn pos_of(pos: &[DVec3], n: NodeIdx) -> Option<DVec3> {
+    pos.get(n.idx()).copied()
+}
+
+/// Why a virtual edge's nodes and mesh edges disagree, if they do.
+fn inconsistency(p: &Partitioned, pos: &[DVec3], v: &VEdge) -> Option<String> {
+    if v.nodes.len() != v.edges.len() + 1 || v.edges.is_empty() {
+        return Some(format!(
+            "{} nodes for {} mesh edges (need one more node than edges, at least one edge)",
+            v.nodes.len(),
+            v.edges.len()
+        ));
+    }
+    for (i, &e) in v.edges.iter().enumerate() {
+        let Some(&[a, b]) = p.mesh.edges.get(e as usize) else {
+            return Some(format!(
+                "mesh edge {e} does not exist (the mesh has {})",
+                p.mesh.len()
+            ));
+        };
+        let (x, y) = (v.nodes[i], v.nodes[i + 1]);
+        if !((a == x && b == y) || (a == y && b == x)) {
+            return Some(format!(
+                "mesh edge {e} joins nodes {}–{}, not {}–{}",
+                a.0, b.0, x.0, y.0
+            ));
+        }
+        for n in [a, b] {
+            match pos_of(pos, n) {
+                Some(q) if q.is_finite() => {}
+                Some(_) => return Some(format!("node index {} has a non-finite position", n.0)),
+                None => {
+                    return Some(format!(
+                        "node index {} is beyond the view's {} nodes",
+                        n.0,
+                        pos.len()
+                    ))
+                }
+            }
+        }
+    }
+    None
+}
+
+fn plan_edge(
+    input: &PartitionInput,
+    p: &Partitioned,
+    v: &VEdge,
+    size: &dyn Fn(DVec3) -> f64,
+    o: &DiscretizeOptions,
+) -> Plan {
+    let pos = &input.view.positions;
+    if let Some(why) = inconsistency(p, pos, v) {
+        return Plan {
+            error: Some(why),
+            ..Default::default()
+        };
+    }
+    if v.class == EdgeClass::Frozen {
+        return Plan::default();
+    }
+    let flagged = |n: NodeIdx| {
+        input.frozen.get(n.idx()).copied().unwrap_or(false)
+            || input.hard.get(n.idx()).copied().unwrap_or(false)
+    };
+    let mut fixed = v.fixed.clone();
+    fixed.sort_unstable();
+    let last = v.nodes.len() - 1;
+    let mut cuts = vec![0usize];
+    for i in 1..last {
+        let n = v.nodes[i];
+        if fixed.binary_search(&n).is_ok() || flagged(n) {
+            cuts.push(i);
+        }
+    }
+    cuts.push(last);
+    let k = o.samples_per_edge.max(1) as usize;
+    let max = o.max_segments.max(1);
+    let mut plan = Plan::default();
+    let mut pieces = Vec::with_capacity(cuts.len() - 1);
+    for w in cuts.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let piece_len: f64 = (a..b)
+            .map(|i| (pos[v.nodes[i + 1].idx()] - pos[v.nodes[i].idx()]).length())
+            .sum();
+        let fallback = if piece_len > 0.0 && piece_len.is_finite() {
+            1.0 / piece_len
+        } else {
+            1.0
+        };
+        let mut cum = Vec::with_capacity(k * (b - a) + 1);
+        cum.push(0.0);
+        let mut acc = 0.0f64;
+        for i in a..b {
+            let (p0, p1) = (pos[v.nodes[i].idx()], pos[v.nodes[i + 1].idx()]);
+            let sub = (p1 - p0).length() / k as f64;
+            for s in 0..k {
+                let m = p0.lerp(p1, (s as f64 + 0.5) / k as f64);
+                let h = size(m);
+                let d = 1.0 / h;
+                let d = if h > 0.0 && h.is_finite() && d.is_finite() {
+                    d
+                } else {
+                    plan.invalid_sizes += 1;
+                    fallback
+                };
+                acc += d * sub;
+                cum.push(acc);
+            }
+        }
+        let want = acc.round();
+        let n = if want.is_finite() && want >= 1.0 {
+            if want > max as f64 {
+                plan.capped = true;
+                max
+            } else {
+                want as u32
+            }
+        } else {
+            1
+        };
+        pieces.push(Piece { a, cum, n });
+    }
+    plan.pieces = Some(pieces);
+    if v.nodes[0] == v.nodes[last] {
+        let min = o.min_closed_segments.max(MIN_LOOP_SEGMENTS) as u64;
+        while plan.segments(v) < min && plan.bump(max) {}
+    }
+    plan
+}
+
+/// Place the points of a planned edge.
+fn place(p: &Partitioned, pos: &[DVec3], v: &VEdge, plan: Plan, k: usize) -> EdgeDiscretization {
+    let closes = v.nodes.first() == v.nodes.last() && v.nodes.len() > 1;
+    let mut out = EdgeDiscretization {
+        invalid_sizes: plan.invalid_sizes,
+        capped: plan.capped,
+        error: plan.error,
+        ..Default::default()
+    };
+    let keep_node = |out: &mut EdgeDiscretization, n: NodeIdx| {
+        out.points.push(EdgePoint::Node(n));
+        out.pos
+            .push(pos_of(pos, n).unwrap_or(DVec3::splat(f64::NAN)));
+    };
+    let Some(pieces) = plan.pieces else {
+        let m = if closes {
+            v.nodes.len() - 1
+        } else {
+            v.nodes.len()
+        };
+        for &n in &v.nodes[..m] {
+            keep_node(&mut out, n);
+        }
+        return out;
+    };
+    for pc in &pieces {
+        keep_node(&mut out, v.nodes[pc.a]);
+        let total = pc.total();
+        if pc.n <= 1 || total <= 0.0 || !total.is_finite() {
+            continue;
+        }
+        let mut j = 0usize; // sub-interval index
+        let subs = pc.cum.len() - 1;
+        for q in 1..pc.n {
+            let c = total * q as f64 / pc.n as f64;
+            while j + 1 < subs && pc.cum[j + 1] <= c {
+                j += 1;
+            }
+            let w = pc.cum[j + 1] - pc.cum[j];
+            let frac = if w > 0.0 {
+                ((c - pc.cum[j]) / w).clamp(0.0, 1.0)
+            } else {
+                0.5
+            };
+            let i = pc.a + j / k; // node index of the mesh edge's start along the vedge
+            let s = ((j % k) as f64 + frac) / k as f64;
+            let e = v.edges[i];
+            let [e0, e1] = p.mesh.edges[e as usize];
+            let t = if e0 == v.nodes[i] { s } else { 1.0 - s };
+            out.points.push(EdgePoint::OnEdge { edge: e, t });
+            out.pos.push(pos[e0.idx()].lerp(pos[e1.idx()], t));
+        }
+    }
+    if !closes {
+        keep_node(&mut out, v.nodes[v.nodes.len() - 1]);
+    }
+    out
+}
+
+/// Discretize every virtual edge of `p` (see the module docs): one [`EdgeDiscretization`] per
+/// `p.partition.vedges` entry, in order. `input` is what `p` was partitioned from (positions,
+/// frozen and hard flags); `size(x)` is the target edge length at 3D point `x` (model units).
+/// Sequential (the size field need not be `Sync`), so the result does not depend on threads.
+pub fn discretize(
+    input: &PartitionInput,
+    p: &Partitioned,
+    size: &dyn Fn(DVec3) -> f64,
+    o: &DiscretizeOptions,
+) -> Vec<EdgeDiscretization> {
+    let vedges = &p.partition.vedges;
+    let mut plans: Vec<Plan> = vedges
+        .iter()
+        .map(|v| plan_edge(input, p, v, size, o))
+        .collect();
+    // Every loop at least MIN_LOOP_SEGMENTS segments: bump its most under-resolved edge.
+    let max = o.max_segments.max(1);
+    for l in &p.partition.loops {
+        for _ in 0..MIN_LOOP_SEGMENTS {
+            let total: u64 = l
+                .vedges
+                .iter()
+                .filter_map(|&(ve, _)| {
+                    Some(plans.get(ve as usize)?.segments(vedges.get(ve as usize)?))
+                })
+                .sum();
+            if total >= MIN_LOOP_SEGMENTS as u64 {
+                break;
+            }
+            let best = l
+                .vedges
+                .iter()
+                .map(|&(ve, _)| ve as usize)
+                .filter(|&ve| {
+                    plans
+                        .get(ve)
+                        .and_then(|pl| pl.pieces.as_ref())
+                        .is_some_and(|ps| ps.iter().any(|x| x.n < max))
+                })
+                .max_by(|&a, &b| {
+                    let r = |ve: usize| {
+                        plans[ve].pieces.as_ref().map_or(0.0, |ps| {
+                            ps.iter().map(Piece::per_segment).fold(0.0, f64::max)
+                        })
+                    };
+                    r(a).total_cmp(&r(b)).then(b.cmp(&a))
+                });
+            match best {
+                Some(ve) => {
+                    plans[ve].bump(max);
+                }
+                None => break,
+            }
+        }
+    }
+    let k = o.samples_per_edge.max(1) as usize;
+    vedges
+        .iter()
+        .zip(plans)
+        .map(|(v, plan)| place(p, &input.view.positions, v, plan, k))
+        .collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// Face boundary
+
+/// Dedupe key of a face point: a node by its local vertex, a new point by edge point and facet.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+enum Key {
+    Local(u32),
+    Edge(u32, u32, u32),
+}
+
+struct Builder<'a> {
+    face: usize,
+    p: &'a Partitioned,
+    uv: &'a FaceUv,
+    out: FaceBoundary2d,
+    index: FxHashMap<Key, u32>,
+}
+
+impl Builder<'_> {
+    /// Local triangle of facet `f` (must be a facet of the face).
+    fn local_tri(&self, f: u32, loop_id: u32) -> Result<[u32; 3], DiscretizeError> {
+        let vf = &self.p.partition.faces[self.face];
+        let li = vf
+            .facets
+            .binary_search(&f)
+            .map_err(|_| DiscretizeError::Inconsistent {
+                face: self.face,
+                loop_id,
+                detail: format!("facet {f} is not a facet of the face"),
+            })?;
+        self.uv
+            .tris
+            .get(li)
+            .copied()
+            .ok_or(DiscretizeError::UvMismatch {
+                face: self.face,
+                tris: self.uv.tris.len(),
+                facets: vf.facets.len(),
+            })
+    }
+    /// The local vertex of node `n` in facet `f`.
+    fn local(&self, f: u32, n: NodeIdx, loop_id: u32) -> Result<u32, DiscretizeError> {
+        let tri = self.local_tri(f, loop_id)?;
+        tri.iter()
+            .copied()
+            .find(|&c| self.uv.nodes.get(c as usize) == Some(&n))
+            .ok_or_else(|| DiscretizeError::Inconsistent {
+                face: self.face,
+                loop_id,
+                detail: format!(
+                    "the UV triangle of facet {f} has no vertex of node index {}",
+                    n.0
+                ),
+            })
+    }
+    fn uv_of(&self, c: u32, loop_id: u32, r: PointRef) -> Result<DVec2, DiscretizeError> {
+        match self.uv.uv.get(c as usize) {
+            Some(q) if q.is_finite() => Ok(*q),
+            _ => Err(DiscretizeError::NonFiniteUv {
+                face: self.face,
+                loop_id,
+                point: r,
+            }),
+        }
+    }
+    fn add(&mut self, key: Key, r: PointRef, q: DVec2) -> u32 {
+        if let Some(&i) = self.index.get(&key) {
+            return i;
+        }
+        let i = self.out.points.len() as u32;
+        self.out.points.push(q);
+        self.out.refs.push(r);
+        self.index.insert(key, i);
+        i
+    }
+    /// Face points of the discretization `d` of virtual edge `ve`, in the vedge's order, where
+    /// `half[j]` is the face's half-edge on `v.edges[j]`.
+    fn edge_points(
+        &mut self,
+        ve: u32,
+        v: &VEdge,
+        d: &EdgeDiscretization,
+        half: &[HalfEdge],
+        loop_id: u32,
+    ) -> Result<Vec<u32>, DiscretizeError> {
+        let mesh = &self.p.mesh;
+        let face = self.face;
+        let incon = |detail: String| DiscretizeError::Inconsistent {
+            face,
+            loop_id,
+            detail,
+        };
+        let k = v.edges.len();
+        if k == 0 || half.len() != k || v.nodes.len() != k + 1 {
+            return Err(incon(format!("virtual edge {ve} has no usable edges")));
+        }
+        let (mut node_from, mut edge_from) = (0usize, 0usize);
+        let mut ids = Vec::with_capacity(d.points.len());
+        for (idx, pt) in d.points.iter().enumerate() {
+            match *pt {
+                EdgePoint::Node(n) => {
+                    let i = (node_from..v.nodes.len())
+                        .find(|&i| v.nodes[i] == n)
+                        .ok_or_else(|| {
+                            incon(format!(
+                                "point {idx} of virtual edge {ve} is node index {}, not on the edge \
+                                 in order",
+                                n.0
+                            ))
+                        })?;
+                    node_from = i + 1;
+                    edge_from = i;
+                    let f = half[i.min(k - 1)] / 3;
+                    let c = self.local(f, n, loop_id)?;
+                    let r = PointRef::Node(n);
+                    let q = self.uv_of(c, loop_id, r)?;
+                    ids.push(self.add(Key::Local(c), r, q));
+                }
+                EdgePoint::OnEdge { edge, t } => {
+                    let j = (edge_from..k)
+                        .find(|&j| v.edges[j] == edge)
+                        .ok_or_else(|| {
+                            incon(format!(
+                            "point {idx} of virtual edge {ve} is on mesh edge {edge}, not on the \
+                             edge in order"
+                        ))
+                        })?;
+                    node_from = j + 1;
+                    edge_from = j;
+                    let f = half[j] / 3;
+                    let [e0, e1] = mesh.edges[edge as usize];
+                    let r = PointRef::EdgePoint {
+                        vedge: ve,
+                        index: idx as u32,
+                    };
+                    let (c0, c1) = (self.local(f, e0, loop_id)?, self.local(f, e1, loop_id)?);
+                    let q = self
+                        .uv_of(c0, loop_id, r)?
+                        .lerp(self.uv_of(c1, loop_id, r)?, t);
+                    if !q.is_finite() {
+                        return Err(DiscretizeError::NonFiniteUv {
+                            face: self.face,
+                            loop_id,
+                            point: r,
+                        });
+                    }
+                    ids.push(self.add(Key::Edge(ve, idx as u32, f), r, q));
+                }
+            }
+        }
+        Ok(ids)
+    }
+}
+
+#[inline]
+fn mesh_edge_of(p: &Partitioned, h: HalfEdge) -> Option<u32> {
+    p.mesh
+        .facet_edges
+        .get(h as usize / 3)
+        .map(|fe| fe[h as usize % 3])
+}
+
+/// Build the 2D boundary of face `face` of `p` in its UV domain `uv` (from
+/// [`crate::systems::domains::flatten_patch`]), from the edge discretizations of [`discretize`].
+/// See the module docs for the mapping and the checks.
+pub fn face_boundary(
+    face: usize,
+    p: &Partitioned,
+    uv: &FaceUv,
+    edges: &[EdgeDiscretization],
+) -> Result<FaceBoundary2d, DiscretizeError> {
+    let part = &p.partition;
+    let Some(vf) = part.faces.get(face) else {
+        return Err(DiscretizeError::NoFace {
+            face,
+            faces: part.faces.len(),
+        });
+    };
+    if uv.tris.len() != vf.facets.len() || uv.tris.is_empty() {
+        return Err(DiscretizeError::UvMismatch {
+            face,
+            tris: uv.tris.len(),
+            facets: vf.facets.len(),
+        });
+    }
+    if edges.len() != part.vedges.len() {
+        return Err(DiscretizeError::EdgesMismatch {
+            given: edges.len(),
+            vedges: part.vedges.len(),
+        });
+    }
+    let mut b = Builder {
+        face,
+        p,
+        uv,
+        out: FaceBoundary2d::default(),
+        index: FxHashMap::default(),
+    };
+    for &lid in &vf.loops {
+        let incon = |detail: String| DiscretizeError::Inconsistent {
+            face,
+            loop_id: lid,
+            detail,
+        };
+        let Some(l) = part.loops.get(lid as usize) else {
+            return Err(incon(format!(
+                "the loop does not exist (the partition has {})",
+                part.loops.len()
+            )));
+        };
+        let m = l.half.len();
+        let Some(&(ve0, fwd0)) = l.vedges.first() else {
+            return Err(incon("the loop has no virtual edge".into()));
+        };
+        let Some(v0) = part.vedges.get(ve0 as usize) else {
+            return Err(incon(format!("virtual edge {ve0} does not exist")));
+        };
+        let (s0, e0) = if fwd0 {
+            (v0.nodes.first(), v0.edges.first())
+        } else {
+            (v0.nodes.last(), v0.edges.last())
+        };
+        let start =
+            (0..m).find(|&i| Some(&l.nodes[i]) == s0 && mesh_edge_of(p, l.half[i]).as_ref() == e0);
+        let Some(mut off) = start else {
+            return Err(incon(format!(
+                "no half-edge of the loop starts virtual edge {ve0}"
+            )));
+        };
+        let mut ring: Vec<u32> = Vec::new();
+        let mut used = 0usize;
+        for &(ve, fwd) in &l.vedges {
+            let Some(v) = part.vedges.get(ve as usize) else {
+                return Err(incon(format!("virtual edge {ve} does not exist")));
+            };
+            let k = v.edges.len();
+            let mut half = vec![0 as HalfEdge; k];
+            for s in 0..k {
+                let h = l.half[(off + s) % m.max(1)];
+                let j = if fwd { s } else { k - 1 - s };
+                if mesh_edge_of(p, h) != Some(v.edges[j]) {
+                    return Err(incon(format!(
+                        "the loop's half-edges do not follow virtual edge {ve}"
+                    )));
+                }
+                half[j] = h;
+            }
+            off += k;
+            used += k;
+            let ids = b.edge_points(ve, v, &edges[ve as usize], &half, lid)?;
+            let closes = v.nodes.first() == v.nodes.last();
+            let n = ids.len();
+            if fwd {
+                let end = if closes { n } else { n.saturating_sub(1) };
+                ring.extend_from_slice(&ids[..end]);
+            } else if closes {
+                ring.extend(ids.first());
+                ring.extend(ids[1..].iter().rev());
+            } else {
+                ring.extend(ids[1..].iter().rev());
+            }
+        }
+        if used != m {
+            return Err(incon(format!(
+                "its virtual edges have {used} mesh edges but the loop has {m}"
+            )));
+        }
+        b.out.loops.push(ring);
+    }
+    // Interior constraint edges.
+    let mut inner: Vec<u32> = vf
+        .interior_edges
+        .iter()
+        .filter_map(|&e| part.edge_vedge.get(e as usize).copied())
+        .filter(|&ve| (ve as usize) < part.vedges.len())
+        .collect();
+    inner.sort_unstable();
+    inner.dedup();
+    let mut constraint_vedges: Vec<u32> = Vec::new();
+    for ve in inner {
+        let v = &part.vedges[ve as usize];
+        let mut half = Vec::with_capacity(v.edges.len());
+        for &e in &v.edges {
+            let h = (e as usize)
+                .lt(&p.mesh.len())
+                .then(|| p.mesh.halves(e as usize))
+                .and_then(|hs| {
+                    hs.iter()
+                        .copied()
+                        .find(|&h| part.facet_face.get(h as usize / 3) == Some(&(face as u32)))
+                });
+            let Some(h) = h else {
+                return Err(DiscretizeError::Inconsistent {
+                    face,
+                    loop_id: u32::MAX,
+                    detail: format!("interior edge {ve}: mesh edge {e} has no facet in the face"),
+                });
+            };
+            half.push(h);
+        }
+        let ids = b.edge_points(ve, v, &edges[ve as usize], &half, u32::MAX)?;
+        for w in ids.windows(2) {
+            b.out.constraints.push([w[0], w[1]]);
+            constraint_vedges.push(ve);
+        }
+        if v.nodes.first() == v.nodes.last() && ids.len() > 2 {
+            b.out.constraints.push([ids[ids.len() - 1], ids[0]]);
+            constraint_vedges.push(ve);
+        }
+    }
+    // Hard points.
+    for &n in &vf.hard_points {
+        let f = p.mesh.node_offsets.get(n.idx() + 1).and_then(|_| {
+            p.mesh
+                .facets_of(n)
+                .iter()
+                .copied()
+                .find(|&f| part.facet_face.get(f as usize) == Some(&(face as u32)))
+        });
+        let Some(f) = f else {
+            return Err(DiscretizeError::Inconsistent {
+                face,
+                loop_id: u32::MAX,
+                detail: format!("hard point node index {} has no facet in the face", n.0),
+            });
+        };
+        let c = b.local(f, n, u32::MAX)?;
+        let r = PointRef::Node(n);
+        let q = b.uv_of(c, u32::MAX, r)?;
+        let i = b.add(Key::Local(c), r, q);
+        b.out.hard_points.push(i);
+    }
+    let out = b.out;
+    check_boundary(face, vf.loops.as_slice(), &constraint_vedges, &out)?;
+    Ok(out)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Checks (exact predicates)
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Owner {
+    Loop(u32),
+    Constraint(u32),
+    Hard(u32),
+}
+
+#[inline]
+fn c(p: DVec2) -> robust::Coord<f64> {
+    robust::Coord { x: p.x, y: p.y }
+}
+
+#[inline]
+fn orient(a: DVec2, b: DVec2, q: DVec2) -> f64 {
+    robust::orient2d(c(a), c(b), c(q))
+}
+
+/// `q` (collinear with segment a–b) lies within its closed bounding box.
+#[inline]
+fn within(a: DVec2, b: DVec2, q: DVec2) -> bool {
+    q.x >= a.x.min(b.x) && q.x <= a.x.max(b.x) && q.y >= a.y.min(b.y) && q.y <= a.y.max(b.y)
+}
+
+/// Closed segments a–b and p–q intersect (exact; either may be a point).
+fn segments_meet(a: DVec2, b: DVec2, p: DVec2, q: DVec2) -> bool {
+    let o1 = orient(a, b, p);
+    let o2 = orient(a, b, q);
+    let o3 = orient(p, q, a);
+    let o4 = orient(p, q, b);
+    if ((o1 > 0.0 && o2 < 0.0) || (o1 < 0.0 && o2 > 0.0))
+        && ((o3 > 0.0 && o4 < 0.0) || (o3 < 0.0 && o4 > 0.0))
+    {
+        return true;
+    }
+    (o1 == 0.0 && within(a, b, p))
+        || (o2 == 0.0 && within(a, b, q))
+        || (o3 == 0.0 && within(p, q, a))
+        || (o4 == 0.0 && within(p, q, b))
+}
+
+/// Segments o–x and o–y share the end o: they overlap when x and y are collinear with o on the
+/// same side (exact).
+fn overlap_at(o: DVec2, x: DVec2, y: DVec2) -> bool {
+    if orient(o, x, y) != 0.0 {
+        return false;
+    }
+    let same = |a: f64, b: f64, z: f64| (a > z && b > z) || (a < z && b < z);
+    same(x.x, y.x, o.x) || same(x.y, y.y, o.y)
+}
+
+fn name(o: Owner) -> String {
+    match o {
+        Owner::Loop(l) => format!("loop {l}"),
+        Owner::Constraint(v) => format!("interior edge {v}"),
+        Owner::Hard(n) => format!("hard point node index {n}"),
+    }
+}
+
+fn check_boundary(
+    face: usize,
+    loop_ids: &[u32],
+    constraint_vedges: &[u32],
+    b: &FaceBoundary2d,
+) -> Result<(), DiscretizeError> {
+    let pts = &b.points;
+    let mut segs: Vec<([u32; 2], Owner)> = Vec::new();
+    for (li, ring) in b.loops.iter().enumerate() {
+        let lid = loop_ids.get(li).copied().unwrap_or(li as u32);
+        let bad = |detail: String| DiscretizeError::LoopNotSimple {
+            face,
+            loop_id: lid,
+            detail,
+        };
+        if ring.len() < MIN_LOOP_SEGMENTS as usize {
+            return Err(bad(format!(
+                "it has {} points (a closed loop needs at least 3)",
+                ring.len()
+            )));
+        }
+        let mut seen: Vec<u32> = ring.clone();
+        seen.sort_unstable();
+        if let Some(w) = seen.windows(2).find(|w| w[0] == w[1]) {
+            return Err(bad(format!(
+                "it visits point {} ({:?}) twice",
+                w[0], b.refs[w[0] as usize]
+            )));
+        }
+        for i in 0..ring.len() {
+            segs.push(([ring[i], ring[(i + 1) % ring.len()]], Owner::Loop(lid)));
+        }
+    }
+    for (i, &s) in b.constraints.iter().enumerate() {
+        let ve = constraint_vedges.get(i).copied().unwrap_or(u32::MAX);
+        segs.push((s, Owner::Constraint(ve)));
+    }
+    for &h in &b.hard_points {
+        let n = match b.refs.get(h as usize) {
+            Some(PointRef::Node(n)) => n.0,
+            _ => h,
+        };
+        segs.push(([h, h], Owner::Hard(n)));
+    }
+    for (s, o) in &segs {
+        if s[0] != s[1] && pts[s[0] as usize] == pts[s[1] as usize] {
+            let detail = format!(
+                "points {} and {} have the same UV {:?}",
+                s[0], s[1], pts[s[0] as usize]
+            );
+            return Err(match o {
+                Owner::Loop(l) => DiscretizeError::LoopNotSimple {
+                    face,
+                    loop_id: *l,
+                    detail,
+                },
+                _ => DiscretizeError::ConstraintCrosses {
+                    face,
+                    what: name(*o),
+                    other: name(*o),
+                    detail,
+                },
+            });
+        }
+    }
+    // Sweep over x: sort by the segments' smallest x.
+    let lo = |s: &[u32; 2]| pts[s[0] as usize].x.min(pts[s[1] as usize].x);
+    let hi = |s: &[u32; 2]| pts[s[0] as usize].x.max(pts[s[1] as usize].x);
+    let mut order: Vec<u32> = (0..segs.len() as u32).collect();
+    order.sort_by(|&i, &j| {
+        lo(&segs[i as usize].0)
+            .total_cmp(&lo(&segs[j as usize].0))
+            .then(i.cmp(&j))
+    });
+    for oi in 0..order.len() {
+        let (s, os) = segs[order[oi] as usize];
+        let (a, bb) = (pts[s[0] as usize], pts[s[1] as usize]);
+        let (ylo, yhi) = (a.y.min(bb.y), a.y.max(bb.y));
+        let xhi = hi(&s);
+        for oj in oi + 1..order.len() {
+            let (t, ot) = segs[order[oj] as usize];
+            if lo(&t) > xhi {
+                break;
+            }
+            let (p, q) = (pts[t[0] as usize], pts[t[1] as usize]);
+            if p.y.min(q.y) > yhi || p.y.max(q.y) < ylo {
+                continue;
+            }
+            let shared: Vec<(u32, u32, u32)> = [(0, 0), (0, 1), (1, 0), (1, 1)]
+                .iter()
+                .filter(|&&(x, y)| s[x] == t[y] && s[0] != s[1] && t[0] != t[1])
+                .map(|&(x, y)| (s[x], s[1 - x], t[1 - y]))
+                .collect();
+            let meet = match shared.len() {
+                0 => segments_meet(a, bb, p, q),
+                1 => {
+                    let (o, x, y) = shared[0];
+                    overlap_at(pts[o as usize], pts[x as usize], pts[y as usize])
+                }
+                _ => true, // the same segment twice
+            };
+            if !meet {
+                continue;
+            }
+            let detail = format!(
+                "segment {}–{} ({:?}–{:?}) meets {}–{} ({:?}–{:?})",
+                s[0], s[1], a, bb, t[0], t[1], p, q
+            );
+            return Err(match (os, ot) {
+                (Owner::Loop(x), Owner::Loop(y)) if x == y => DiscretizeError::LoopNotSimple {
+                    face,
+                    loop_id: x,
+                    detail,
+                },
+                (Owner::Loop(x), Owner::Loop(y)) => DiscretizeError::LoopsCross {
+                    face,
+                    a: x.min(y),
+                    b: x.max(y),
+                    detail,
+                },
+                (Owner::Loop(_), other) => DiscretizeError::ConstraintCrosses {
+                    face,
+                    what: name(other),
+                    other: name(os),
+                    detail,
+                },
+                (other, with) => DiscretizeError::ConstraintCrosses {
+                    face,
+                    what: name(other),
+                    other: name(with),
+                    detail,
+                },
+            });
+        }
+    }
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Summary
+
+/// Counts over a patch's discretization (for reports and snapshots).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct DiscretizeSummary {
+    /// Virtual edges.
+    pub vedges: usize,
+    /// Frozen virtual edges (nodes kept).
+    pub frozen: usize,
+    /// Points over all edges (a corner shared by edges counted once per edge).
+    pub points: usize,
+    /// Of them, kept nodes.
+    pub kept_nodes: usize,
+    /// Of them, new points on mesh edges.
+    pub new_points: usize,
+    /// Segments over all edges.
+    pub segments: usize,
+    /// Size samples replaced.
+    pub invalid_sizes: u64,
+    /// Edges capped at the most segments.
+    pub capped: usize,
+    /// Edges kept as they are because their data was inconsistent.
+    pub errors: usize,
+}
+
+/// Count the discretization `edges` of `p`'s virtual edges.
+pub fn summary(p: &Partitioned, edges: &[EdgeDiscretization]) -> DiscretizeSummary {
+    let mut s = DiscretizeSummary {
+        vedges: edges.len(),
+        ..Default::default()
+    };
+    for (v, d) in p.partition.vedges.iter().zip(edges) {
+        if v.class == EdgeClass::Frozen {
+            s.frozen += 1;
+        }
+        s.points += d.points.len();
+        s.kept_nodes += d
+            .points
+            .iter()
+            .filter(|x| matches!(x, EdgePoint::Node(_)))
+            .count();
+        s.segments += d.segments(v.nodes.first() == v.nodes.last());
+        s.invalid_sizes += d.invalid_sizes as u64;
+        s.capped += d.capped as usize;
+        s.errors += d.error.is_some() as usize;
+    }
+    s.new_points = s.points - s.kept_nodes;
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fb(points: &[(f64, f64)], loops: Vec<Vec<u32>>) -> FaceBoundary2d {
+        FaceBoundary2d {
+            points: points.iter().map(|&(x, y)| DVec2::new(x, y)).collect(),
+            refs: (0..points.len() as u32)
+                .map(|i| PointRef::Node(NodeIdx(i)))
+                .collect(),
+            loops,
+            ..Default::default()
+        }
+    }
+
+    const SQUARE: [(f64, f64); 4] = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0)];
+
+    #[test]
+    fn a_square_with_a_hole_passes_the_check() {
+        let mut pts = SQUARE.to_vec();
+        pts.extend([(0.25, 0.25), (0.25, 0.75), (0.75, 0.75), (0.75, 0.25)]);
+        let b = fb(&pts, vec![vec![0, 1, 2, 3], vec![4, 5, 6, 7]]);
+        check_boundary(0, &[10, 11], &[], &b).unwrap();
+    }
+
+    #[test]
+    fn a_bow_tie_loop_is_not_simple() {
+        let b = fb(&SQUARE, vec![vec![0, 2, 1, 3]]);
+        let e = check_boundary(4, &[7], &[], &b).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                DiscretizeError::LoopNotSimple {
+                    face: 4,
+                    loop_id: 7,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("face 4, loop 7"), "{e}");
+    }
+
+    #[test]
+    fn a_loop_visiting_a_point_twice_or_with_two_points_is_not_simple() {
+        let b = fb(&SQUARE, vec![vec![0, 1, 2, 1, 3]]);
+        assert!(matches!(
+            check_boundary(0, &[0], &[], &b),
+            Err(DiscretizeError::LoopNotSimple { .. })
+        ));
+        let b = fb(&SQUARE, vec![vec![0, 1]]);
+        assert!(matches!(
+            check_boundary(0, &[0], &[], &b),
+            Err(DiscretizeError::LoopNotSimple { .. })
+        ));
+    }
+
+    #[test]
+    fn a_spike_back_along_the_previous_segment_is_not_simple() {
+        // 0 → 1 → 4 (back on segment 0–1) → 2 → 3: consecutive segments overlap at point 1
+        let mut pts = SQUARE.to_vec();
+        pts.push((0.5, 0.0));
+        let b = fb(&pts, vec![vec![0, 1, 4, 2, 3]]);
+        assert!(matches!(
+            check_boundary(0, &[0], &[], &b),
+            Err(DiscretizeError::LoopNotSimple { .. })
+        ));
+    }
+
+    #[test]
+    fn a_hole_crossing_the_outer_loop_is_named_with_both_loops() {
+        let mut pts = SQUARE.to_vec();
+        pts.extend([(0.5, 0.5), (0.5, 1.5), (0.8, 1.5), (0.8, 0.5)]);
+        let b = fb(&pts, vec![vec![0, 1, 2, 3], vec![4, 5, 6, 7]]);
+        let e = check_boundary(2, &[5, 9], &[], &b).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                DiscretizeError::LoopsCross {
+                    face: 2,
+                    a: 5,
+                    b: 9,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn loops_may_share_a_point_but_not_touch_elsewhere() {
+        // a hole touching the outer loop at its corner point 0 (shared index): allowed
+        let mut pts = SQUARE.to_vec();
+        pts.extend([(0.5, 0.25), (0.25, 0.5)]);
+        let b = fb(&pts, vec![vec![0, 1, 2, 3], vec![0, 5, 4]]);
+        check_boundary(0, &[0, 1], &[], &b).unwrap();
+        // the same hole with its own point at the corner's UV: touching, refused
+        pts.push((0.0, 0.0));
+        let b = fb(&pts, vec![vec![0, 1, 2, 3], vec![6, 5, 4]]);
+        assert!(matches!(
+            check_boundary(0, &[0, 1], &[], &b),
+            Err(DiscretizeError::LoopNotSimple { .. } | DiscretizeError::LoopsCross { .. })
+        ));
+    }
+
+    #[test]
+    fn a_hard_point_on_a_loop_or_a_crossing_constraint_is_refused() {
+        let mut pts = SQUARE.to_vec();
+        pts.push((0.5, 0.0)); // on the bottom side
+        let mut b = fb(&pts, vec![vec![0, 1, 2, 3]]);
+        b.hard_points = vec![4];
+        let e = check_boundary(0, &[0], &[], &b).unwrap_err();
+        assert!(
+            matches!(e, DiscretizeError::ConstraintCrosses { .. }),
+            "{e}"
+        );
+        assert!(e.to_string().contains("hard point"), "{e}");
+        // inside: fine
+        b.points[4] = DVec2::new(0.5, 0.5);
+        check_boundary(0, &[0], &[], &b).unwrap();
+        // a constraint from inside to outside the square crosses the loop
+        b.hard_points.clear();
+        b.points.push(DVec2::new(2.0, 0.5));
+        b.refs.push(PointRef::Node(NodeIdx(5)));
+        b.constraints = vec![[4, 5]];
+        let e = check_boundary(0, &[0], &[3], &b).unwrap_err();
+        assert!(e.to_string().contains("interior edge 3"), "{e}");
+        // ending on the loop at a loop point: fine
+        b.constraints = vec![[4, 1]];
+        check_boundary(0, &[0], &[3], &b).unwrap();
+    }
+
+    #[test]
+    fn a_uniform_size_on_a_plate_edge_gives_equal_steps() {
+        let s = crate::shapes::plate_with_holes(10.0).unwrap();
+        let input = PartitionInput::whole(&s.view);
+        let p = crate::systems::partition::partition(&input, &Default::default());
+        let edges = discretize(&input, &p, &|_| 4.0, &DiscretizeOptions::default());
+        let mut checked = 0;
+        for (v, d) in p.partition.vedges.iter().zip(&edges) {
+            // straight edges only (the plate's sides): equal chords up to rounding
+            let (a, b) = (v.nodes[0], v.nodes[v.nodes.len() - 1]);
+            let chord = (s.view.positions[b.idx()] - s.view.positions[a.idx()]).length();
+            let straight = (v.length - chord).abs() < 1e-9;
+            if !straight || d.pos.len() < 3 {
+                continue;
+            }
+            let step = v.length / (d.pos.len() - 1) as f64;
+            for w in d.pos.windows(2) {
+                assert!(((w[1] - w[0]).length() - step).abs() < 1e-9 * v.length);
+            }
+            assert!((step - 4.0).abs() <= 4.0 / (d.pos.len() - 1) as f64);
+            checked += 1;
+        }
+        assert!(checked >= 4, "{checked}");
+    }
+}
