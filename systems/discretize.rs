@@ -40,7 +40,16 @@
 //! of its segments cross or touch except consecutive ones at their common point, no two loops
 //! cross or overlap (they may share a point), no constraint segment crosses a loop or another
 //! constraint, and no hard point lies on a segment or on another hard point. A failure is a
-//! [`DiscretizeError`] naming the face and the loop.
+//! [`DiscretizeError`] naming the face, the loop and the virtual edges of the offending segments.
+//!
+//! ## Both at once ([`discretize_faces`])
+//! Coarse chords of two loops that run close together can cross in UV although the original
+//! polylines do not. [`discretize_faces`] discretizes, builds every face, and doubles the
+//! segments of the virtual edges named by a crossing error, up to
+//! [`DiscretizeOptions::max_refine_rounds`] times; edges still involved then keep their original
+//! nodes ([`KEEP_NODES`]), whose polylines are the boundary of the injective flattening and so
+//! never cross. The refinement is per virtual edge, so shared edges stay conforming. This is the
+//! entry point for the pipeline; [`discretize`] and [`face_boundary`] are its parts.
 
 // Index-heavy geometry code over parallel arrays.
 #![allow(clippy::needless_range_loop)]
@@ -61,6 +70,12 @@ pub const DEFAULT_SAMPLES_PER_EDGE: u32 = 4;
 pub const DEFAULT_MIN_CLOSED_SEGMENTS: u32 = 3;
 /// Default [`DiscretizeOptions::max_segments`].
 pub const DEFAULT_MAX_SEGMENTS: u32 = 1_000_000;
+/// Default [`DiscretizeOptions::max_refine_rounds`].
+pub const DEFAULT_MAX_REFINE_ROUNDS: u32 = 4;
+/// A [`Discretized::refine`] value: the edge keeps its original nodes (the last resort of
+/// [`discretize_faces`]; the boundary of an injective flattening is simple, so its original
+/// polylines never cross).
+pub const KEEP_NODES: u32 = u32::MAX;
 /// Fewest segments of a face loop (a loop with fewer is a point or a digon).
 pub const MIN_LOOP_SEGMENTS: u32 = 3;
 
@@ -78,6 +93,12 @@ pub struct DiscretizeOptions {
     /// for more is capped and the edge is flagged [`EdgeDiscretization::capped`]. Default
     /// [`DEFAULT_MAX_SEGMENTS`] (10⁶). Count.
     pub max_segments: u32,
+    /// Rounds of [`discretize_faces`]: after each, the virtual edges of segments that cross in
+    /// some face's UV get twice their segments (chords closer to the curve), and the faces are
+    /// built again. Default [`DEFAULT_MAX_REFINE_ROUNDS`] (4, so at most 16× the segments the
+    /// size field asks for). Count. After these rounds, one more keeps the original nodes of
+    /// the edges still involved ([`KEEP_NODES`]); 0 goes to that round at once.
+    pub max_refine_rounds: u32,
 }
 
 impl Default for DiscretizeOptions {
@@ -86,6 +107,7 @@ impl Default for DiscretizeOptions {
             samples_per_edge: DEFAULT_SAMPLES_PER_EDGE,
             min_closed_segments: DEFAULT_MIN_CLOSED_SEGMENTS,
             max_segments: DEFAULT_MAX_SEGMENTS,
+            max_refine_rounds: DEFAULT_MAX_REFINE_ROUNDS,
         }
     }
 }
@@ -206,6 +228,12 @@ pub enum DiscretizeError {
         /// Virtual edges of the partition.
         vedges: usize,
     },
+    /// The face's flattening folds: no boundary is built.
+    #[error("face {face}: its flattening is not injective (folded); leave the face as it is or recut it")]
+    NotInjective {
+        /// The face.
+        face: usize,
+    },
     /// The partition or discretization data of a loop do not agree.
     #[error(
         "face {face}, loop {loop_id}: {detail}; discretize and flatten this very partition again"
@@ -238,6 +266,8 @@ pub enum DiscretizeError {
         loop_id: u32,
         /// What is wrong (which points or segments).
         detail: String,
+        /// The virtual edges of the offending segments (refine these).
+        vedges: Vec<u32>,
     },
     /// Two loops of the face cross or overlap in UV.
     #[error("face {face}: loops {a} and {b} cross or overlap in UV: {detail}; refine the size field near them or recut the face")]
@@ -250,6 +280,8 @@ pub enum DiscretizeError {
         b: u32,
         /// Where.
         detail: String,
+        /// The virtual edges of the two segments (refine these).
+        vedges: Vec<u32>,
     },
     /// An interior constraint edge or hard point crosses or touches a loop, another constraint or
     /// another hard point.
@@ -263,6 +295,8 @@ pub enum DiscretizeError {
         other: String,
         /// Where.
         detail: String,
+        /// The virtual edges of the segments (refine these; none for two hard points).
+        vedges: Vec<u32>,
     },
 }
 
@@ -380,6 +414,7 @@ fn plan_edge(
     v: &VEdge,
     size: &dyn Fn(DVec3) -> f64,
     o: &DiscretizeOptions,
+    factor: u32,
 ) -> Plan {
     let pos = &input.view.positions;
     if let Some(why) = inconsistency(p, pos, v) {
@@ -388,7 +423,7 @@ fn plan_edge(
             ..Default::default()
         };
     }
-    if v.class == EdgeClass::Frozen {
+    if v.class == EdgeClass::Frozen || factor == KEEP_NODES {
         return Plan::default();
     }
     let flagged = |n: NodeIdx| {
@@ -440,7 +475,7 @@ fn plan_edge(
                 cum.push(acc);
             }
         }
-        let want = acc.round();
+        let want = acc.round().max(1.0) * factor.max(1) as f64;
         let n = if want.is_finite() && want >= 1.0 {
             if want > max as f64 {
                 plan.capped = true;
@@ -530,10 +565,22 @@ pub fn discretize(
     size: &dyn Fn(DVec3) -> f64,
     o: &DiscretizeOptions,
 ) -> Vec<EdgeDiscretization> {
+    discretize_refined(input, p, size, o, &[])
+}
+
+/// [`discretize`] with a segment multiplier per virtual edge (missing entries are 1).
+fn discretize_refined(
+    input: &PartitionInput,
+    p: &Partitioned,
+    size: &dyn Fn(DVec3) -> f64,
+    o: &DiscretizeOptions,
+    refine: &[u32],
+) -> Vec<EdgeDiscretization> {
     let vedges = &p.partition.vedges;
     let mut plans: Vec<Plan> = vedges
         .iter()
-        .map(|v| plan_edge(input, p, v, size, o))
+        .enumerate()
+        .map(|(i, v)| plan_edge(input, p, v, size, o, refine.get(i).copied().unwrap_or(1)))
         .collect();
     // Every loop at least MIN_LOOP_SEGMENTS segments: bump its most under-resolved edge.
     let max = o.max_segments.max(1);
@@ -581,6 +628,98 @@ pub fn discretize(
         .zip(plans)
         .map(|(v, plan)| place(p, &input.view.positions, v, plan, k))
         .collect()
+}
+
+/// The discretization of a patch with every face's 2D boundary ([`discretize_faces`]).
+#[derive(Clone, Debug, Default)]
+pub struct Discretized {
+    /// One per virtual edge, as [`discretize`] gives (after the refinement rounds).
+    pub edges: Vec<EdgeDiscretization>,
+    /// One per face: its boundary, or why it has none (the face must then be left as it is).
+    pub faces: Vec<Result<FaceBoundary2d, DiscretizeError>>,
+    /// Segment multiplier per virtual edge (1 = what the size field asks; 2, 4... after the
+    /// refinement rounds doubled it; [`KEEP_NODES`] when it keeps its original nodes).
+    pub refine: Vec<u32>,
+    /// Refinement rounds that changed something (at most `max_refine_rounds + 1`).
+    pub rounds: u32,
+}
+
+/// Discretize the virtual edges of `p` and build every face's boundary in its domain `uvs[face]`
+/// (from [`crate::systems::domains::flatten_patch`]). When segments of a face cross in UV
+/// (coarse chords of two close loops, say), the virtual edges involved get twice their segments
+/// and everything is built again, at most [`DiscretizeOptions::max_refine_rounds`] times. Edges
+/// still involved after that keep their original nodes ([`KEEP_NODES`]) in one last round; the
+/// faces still failing keep their error. An edge shared by two faces is refined for both, so
+/// they still conform. A face whose flattening is not injective gets
+/// [`DiscretizeError::NotInjective`] and refines nothing.
+pub fn discretize_faces(
+    input: &PartitionInput,
+    p: &Partitioned,
+    uvs: &[FaceUv],
+    size: &dyn Fn(DVec3) -> f64,
+    o: &DiscretizeOptions,
+) -> Discretized {
+    let nv = p.partition.vedges.len();
+    let mut refine = vec![1u32; nv];
+    let mut rounds = 0;
+    loop {
+        let edges = discretize_refined(input, p, size, o, &refine);
+        let faces: Vec<Result<FaceBoundary2d, DiscretizeError>> = (0..p.partition.faces.len())
+            .map(|f| match uvs.get(f) {
+                Some(uv) if uv.report.injective => face_boundary(f, p, uv, &edges),
+                Some(_) => Err(DiscretizeError::NotInjective { face: f }),
+                None => Err(DiscretizeError::UvMismatch {
+                    face: f,
+                    tris: 0,
+                    facets: p.partition.faces[f].facets.len(),
+                }),
+            })
+            .collect();
+        let mut changed = false;
+        if rounds <= o.max_refine_rounds {
+            let mut bump: Vec<u32> = faces
+                .iter()
+                .filter_map(|r| match r {
+                    Err(DiscretizeError::LoopNotSimple { vedges, .. })
+                    | Err(DiscretizeError::LoopsCross { vedges, .. })
+                    | Err(DiscretizeError::ConstraintCrosses { vedges, .. }) => Some(vedges),
+                    _ => None,
+                })
+                .flatten()
+                .copied()
+                .filter(|&ve| {
+                    p.partition
+                        .vedges
+                        .get(ve as usize)
+                        .is_some_and(|v| v.class != EdgeClass::Frozen)
+                })
+                .collect();
+            bump.sort_unstable();
+            bump.dedup();
+            let last = rounds == o.max_refine_rounds;
+            for ve in bump {
+                let r = &mut refine[ve as usize];
+                if *r == KEEP_NODES {
+                    continue;
+                }
+                *r = if last || *r >= o.max_segments {
+                    KEEP_NODES
+                } else {
+                    r.saturating_mul(2)
+                };
+                changed = true;
+            }
+        }
+        if !changed {
+            return Discretized {
+                edges,
+                faces,
+                refine,
+                rounds,
+            };
+        }
+        rounds += 1;
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -774,6 +913,7 @@ pub fn face_boundary(
             vedges: part.vedges.len(),
         });
     }
+    let mut loop_vedges: Vec<Vec<u32>> = Vec::with_capacity(vf.loops.len());
     let mut b = Builder {
         face,
         p,
@@ -813,6 +953,7 @@ pub fn face_boundary(
             )));
         };
         let mut ring: Vec<u32> = Vec::new();
+        let mut ring_ve: Vec<u32> = Vec::new();
         let mut used = 0usize;
         for &(ve, fwd) in &l.vedges {
             let Some(v) = part.vedges.get(ve as usize) else {
@@ -844,6 +985,7 @@ pub fn face_boundary(
             } else {
                 ring.extend(ids[1..].iter().rev());
             }
+            ring_ve.resize(ring.len(), ve);
         }
         if used != m {
             return Err(incon(format!(
@@ -851,6 +993,7 @@ pub fn face_boundary(
             )));
         }
         b.out.loops.push(ring);
+        loop_vedges.push(ring_ve);
     }
     // Interior constraint edges.
     let mut inner: Vec<u32> = vf
@@ -916,7 +1059,13 @@ pub fn face_boundary(
         b.out.hard_points.push(i);
     }
     let out = b.out;
-    check_boundary(face, vf.loops.as_slice(), &constraint_vedges, &out)?;
+    check_boundary(
+        face,
+        vf.loops.as_slice(),
+        &loop_vedges,
+        &constraint_vedges,
+        &out,
+    )?;
     Ok(out)
 }
 
@@ -984,17 +1133,24 @@ fn name(o: Owner) -> String {
 fn check_boundary(
     face: usize,
     loop_ids: &[u32],
+    loop_vedges: &[Vec<u32>],
     constraint_vedges: &[u32],
     b: &FaceBoundary2d,
 ) -> Result<(), DiscretizeError> {
     let pts = &b.points;
-    let mut segs: Vec<([u32; 2], Owner)> = Vec::new();
+    // segment, owner, virtual edge (u32::MAX for a hard point)
+    let mut segs: Vec<([u32; 2], Owner, u32)> = Vec::new();
     for (li, ring) in b.loops.iter().enumerate() {
         let lid = loop_ids.get(li).copied().unwrap_or(li as u32);
+        let rv = loop_vedges.get(li).map_or(&[][..], |v| v.as_slice());
+        let mut all: Vec<u32> = rv.to_vec();
+        all.sort_unstable();
+        all.dedup();
         let bad = |detail: String| DiscretizeError::LoopNotSimple {
             face,
             loop_id: lid,
             detail,
+            vedges: all.clone(),
         };
         if ring.len() < MIN_LOOP_SEGMENTS as usize {
             return Err(bad(format!(
@@ -1011,21 +1167,28 @@ fn check_boundary(
             )));
         }
         for i in 0..ring.len() {
-            segs.push(([ring[i], ring[(i + 1) % ring.len()]], Owner::Loop(lid)));
+            let ve = rv.get(i).copied().unwrap_or(u32::MAX);
+            segs.push(([ring[i], ring[(i + 1) % ring.len()]], Owner::Loop(lid), ve));
         }
     }
     for (i, &s) in b.constraints.iter().enumerate() {
         let ve = constraint_vedges.get(i).copied().unwrap_or(u32::MAX);
-        segs.push((s, Owner::Constraint(ve)));
+        segs.push((s, Owner::Constraint(ve), ve));
     }
     for &h in &b.hard_points {
         let n = match b.refs.get(h as usize) {
             Some(PointRef::Node(n)) => n.0,
             _ => h,
         };
-        segs.push(([h, h], Owner::Hard(n)));
+        segs.push(([h, h], Owner::Hard(n), u32::MAX));
     }
-    for (s, o) in &segs {
+    let list = |a: u32, b: u32| -> Vec<u32> {
+        let mut v: Vec<u32> = [a, b].into_iter().filter(|&x| x != u32::MAX).collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    };
+    for (s, o, ve) in &segs {
         if s[0] != s[1] && pts[s[0] as usize] == pts[s[1] as usize] {
             let detail = format!(
                 "points {} and {} have the same UV {:?}",
@@ -1036,12 +1199,14 @@ fn check_boundary(
                     face,
                     loop_id: *l,
                     detail,
+                    vedges: list(*ve, *ve),
                 },
                 _ => DiscretizeError::ConstraintCrosses {
                     face,
                     what: name(*o),
                     other: name(*o),
                     detail,
+                    vedges: list(*ve, *ve),
                 },
             });
         }
@@ -1056,12 +1221,12 @@ fn check_boundary(
             .then(i.cmp(&j))
     });
     for oi in 0..order.len() {
-        let (s, os) = segs[order[oi] as usize];
+        let (s, os, vs) = segs[order[oi] as usize];
         let (a, bb) = (pts[s[0] as usize], pts[s[1] as usize]);
         let (ylo, yhi) = (a.y.min(bb.y), a.y.max(bb.y));
         let xhi = hi(&s);
         for oj in oi + 1..order.len() {
-            let (t, ot) = segs[order[oj] as usize];
+            let (t, ot, vt) = segs[order[oj] as usize];
             if lo(&t) > xhi {
                 break;
             }
@@ -1089,29 +1254,34 @@ fn check_boundary(
                 "segment {}–{} ({:?}–{:?}) meets {}–{} ({:?}–{:?})",
                 s[0], s[1], a, bb, t[0], t[1], p, q
             );
+            let vedges = list(vs, vt);
             return Err(match (os, ot) {
                 (Owner::Loop(x), Owner::Loop(y)) if x == y => DiscretizeError::LoopNotSimple {
                     face,
                     loop_id: x,
                     detail,
+                    vedges,
                 },
                 (Owner::Loop(x), Owner::Loop(y)) => DiscretizeError::LoopsCross {
                     face,
                     a: x.min(y),
                     b: x.max(y),
                     detail,
+                    vedges,
                 },
                 (Owner::Loop(_), other) => DiscretizeError::ConstraintCrosses {
                     face,
                     what: name(other),
                     other: name(os),
                     detail,
+                    vedges,
                 },
                 (other, with) => DiscretizeError::ConstraintCrosses {
                     face,
                     what: name(other),
                     other: name(with),
                     detail,
+                    vedges,
                 },
             });
         }
@@ -1192,13 +1362,13 @@ mod tests {
         let mut pts = SQUARE.to_vec();
         pts.extend([(0.25, 0.25), (0.25, 0.75), (0.75, 0.75), (0.75, 0.25)]);
         let b = fb(&pts, vec![vec![0, 1, 2, 3], vec![4, 5, 6, 7]]);
-        check_boundary(0, &[10, 11], &[], &b).unwrap();
+        check_boundary(0, &[10, 11], &[], &[], &b).unwrap();
     }
 
     #[test]
     fn a_bow_tie_loop_is_not_simple() {
         let b = fb(&SQUARE, vec![vec![0, 2, 1, 3]]);
-        let e = check_boundary(4, &[7], &[], &b).unwrap_err();
+        let e = check_boundary(4, &[7], &[], &[], &b).unwrap_err();
         assert!(
             matches!(
                 e,
@@ -1217,12 +1387,12 @@ mod tests {
     fn a_loop_visiting_a_point_twice_or_with_two_points_is_not_simple() {
         let b = fb(&SQUARE, vec![vec![0, 1, 2, 1, 3]]);
         assert!(matches!(
-            check_boundary(0, &[0], &[], &b),
+            check_boundary(0, &[0], &[], &[], &b),
             Err(DiscretizeError::LoopNotSimple { .. })
         ));
         let b = fb(&SQUARE, vec![vec![0, 1]]);
         assert!(matches!(
-            check_boundary(0, &[0], &[], &b),
+            check_boundary(0, &[0], &[], &[], &b),
             Err(DiscretizeError::LoopNotSimple { .. })
         ));
     }
@@ -1234,7 +1404,7 @@ mod tests {
         pts.push((0.5, 0.0));
         let b = fb(&pts, vec![vec![0, 1, 4, 2, 3]]);
         assert!(matches!(
-            check_boundary(0, &[0], &[], &b),
+            check_boundary(0, &[0], &[], &[], &b),
             Err(DiscretizeError::LoopNotSimple { .. })
         ));
     }
@@ -1244,7 +1414,7 @@ mod tests {
         let mut pts = SQUARE.to_vec();
         pts.extend([(0.5, 0.5), (0.5, 1.5), (0.8, 1.5), (0.8, 0.5)]);
         let b = fb(&pts, vec![vec![0, 1, 2, 3], vec![4, 5, 6, 7]]);
-        let e = check_boundary(2, &[5, 9], &[], &b).unwrap_err();
+        let e = check_boundary(2, &[5, 9], &[], &[], &b).unwrap_err();
         assert!(
             matches!(
                 e,
@@ -1265,12 +1435,12 @@ mod tests {
         let mut pts = SQUARE.to_vec();
         pts.extend([(0.5, 0.25), (0.25, 0.5)]);
         let b = fb(&pts, vec![vec![0, 1, 2, 3], vec![0, 5, 4]]);
-        check_boundary(0, &[0, 1], &[], &b).unwrap();
+        check_boundary(0, &[0, 1], &[], &[], &b).unwrap();
         // the same hole with its own point at the corner's UV: touching, refused
         pts.push((0.0, 0.0));
         let b = fb(&pts, vec![vec![0, 1, 2, 3], vec![6, 5, 4]]);
         assert!(matches!(
-            check_boundary(0, &[0, 1], &[], &b),
+            check_boundary(0, &[0, 1], &[], &[], &b),
             Err(DiscretizeError::LoopNotSimple { .. } | DiscretizeError::LoopsCross { .. })
         ));
     }
@@ -1281,7 +1451,7 @@ mod tests {
         pts.push((0.5, 0.0)); // on the bottom side
         let mut b = fb(&pts, vec![vec![0, 1, 2, 3]]);
         b.hard_points = vec![4];
-        let e = check_boundary(0, &[0], &[], &b).unwrap_err();
+        let e = check_boundary(0, &[0], &[], &[], &b).unwrap_err();
         assert!(
             matches!(e, DiscretizeError::ConstraintCrosses { .. }),
             "{e}"
@@ -1289,17 +1459,17 @@ mod tests {
         assert!(e.to_string().contains("hard point"), "{e}");
         // inside: fine
         b.points[4] = DVec2::new(0.5, 0.5);
-        check_boundary(0, &[0], &[], &b).unwrap();
+        check_boundary(0, &[0], &[], &[], &b).unwrap();
         // a constraint from inside to outside the square crosses the loop
         b.hard_points.clear();
         b.points.push(DVec2::new(2.0, 0.5));
         b.refs.push(PointRef::Node(NodeIdx(5)));
         b.constraints = vec![[4, 5]];
-        let e = check_boundary(0, &[0], &[3], &b).unwrap_err();
+        let e = check_boundary(0, &[0], &[], &[3], &b).unwrap_err();
         assert!(e.to_string().contains("interior edge 3"), "{e}");
         // ending on the loop at a loop point: fine
         b.constraints = vec![[4, 1]];
-        check_boundary(0, &[0], &[3], &b).unwrap();
+        check_boundary(0, &[0], &[], &[3], &b).unwrap();
     }
 
     #[test]

@@ -10,8 +10,8 @@ use std::fmt::Write as _;
 
 use glam::DVec3;
 use orphan_remesh::systems::discretize::{
-    discretize, face_boundary, summary, DiscretizeError, DiscretizeOptions, EdgeDiscretization,
-    EdgePoint, FaceBoundary2d, PointRef,
+    discretize, discretize_faces, face_boundary, summary, DiscretizeError, DiscretizeOptions,
+    EdgeDiscretization, EdgePoint, FaceBoundary2d, PointRef, KEEP_NODES,
 };
 use orphan_remesh::systems::domains::{flatten_patch, Domains};
 use orphan_remesh::systems::features::EdgeClass;
@@ -624,4 +624,211 @@ fn the_result_does_not_depend_on_the_thread_count_or_the_run() {
     let one = go(1);
     assert_eq!(one, go(2));
     assert_eq!(one, go(2));
+}
+
+/// A 12 × 12 grid of unit quads with a V crease along x = 6 from the free edge y = 0 up to
+/// y = `len`, ending in a cone, so the crease fades out inside the face (an interior edge).
+fn fading_crease(len: usize) -> SurfaceView {
+    use orphan_remesh::model::ShellKind;
+    use orphan_remesh::view::Face;
+    let (n, k) = (12usize, 0.5);
+    let mut v = SurfaceView::default();
+    for j in 0..=n {
+        for i in 0..=n {
+            let (x, y) = (i as f64 - 6.0, j as f64 - len as f64);
+            let r = if y <= 0.0 { x.abs() } else { x.hypot(y) };
+            v.positions.push(DVec3::new(i as f64, j as f64, -k * r));
+            v.node_labels.push((j * (n + 1) + i) as u64 + 1);
+        }
+    }
+    let id = |i: usize, j: usize| NodeIdx((j * (n + 1) + i) as u32);
+    for j in 0..n {
+        for i in 0..n {
+            v.elems.push(Face {
+                n: [id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1)],
+            });
+            v.elem_labels.push(v.elems.len() as u64);
+            v.parts.push(1);
+            v.kinds.push(ShellKind::Quad4);
+        }
+    }
+    v
+}
+
+#[test]
+fn an_interior_crease_becomes_constraints_on_its_own_points() {
+    let c = Case::whole(fading_crease(6));
+    assert_eq!(c.p.partition.faces.len(), 1);
+    let inner: Vec<usize> = (0..c.p.partition.vedges.len())
+        .filter(|&i| c.p.partition.vedges[i].interior)
+        .collect();
+    assert!(!inner.is_empty());
+    let edges = c.edges(&|_| 0.45);
+    let b = c.boundaries(&edges)[0].clone().expect("the face flattens");
+    let segs: usize = inner
+        .iter()
+        .map(|&i| edges[i].segments(closes(&c, i)))
+        .sum();
+    assert_eq!(b.constraints.len(), segs);
+    assert!(
+        segs > 6,
+        "the crease (6+ long) at size 0.45 has {segs} segments"
+    );
+    // each constraint joins consecutive points of its edge, and one end is on the free loop
+    let loop_pts: BTreeSet<u32> = b.loops.iter().flatten().copied().collect();
+    let mut touching = 0;
+    for s in &b.constraints {
+        for &i in s {
+            assert!((i as usize) < b.points.len());
+            if loop_pts.contains(&i) {
+                touching += 1;
+                assert!(matches!(b.refs[i as usize], PointRef::Node(_)));
+            }
+        }
+        let len = (b.points[s[0] as usize] - b.points[s[1] as usize]).length();
+        assert!(
+            len > 0.2 && len < 0.8,
+            "constraint segment {len} long in UV"
+        );
+    }
+    assert_eq!(
+        touching, 1,
+        "the crease starts on the free edge at one point"
+    );
+}
+
+/// A shared real mesh: at 2× and 0.5× its median edge length, every face that flattens gets a
+/// boundary whose loops are simple (after the refinement rounds of `discretize_faces`), and every
+/// new point lies on its mesh edge.
+fn shared(file: &str) {
+    let Some(dir) = common::shared_data() else {
+        return;
+    };
+    let deck = orphan_remesh::io::read(&dir.join(file)).unwrap_or_else(|e| panic!("{e}"));
+    let c = Case::whole(SurfaceView::of_deck(&deck));
+    let mut lens: Vec<f64> =
+        c.p.mesh
+            .edges
+            .iter()
+            .map(|[a, b]| (c.view.positions[a.idx()] - c.view.positions[b.idx()]).length())
+            .collect();
+    lens.sort_by(f64::total_cmp);
+    let median = lens[lens.len() / 2];
+    let tol = 1e-12 * diag(&c.view);
+    for h in [2.0 * median, 0.5 * median] {
+        let r = discretize_faces(
+            &c.input(),
+            &c.p,
+            &c.d.faces,
+            &|_| h,
+            &DiscretizeOptions::default(),
+        );
+        let edges = &r.edges;
+        for (f, b) in r.faces.iter().enumerate() {
+            if c.d.faces[f].report.injective {
+                assert!(b.is_ok(), "{file} at {h}, face {f}: {:?}", b.as_ref().err());
+            } else {
+                assert!(matches!(b, Err(DiscretizeError::NotInjective { .. })));
+            }
+        }
+        eprintln!("{file} at {h:.3}: {} refinement rounds", r.rounds);
+        for d in edges {
+            for (pt, q) in d.points.iter().zip(&d.pos) {
+                if let EdgePoint::OnEdge { edge, t } = *pt {
+                    let [a, b] = c.p.mesh.edges[edge as usize];
+                    let want = c.view.positions[a.idx()].lerp(c.view.positions[b.idx()], t);
+                    assert!((want - *q).length() <= tol, "{file}: point off its edge");
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn shared_car6_crash() {
+    shared("car6_crash.k");
+}
+#[test]
+fn shared_wheel() {
+    shared("wheel.k");
+}
+#[test]
+fn shared_w1000bostat() {
+    shared("W1000BOstat.dat");
+}
+#[test]
+fn shared_wingbox() {
+    shared("wingbox_stitched_together-000.bdf");
+}
+#[test]
+fn shared_hinge() {
+    shared("hinge.stl");
+}
+#[test]
+fn shared_lever() {
+    shared("lever.stl");
+}
+#[test]
+fn shared_fandisk() {
+    shared("fandisk.off");
+}
+
+#[test]
+fn coarse_chords_that_cross_another_loop_are_refined_until_the_face_is_valid() {
+    let Some(dir) = common::shared_data() else {
+        return;
+    };
+    // lever.stl at twice its median edge length: a hole's chords cut the outer loop's in face 4
+    let deck = orphan_remesh::io::read(&dir.join("lever.stl")).unwrap();
+    let c = Case::whole(SurfaceView::of_deck(&deck));
+    let mut lens: Vec<f64> =
+        c.p.mesh
+            .edges
+            .iter()
+            .map(|[a, b]| (c.view.positions[a.idx()] - c.view.positions[b.idx()]).length())
+            .collect();
+    lens.sort_by(f64::total_cmp);
+    let h = 2.0 * lens[lens.len() / 2];
+    let plain = c.edges(&|_| h);
+    let failing: Vec<usize> = (0..c.p.partition.faces.len())
+        .filter(|&f| c.d.faces[f].report.injective)
+        .filter(|&f| face_boundary(f, &c.p, &c.d.faces[f], &plain).is_err())
+        .collect();
+    assert!(
+        !failing.is_empty(),
+        "the plain discretization already passes"
+    );
+    let none = DiscretizeOptions {
+        max_refine_rounds: 0,
+        ..Default::default()
+    };
+    // without doubling rounds, the edges involved keep their original nodes at once
+    let r0 = discretize_faces(&c.input(), &c.p, &c.d.faces, &|_| h, &none);
+    assert_eq!(r0.rounds, 1);
+    assert!(r0.refine.iter().all(|&k| k == 1 || k == KEEP_NODES));
+    for f in &failing {
+        assert!(
+            r0.faces[*f].is_ok(),
+            "face {f}: {:?}",
+            r0.faces[*f].as_ref().err()
+        );
+    }
+    let r = discretize_faces(
+        &c.input(),
+        &c.p,
+        &c.d.faces,
+        &|_| h,
+        &DiscretizeOptions::default(),
+    );
+    assert!(r.rounds >= 1);
+    for f in failing {
+        assert!(
+            r.faces[f].is_ok(),
+            "face {f}: {:?}",
+            r.faces[f].as_ref().err()
+        );
+    }
+    // only the edges involved were refined, and each is still shared by its faces
+    assert!(r.refine.iter().any(|&k| k > 1));
+    assert!(r.refine.iter().filter(|&&k| k == 1).count() > r.refine.len() / 2);
 }
