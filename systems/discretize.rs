@@ -852,7 +852,9 @@ impl Builder<'_> {
                     node_from = j + 1;
                     edge_from = j;
                     let f = half[j] / 3;
-                    let [e0, e1] = mesh.edges[edge as usize];
+                    let Some(&[e0, e1]) = mesh.edges.get(edge as usize) else {
+                        return Err(incon(format!("mesh edge {edge} does not exist")));
+                    };
                     let r = PointRef::EdgePoint {
                         vedge: ve,
                         index: idx as u32,
@@ -946,7 +948,7 @@ pub fn face_boundary(
             (v0.nodes.last(), v0.edges.last())
         };
         let start =
-            (0..m).find(|&i| Some(&l.nodes[i]) == s0 && mesh_edge_of(p, l.half[i]).as_ref() == e0);
+            (0..m).find(|&i| l.nodes.get(i) == s0 && mesh_edge_of(p, l.half[i]).as_ref() == e0);
         let Some(mut off) = start else {
             return Err(incon(format!(
                 "no half-edge of the loop starts virtual edge {ve0}"
@@ -974,6 +976,12 @@ pub fn face_boundary(
             off += k;
             used += k;
             let ids = b.edge_points(ve, v, &edges[ve as usize], &half, lid)?;
+            if ids.len() < 2 {
+                return Err(incon(format!(
+                    "virtual edge {ve} has {} discretization points (at least 2)",
+                    ids.len()
+                )));
+            }
             let closes = v.nodes.first() == v.nodes.last();
             let n = ids.len();
             if fwd {

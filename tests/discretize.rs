@@ -510,6 +510,19 @@ fn bad_arguments_are_errors_that_name_the_problem() {
     assert!(matches!(e, DiscretizeError::UvMismatch { .. }), "{e}");
     let e = face_boundary(0, &c.p, &c.d.faces[0], &edges[1..]).unwrap_err();
     assert!(matches!(e, DiscretizeError::EdgesMismatch { .. }), "{e}");
+    // discretizations that are not this partition's: empty, or another size's shuffled
+    let empty = vec![EdgeDiscretization::default(); edges.len()];
+    let mut shuffled = c.edges(&|_| 2.0);
+    shuffled.reverse();
+    for bad in [empty, shuffled] {
+        for f in 0..nf {
+            let e = face_boundary(f, &c.p, &c.d.faces[f], &bad).unwrap_err();
+            assert!(
+                matches!(e, DiscretizeError::Inconsistent { face, .. } if face == f),
+                "{e}"
+            );
+        }
+    }
 }
 
 #[test]
@@ -831,4 +844,46 @@ fn coarse_chords_that_cross_another_loop_are_refined_until_the_face_is_valid() {
     // only the edges involved were refined, and each is still shared by its faces
     assert!(r.refine.iter().any(|&k| k > 1));
     assert!(r.refine.iter().filter(|&&k| k == 1).count() > r.refine.len() / 2);
+}
+
+#[test]
+fn jittered_and_holed_meshes_with_wild_sizes_never_panic() {
+    let base = orphan_remesh::shapes::box_with_rib(8.0).unwrap().view;
+    let (mut ok, mut all) = (0, 0);
+    for seed in 1..=6u64 {
+        let mut rng = common::Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
+        let mut unit = || (rng.next() >> 11) as f64 / (1u64 << 53) as f64;
+        let mut v = base.clone();
+        for p in &mut v.positions {
+            *p += DVec3::new(unit() - 0.5, unit() - 0.5, unit() - 0.5) * 3.0;
+        }
+        // drop about 5% of the shells
+        let keep: Vec<bool> = (0..v.elems.len()).map(|_| unit() > 0.05).collect();
+        let v = v.subset(&keep);
+        let c = Case::whole(v);
+        let (a, b) = (unit() * 10.0 + 0.5, unit());
+        let size = move |x: DVec3| {
+            if (x.x * 7.0).sin() > 0.999 {
+                f64::NAN
+            } else {
+                a + b * x.y.abs()
+            }
+        };
+        let r = discretize_faces(
+            &c.input(),
+            &c.p,
+            &c.d.faces,
+            &size,
+            &DiscretizeOptions::default(),
+        );
+        assert_eq!(r.faces.len(), c.p.partition.faces.len());
+        all += r.faces.len();
+        for f in r.faces.iter().flatten() {
+            assert!(f.loops.iter().all(|l| l.len() >= 3));
+            assert!(f.points.iter().all(|p| p.is_finite()));
+            ok += 1;
+        }
+    }
+    eprintln!("{ok} of {all} faces built");
+    assert!(2 * ok > all, "{ok} of {all} faces built");
 }
