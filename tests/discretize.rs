@@ -387,8 +387,7 @@ fn a_graded_size_field_gives_graded_spacing() {
     let edges = c.edges(&size);
     // the straight bottom edge y = 0 from x = 0 to 200 (or its pieces)
     let mut checked = 0;
-    for (i, v) in c.p.partition.vedges.iter().enumerate() {
-        let d = &edges[i];
+    for (i, d) in edges.iter().enumerate() {
         let on_bottom = d.pos.iter().all(|p| p.y.abs() < 1e-9);
         if !on_bottom || d.pos.len() < 6 {
             continue;
@@ -407,7 +406,6 @@ fn a_graded_size_field_gives_graded_spacing() {
             assert!((g / s - 1.0).abs() < 0.2, "vedge {i}: gap {g} at size {s}");
         }
         assert!(gaps.last().unwrap().0 > 3.0 * gaps[0].0);
-        let _ = v;
         checked += 1;
     }
     assert!(checked >= 1);
