@@ -10,6 +10,8 @@
 //! - [`features`]: stage 3, feature edges by class (dihedral hysteresis, ridges, clues, boundaries).
 //! - [`faces`]: stage 4, virtual faces, cuts, node loops, scars, virtual edges.
 //! - [`partition`]: stages 1–4 in one call, invariants, report, VTK, ECS commit.
+//! - [`discretize`]: issue 5 system 1: virtual edges resampled at the target size (frozen edges
+//!   kept), and each face's 2D boundary (UV loops, constraints, hard points) for the mesher.
 //! - [`domains`]: stage 5 over a patch: flatten every face, recut faces whose map folds, report,
 //!   VTK of the 2D layouts.
 //! - [`flatten`]: stage 5, a valid low-distortion UV domain per virtual face (LSCM → ARAP, checks,
@@ -17,6 +19,7 @@
 //! - [`mesh2d`]: stage 7, the 2D triangle mesher: closed loops + constraints + hard points →
 //!   triangles at a size field (spade CDT kernel, frontal point placement, smoothing).
 
+pub mod discretize;
 pub mod domains;
 pub mod faces;
 pub mod facets;
