@@ -668,36 +668,51 @@ fn build(pts: &[DVec2], segs: &[[u32; 2]]) -> Result<Cdt, Mesh2dError> {
 /// Inside flag per inner face index (index 0 = outer face, false): components of faces joined
 /// across non-constraint edges, each classified by the winding parity of one face's centroid.
 fn classify(cdt: &Cdt, d: &Domain2d) -> Vec<bool> {
+    // Parity flood from the outer face: crossing a loop segment toggles inside/outside; crossing
+    // an interior constraint (a crease) or an ordinary edge does not. Topological, so a sliver
+    // between nearly collinear boundary points and the convex hull is classified exactly (a
+    // point-in-polygon test of its centroid can round to the wrong side).
+    let mut loop_edges: Vec<(u32, u32)> = Vec::new();
+    for l in &d.loops {
+        for k in 0..l.len() {
+            let (a, b) = (l[k], l[(k + 1) % l.len()]);
+            loop_edges.push((a.min(b), a.max(b)));
+        }
+    }
+    loop_edges.sort_unstable();
+    let is_loop = |a: u32, b: u32| loop_edges.binary_search(&(a.min(b), a.max(b))).is_ok();
     let nf = cdt.num_all_faces();
     let mut state = vec![0u8; nf]; // 0 unseen, 1 inside, 2 outside
-    state[0] = 2;
+    state[cdt.outer_face().fix().index()] = 2;
     let mut stack = Vec::new();
-    let mut comp = Vec::new();
-    for f in cdt.inner_faces() {
-        let fi = f.fix().index();
-        if state[fi] != 0 {
+    // seed: the inner faces on the convex hull, seen from the outer face
+    for e in cdt.convex_hull() {
+        let Some(n) = e.rev().face().as_inner() else {
+            continue;
+        };
+        let n = n.fix();
+        if state[n.index()] != 0 {
             continue;
         }
-        let ps = f.positions().map(dv);
-        let g = (ps[0] + ps[1] + ps[2]) / 3.0;
-        let flag = if inside(&d.points, &d.loops, g) { 1 } else { 2 };
-        comp.clear();
-        stack.push(f.fix());
-        state[fi] = flag;
-        while let Some(h) = stack.pop() {
-            comp.push(h);
-            for e in cdt.face(h).adjacent_edges() {
-                if e.is_constraint_edge() {
-                    continue;
-                }
-                if let Some(n) = e.rev().face().as_inner() {
-                    let ni = n.fix().index();
-                    if state[ni] == 0 {
-                        state[ni] = flag;
-                        stack.push(n.fix());
-                    }
-                }
+        let [a, b] = [e.from(), e.to()].map(|v| v.fix().index() as u32);
+        let toggle = e.is_constraint_edge() && is_loop(a, b);
+        state[n.index()] = if toggle { 1 } else { 2 };
+        stack.push(n);
+    }
+    while let Some(h) = stack.pop() {
+        let here = state[h.index()];
+        for e in cdt.face(h).adjacent_edges() {
+            let Some(n) = e.rev().face().as_inner() else {
+                continue;
+            };
+            let n = n.fix();
+            if state[n.index()] != 0 {
+                continue;
             }
+            let [a, b] = [e.from(), e.to()].map(|v| v.fix().index() as u32);
+            let toggle = e.is_constraint_edge() && is_loop(a, b);
+            state[n.index()] = if toggle { 3 - here } else { here };
+            stack.push(n);
         }
     }
     state.into_iter().map(|s| s == 1).collect()

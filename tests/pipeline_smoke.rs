@@ -56,9 +56,17 @@ fn remesh_faces(view: &SurfaceView, h: f64) -> Outcome {
             ]);
             assert!(s.is_finite(), "face {f}: non-finite lifted triangle");
             if s <= 1e-6 {
-                // a known gap (issue 5): a sliver the 2D mesher leaves along a boundary run that
-                // is straight in 3D but bends slightly in UV, degenerate once lifted
+                // a sliver that is degenerate once lifted (three nodes on one straight 3D line):
+                // counted, and the snapshot says how many remain
                 slivers += 1;
+                if std::env::var_os("SMOKE_DEBUG").is_some() {
+                    eprintln!(
+                        "face {f}: sliver {t:?} uv {:?} (input points {}); notes {:?}",
+                        t.map(|k| m.points[k as usize]),
+                        d.points.len(),
+                        m.report.notes
+                    );
+                }
                 continue;
             }
             sj_min = sj_min.min(s);
