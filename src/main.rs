@@ -207,6 +207,35 @@ fn read(path: &std::path::Path) -> Result<orphan_remesh::Deck, ExitCode> {
     }
 }
 
+/// Read the deck and run stages 1–4 on the patch the options and definitions ask for.
+fn read_and_partition(
+    file: &std::path::Path,
+    sel: PatchArgs,
+    prof: &mut Profile,
+) -> Result<(partition::PartitionRun, partition::PartitionOptions), ExitCode> {
+    let d = definitions(sel)?;
+    let mut deck = timed_read(file, prof)?;
+    let opts = partition::options_from(&d);
+    let n = deck.shell_count();
+    match prof.time("partition", |_| n, || partition::run(&mut deck, &d, &opts)) {
+        Ok(r) => Ok((r, opts)),
+        Err(e) => {
+            eprintln!("error: {e}");
+            Err(ExitCode::from(1))
+        }
+    }
+}
+
+/// Write `bytes` to `out`, saying so on stderr.
+fn write_file(out: &std::path::Path, bytes: &[u8]) -> Result<(), ExitCode> {
+    if let Err(e) = std::fs::write(out, bytes) {
+        eprintln!("error: cannot write {}: {e}", out.display());
+        return Err(ExitCode::from(1));
+    }
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
+
 /// Mesh definitions from `--defs` (or the defaults), overridden by the command-line options.
 fn definitions(a: PatchArgs) -> Result<MeshDefinitions, ExitCode> {
     let PatchArgs {
@@ -356,17 +385,7 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
             members,
             vtk,
         } => {
-            let d = definitions(sel)?;
-            let mut deck = timed_read(&file, prof)?;
-            let opts = partition::options_from(&d);
-            let n = deck.shell_count();
-            let run = match prof.time("partition", |_| n, || partition::run(&mut deck, &d, &opts)) {
-                Ok(r) => r,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return Err(ExitCode::from(1));
-                }
-            };
+            let (run, _) = read_and_partition(&file, sel, prof)?;
             let view = &run.patch.view;
             let p = &run.result;
             let r = run.report(members);
@@ -379,11 +398,7 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
                 print!("{}", partition::render_text(&r));
             }
             if let Some(out) = vtk {
-                if let Err(e) = std::fs::write(&out, partition::to_vtk(view, p)) {
-                    eprintln!("error: cannot write {}: {e}", out.display());
-                    return Err(ExitCode::from(1));
-                }
-                eprintln!("wrote {}", out.display());
+                write_file(&out, &partition::to_vtk(view, p))?;
             }
         }
         Cmd::Flatten {
@@ -392,18 +407,7 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
             json,
             vtk,
         } => {
-            let d = definitions(sel)?;
-            let mut deck = timed_read(&file, prof)?;
-            let popts = partition::options_from(&d);
-            let n = deck.shell_count();
-            let mut run =
-                match prof.time("partition", |_| n, || partition::run(&mut deck, &d, &popts)) {
-                    Ok(r) => r,
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return Err(ExitCode::from(1));
-                    }
-                };
+            let (mut run, popts) = read_and_partition(&file, sel, prof)?;
             let nf = run.result.facets.len();
             let mut result = std::mem::take(&mut run.result);
             let doms = prof.time(
@@ -429,12 +433,10 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
                 print!("{}", domains::render_text(&s));
             }
             if let Some(out) = vtk {
-                let bytes = domains::to_vtk_layout(&run.patch.view.positions, &doms);
-                if let Err(e) = std::fs::write(&out, bytes) {
-                    eprintln!("error: cannot write {}: {e}", out.display());
-                    return Err(ExitCode::from(1));
-                }
-                eprintln!("wrote {}", out.display());
+                write_file(
+                    &out,
+                    &domains::to_vtk_layout(&run.patch.view.positions, &doms),
+                )?;
             }
             if s.totals.not_injective > 0 {
                 eprintln!(

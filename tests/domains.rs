@@ -103,34 +103,7 @@ fn shared(file: &str) {
     snapshot(&format!("shared_{file}"), &dir.join(file));
 }
 
-#[test]
-fn shared_car6_crash() {
-    shared("car6_crash.k");
-}
-#[test]
-fn shared_wheel() {
-    shared("wheel.k");
-}
-#[test]
-fn shared_w1000bostat() {
-    shared("W1000BOstat.dat");
-}
-#[test]
-fn shared_wingbox() {
-    shared("wingbox_stitched_together-000.bdf");
-}
-#[test]
-fn shared_hinge() {
-    shared("hinge.stl");
-}
-#[test]
-fn shared_lever() {
-    shared("lever.stl");
-}
-#[test]
-fn shared_fandisk() {
-    shared("fandisk.off");
-}
+shared_data_tests!(shared);
 
 #[test]
 fn ground_truth_shapes_flatten_injectively() {

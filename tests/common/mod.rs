@@ -45,3 +45,39 @@ impl Rng {
         self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
     }
 }
+
+/// One `#[test]` per real mesh in `../shared/data` (named `shared_<mesh>`), each calling
+/// `$run(file_name)`; `$run` skips when [`shared_data`] is None.
+#[macro_export]
+macro_rules! shared_data_tests {
+    ($run:ident) => {
+        #[test]
+        fn shared_car6_crash() {
+            $run("car6_crash.k");
+        }
+        #[test]
+        fn shared_wheel() {
+            $run("wheel.k");
+        }
+        #[test]
+        fn shared_w1000bostat() {
+            $run("W1000BOstat.dat");
+        }
+        #[test]
+        fn shared_wingbox() {
+            $run("wingbox_stitched_together-000.bdf");
+        }
+        #[test]
+        fn shared_hinge() {
+            $run("hinge.stl");
+        }
+        #[test]
+        fn shared_lever() {
+            $run("lever.stl");
+        }
+        #[test]
+        fn shared_fandisk() {
+            $run("fandisk.off");
+        }
+    };
+}
