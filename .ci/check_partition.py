@@ -16,31 +16,12 @@ Prints one line of counts; exit 1 on a failed check.
 import argparse
 import sys
 
+import os
+
 import numpy as np
 
-
-def read_vtk(path):
-    lines = open(path).read().split("\n")
-    i = 0
-    cells, data, npts = None, {}, 0
-    while i < len(lines):
-        s = lines[i].strip()
-        if s.startswith("POINTS"):
-            npts = int(s.split()[1])
-            i += npts + 1
-            continue
-        if s.startswith("CELLS"):
-            n = int(s.split()[1])
-            cells = [list(map(int, lines[i + 1 + k].split()))[1:] for k in range(n)]
-            i += n + 1
-            continue
-        if s.startswith("SCALARS"):
-            name = s.split()[1]
-            data[name] = np.array([int(lines[i + 2 + k]) for k in range(len(cells))])
-            i += len(cells) + 2
-            continue
-        i += 1
-    return npts, cells, data
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import vtk_legacy  # noqa: E402
 
 
 def main():
@@ -58,21 +39,14 @@ def main():
     m = surfmesh_io.read_mesh(a.mesh)
     pts = np.asarray(m.points, float)
     elems = [list(t) for t in np.asarray(m.tris).reshape(-1, 3)] + [list(q) for q in np.asarray(m.quads).reshape(-1, 4)]
-    npts, cells, data = read_vtk(a.vtk)
-    face, cls = data["FaceId"], data["FeatureClass"]
+    vtk_pts, cells, data = vtk_legacy.read(a.vtk)
+    face, cls = data["FaceId"].astype(int), data["FeatureClass"].astype(int)
     ok = True
     tri_no_face = int(sum(1 for c, f, k in zip(cells, face, cls) if len(c) == 3 and f < 0))
     if tri_no_face:
         ok = False
     # our picture's points are the view's nodes (label-sorted, used only): map by coordinates
     lines_xyz = set()
-    vtk_pts = None
-    txt = open(a.vtk).read().split("\n")
-    for i, s in enumerate(txt):
-        if s.startswith("POINTS"):
-            n = int(s.split()[1])
-            vtk_pts = np.array([list(map(float, txt[i + 1 + k].split())) for k in range(n)])
-            break
     key = lambda p: (round(p[0], 6), round(p[1], 6), round(p[2], 6))
     for c, k in zip(cells, cls):
         if len(c) == 2 and k > 0:

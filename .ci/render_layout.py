@@ -5,35 +5,17 @@ usage: render_layout.py IN.vtk OUT.png [--field Conformal|Area|FaceId] [--title 
 Needs numpy + matplotlib (the tools venv).
 """
 import argparse
+import os
+import sys
+
 import numpy as np
 import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.collections import PolyCollection
 
-
-def read(path):
-    lines = open(path).read().split("\n")
-    i, pts, cells, data = 0, None, None, {}
-    while i < len(lines):
-        s = lines[i].strip()
-        if s.startswith("POINTS"):
-            n = int(s.split()[1])
-            pts = np.array([list(map(float, lines[i + 1 + k].split()))[:2] for k in range(n)])
-            i += n + 1
-            continue
-        if s.startswith("CELLS"):
-            n = int(s.split()[1])
-            cells = np.array([list(map(int, lines[i + 1 + k].split()))[1:] for k in range(n)])
-            i += n + 1
-            continue
-        if s.startswith("SCALARS"):
-            name = s.split()[1]
-            data[name] = np.array([float(lines[i + 2 + k]) for k in range(len(cells))])
-            i += len(cells) + 2
-            continue
-        i += 1
-    return pts, cells, data
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import vtk_legacy  # noqa: E402
 
 
 def main():
@@ -43,7 +25,8 @@ def main():
     ap.add_argument("--field", default="Conformal")
     ap.add_argument("--title", default=None)
     a = ap.parse_args()
-    pts, cells, data = read(a.vtk)
+    pts, cells, data = vtk_legacy.read(a.vtk)
+    pts, cells = pts[:, :2], np.array(cells)
     v = data[a.field]
     fig, ax = plt.subplots(figsize=(12, 9), dpi=110)
     pc = PolyCollection(pts[cells], array=v, cmap="viridis", edgecolors="k", linewidths=0.05)

@@ -5,41 +5,20 @@ usage: render_partition.py IN.vtk OUT.png [--elev E] [--azim A] [--title T]
 Needs numpy + matplotlib (the tools venv).
 """
 import argparse
+import os
+import sys
+
 import numpy as np
 import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection, Line3DCollection
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import vtk_legacy  # noqa: E402
+
 CLASS = {1: ("u_strong", "red"), 2: ("l_strong", "blue"), 3: ("clue", "orange"), 4: ("free", "black"),
          5: ("frozen", "magenta"), 6: ("non_manifold", "lime"), 7: ("part_change", "cyan"), 8: ("cut", "yellow")}
-
-
-def read(path):
-    tok = open(path).read().split("\n")
-    i = 0
-    pts = cells = None
-    data = {}
-    while i < len(tok):
-        line = tok[i].strip()
-        if line.startswith("POINTS"):
-            n = int(line.split()[1])
-            pts = np.array([list(map(float, tok[i + 1 + k].split())) for k in range(n)])
-            i += n + 1
-            continue
-        if line.startswith("CELLS"):
-            n = int(line.split()[1])
-            cells = [list(map(int, tok[i + 1 + k].split()))[1:] for k in range(n)]
-            i += n + 1
-            continue
-        if line.startswith("SCALARS"):
-            name = line.split()[1]
-            n = len(cells)
-            data[name] = np.array([int(tok[i + 2 + k]) for k in range(n)])
-            i += n + 2
-            continue
-        i += 1
-    return pts, cells, data
 
 
 def main():
@@ -50,9 +29,9 @@ def main():
     ap.add_argument("--azim", type=float, default=-60)
     ap.add_argument("--title", default=None)
     a = ap.parse_args()
-    pts, cells, data = read(a.vtk)
-    face = data["FaceId"]
-    cls = data["FeatureClass"]
+    pts, cells, data = vtk_legacy.read(a.vtk)
+    face = data["FaceId"].astype(int)
+    cls = data["FeatureClass"].astype(int)
     tris = [c for c, f in zip(cells, face) if f >= 0]
     tface = face[face >= 0]
     rng = np.random.default_rng(7)

@@ -226,6 +226,18 @@ fn read_and_partition(
     }
 }
 
+/// Print a report as pretty JSON (`json`) or as the text `render` makes of it.
+fn print_report<T: serde::Serialize>(json: bool, r: &T, render: impl FnOnce(&T) -> String) {
+    if json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(r).expect("reports serialize")
+        );
+    } else {
+        print!("{}", render(r));
+    }
+}
+
 /// Write `bytes` to `out`, saying so on stderr.
 fn write_file(out: &std::path::Path, bytes: &[u8]) -> Result<(), ExitCode> {
     if let Err(e) = std::fs::write(out, bytes) {
@@ -288,14 +300,7 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
             let deck = timed_read(&file, prof)?;
             let n = deck.shell_count();
             let r = prof.time("info", |_| n, || info::info(&deck));
-            if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&r).expect("info serializes")
-                );
-            } else {
-                print!("{}", info::render_text(&r));
-            }
+            print_report(json, &r, info::render_text);
         }
         Cmd::Quality { file, json, size } => {
             let deck = timed_read(&file, prof)?;
@@ -309,14 +314,7 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
                 |_| view.elems.len(),
                 || quality::evaluate(&view, size),
             );
-            if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&r).expect("quality serializes")
-                );
-            } else {
-                print!("{}", quality::render_text(&r));
-            }
+            print_report(json, &r, quality::render_text);
         }
         Cmd::Convert {
             input,
@@ -389,14 +387,7 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
             let view = &run.patch.view;
             let p = &run.result;
             let r = run.report(members);
-            if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&r).expect("partition serializes")
-                );
-            } else {
-                print!("{}", partition::render_text(&r));
-            }
+            print_report(json, &r, partition::render_text);
             if let Some(out) = vtk {
                 write_file(&out, &partition::to_vtk(view, p))?;
             }
@@ -424,14 +415,7 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
             );
             let mut s = domains::summary(&result, &doms);
             s.patch = Some(run.patch.report.clone());
-            if json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&s).expect("flatten serializes")
-                );
-            } else {
-                print!("{}", domains::render_text(&s));
-            }
+            print_report(json, &s, domains::render_text);
             if let Some(out) = vtk {
                 write_file(
                     &out,

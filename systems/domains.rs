@@ -23,6 +23,7 @@ use std::fmt::Write as _;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::io::stl::push_point_line;
 use crate::systems::flatten::{facet_distortion, flatten_all, FaceUv, FlattenOptions, Method};
 use crate::systems::partition::{recut, PartitionInput, PartitionOptions, Partitioned};
 use crate::systems::patch::PatchReport;
@@ -281,7 +282,7 @@ pub fn to_vtk_layout(pos: &[glam::DVec3], d: &Domains) -> Vec<u8> {
     let mut out = Vec::new();
     let _ = write!(
         out,
-        "# vtk DataFile Version 3.0\northan-remesh flatten layouts\nASCII\nDATASET UNSTRUCTURED_GRID\nPOINTS {npts} double\n"
+        "# vtk DataFile Version 3.0\norphan-remesh flatten layouts\nASCII\nDATASET UNSTRUCTURED_GRID\nPOINTS {npts} double\n"
     );
     for (f, off) in d.faces.iter().zip(&offsets) {
         for q in &f.uv {
@@ -290,7 +291,7 @@ pub fn to_vtk_layout(pos: &[glam::DVec3], d: &Domains) -> Vec<u8> {
             } else {
                 glam::DVec2::ZERO
             };
-            let _ = writeln!(out, "{} {} 0", p.x, p.y);
+            push_point_line(&mut out, b"", p.extend(0.0));
         }
     }
     let _ = writeln!(out, "CELLS {ntri} {}", ntri * 4);

@@ -29,13 +29,13 @@
 
 use std::fmt::Write as _;
 
-use glam::DVec3;
 use hecs::{Entity, World};
 use serde::Serialize;
 use smallvec::SmallVec;
 
 use crate::deck::Deck;
 use crate::defs::{DefsError, MeshDefinitions};
+use crate::io::stl::push_point_line;
 use crate::model::PartId;
 use crate::systems::faces::{FaceOptions, FaceStatus, NodeMarks, Partition};
 use crate::systems::facets::{FacetOptions, FacetReport, Facets};
@@ -500,11 +500,11 @@ pub fn to_vtk(view: &SurfaceView, p: &Partitioned) -> Vec<u8> {
         .collect();
     let _ = write!(
         out,
-        "# vtk DataFile Version 3.0\northan-remesh partition\nASCII\nDATASET UNSTRUCTURED_GRID\nPOINTS {} double\n",
+        "# vtk DataFile Version 3.0\norphan-remesh partition\nASCII\nDATASET UNSTRUCTURED_GRID\nPOINTS {} double\n",
         view.positions.len()
     );
     for q in &view.positions {
-        let _ = writeln!(out, "{} {} {}", q.x, q.y, q.z);
+        push_point_line(&mut out, b"", *q);
     }
     let nc = nf + lines.len();
     let _ = writeln!(out, "CELLS {} {}", nc, nf * 4 + lines.len() * 3);
@@ -847,15 +847,4 @@ pub fn commit(world: &mut World, view: &SurfaceView, p: &Partitioned) -> Option<
         node_loops: part.loops.len(),
         virtual_faces: part.faces.len(),
     })
-}
-
-/// Area-weighted mean normal of a set of facets (helper for tests and later stages).
-pub fn mean_normal(p: &Partitioned, facets: &[u32]) -> DVec3 {
-    let mut n = DVec3::ZERO;
-    for &f in facets {
-        let f = f as usize;
-        let s = if p.partition.flip[f] { -1.0 } else { 1.0 };
-        n += p.facets.normal[f] * p.facets.area[f] * s;
-    }
-    n.normalize_or_zero()
 }
