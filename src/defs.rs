@@ -13,6 +13,11 @@
 //! weak_angle = 20.0        # degrees; leave out for feature_angle / 2
 //! clue_edges = [[101, 102], [102, 103]]
 //! by_part = true
+//! element = "tri"          # tri (quad and quad-only come with the quad mesher)
+//! size = 5.0               # target element size (mm); or size_factor = 2.0 (× median edge length)
+//! transition = 1.25        # size growth per element layer from the frozen boundary spacing
+//! node_label_start = 100001     # first label of new nodes; leave out for "above the deck's largest"
+//! element_label_start = 100001  # first label of new elements; likewise
 //! ```
 //!
 //! To add a field: add it to [`MeshDefinitions`] with its doc (unit, default), its default in
@@ -33,6 +38,50 @@ pub const DEFAULT_FEATURE_ANGLE: f64 = 40.0;
 pub const DEFAULT_WEAK_ANGLE: Option<f64> = None;
 /// Default of [`MeshDefinitions::by_part`].
 pub const DEFAULT_BY_PART: bool = false;
+/// Default of [`MeshDefinitions::element`].
+pub const DEFAULT_ELEMENT: ElementKind = ElementKind::Tri;
+/// Default of [`MeshDefinitions::size_factor`] when neither `size` nor `size_factor` is given:
+/// the input's median edge length (factor 1).
+pub const DEFAULT_SIZE_FACTOR: f64 = 1.0;
+/// Default of [`MeshDefinitions::transition`]: each element layer at most 25 % larger than the
+/// one before it.
+pub const DEFAULT_TRANSITION: f64 = 1.25;
+
+/// The element type of the new mesh.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ElementKind {
+    /// Triangles.
+    Tri,
+    /// Quad-dominant (not built yet: the quad mesher is the next issue).
+    Quad,
+    /// All quads (not built yet).
+    QuadOnly,
+}
+
+impl std::fmt::Display for ElementKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ElementKind::Tri => "tri",
+            ElementKind::Quad => "quad",
+            ElementKind::QuadOnly => "quad-only",
+        })
+    }
+}
+
+impl std::str::FromStr for ElementKind {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "tri" | "tria" | "triangle" => Ok(ElementKind::Tri),
+            "quad" | "quad-dominant" => Ok(ElementKind::Quad),
+            "quad-only" | "all-quad" => Ok(ElementKind::QuadOnly),
+            _ => Err(format!(
+                "unknown element type `{s}`; give tri, quad (quad-dominant) or quad-only"
+            )),
+        }
+    }
+}
 
 /// The settings of a remeshing run (see the module docs).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -56,6 +105,25 @@ pub struct MeshDefinitions {
     /// Freeze the edges between parts, so every part of the patch is remeshed on its own.
     /// Default [`DEFAULT_BY_PART`] (false).
     pub by_part: bool,
+    /// Element type of the new mesh: `tri`, `quad` (quad-dominant) or `quad-only`. Default
+    /// [`DEFAULT_ELEMENT`] (`tri`); the quad types are not built yet and are refused.
+    pub element: ElementKind,
+    /// Target element size (edge length), model units (mm), `> 0`. Default `None`: use
+    /// `size_factor`. Give at most one of `size` and `size_factor`.
+    pub size: Option<f64>,
+    /// Target element size as a factor of the patch's median element edge length, `> 0`.
+    /// Default `None`, meaning [`DEFAULT_SIZE_FACTOR`] (1) when `size` is not given either.
+    pub size_factor: Option<f64>,
+    /// Size transition: the largest ratio between the sizes of two neighbouring element layers
+    /// when the size grades from the frozen boundary spacing to `size`. Dimensionless, `> 1`.
+    /// Default [`DEFAULT_TRANSITION`] (1.25).
+    pub transition: f64,
+    /// First label of the new nodes (then consecutive). Default `None`: above the deck's largest
+    /// node label. The range must be free in the deck.
+    pub node_label_start: Option<u64>,
+    /// First label of the new elements (then consecutive). Default `None`: above the deck's
+    /// largest element label. The range must be free in the deck.
+    pub element_label_start: Option<u64>,
 }
 
 impl Default for MeshDefinitions {
@@ -66,6 +134,12 @@ impl Default for MeshDefinitions {
             weak_angle: DEFAULT_WEAK_ANGLE,
             clue_edges: Vec::new(),
             by_part: DEFAULT_BY_PART,
+            element: DEFAULT_ELEMENT,
+            size: None,
+            size_factor: None,
+            transition: DEFAULT_TRANSITION,
+            node_label_start: None,
+            element_label_start: None,
         }
     }
 }
@@ -287,7 +361,59 @@ impl MeshDefinitions {
                 ),
             ));
         }
+        let positive = |field: &str, v: Option<f64>, what: &str| match v {
+            Some(x) if !(x.is_finite() && x > 0.0) => Err(invalid(
+                field.into(),
+                format!("{x} is not a positive number; give {what}"),
+            )),
+            _ => Ok(()),
+        };
+        positive(
+            "size",
+            self.size,
+            "the target element size in model units (mm)",
+        )?;
+        positive(
+            "size_factor",
+            self.size_factor,
+            "the target size as a factor of the median edge length (1 = as now)",
+        )?;
+        if self.size.is_some() && self.size_factor.is_some() {
+            return Err(invalid(
+                "size_factor".into(),
+                "both size and size_factor are given; keep one of them".into(),
+            ));
+        }
+        let t = self.transition;
+        if !(t.is_finite() && t > 1.0 && t <= 10.0) {
+            return Err(invalid(
+                "transition".into(),
+                format!(
+                    "{t} is not a growth factor above 1 (and at most 10); give the size ratio of \
+                     two neighbouring element layers, e.g. {DEFAULT_TRANSITION}"
+                ),
+            ));
+        }
+        for (field, v) in [
+            ("node_label_start", self.node_label_start),
+            ("element_label_start", self.element_label_start),
+        ] {
+            if v == Some(0) {
+                return Err(invalid(
+                    field.into(),
+                    "0 is not a label; labels start at 1 (leave it out for \"above the deck's \
+                     largest\")"
+                        .into(),
+                ));
+            }
+        }
         Ok(())
+    }
+
+    /// The target size for a patch whose median element edge length is `median`.
+    pub fn target_size(&self, median: f64) -> f64 {
+        self.size
+            .unwrap_or(self.size_factor.unwrap_or(DEFAULT_SIZE_FACTOR) * median)
     }
 }
 

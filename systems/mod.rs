@@ -28,4 +28,5 @@ pub mod flatten;
 pub mod mesh2d;
 pub mod partition;
 pub mod patch;
+pub mod remesh;
 pub mod topology;

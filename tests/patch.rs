@@ -654,6 +654,13 @@ fn the_example_definitions_file_loads_with_every_field() {
     assert_eq!(d.weak_angle(), 15.0);
     assert_eq!(d.clue_edges, vec![[1001, 1002], [1002, 1003]]);
     assert!(d.by_part);
+    assert_eq!(d.element, orphan_remesh::defs::ElementKind::Tri);
+    assert_eq!(d.size, Some(12.0));
+    assert_eq!(d.size_factor, None);
+    assert_eq!(d.target_size(3.0), 12.0);
+    assert_eq!(d.transition, 1.3);
+    assert_eq!(d.node_label_start, Some(500001));
+    assert_eq!(d.element_label_start, Some(500001));
 }
 
 #[test]
@@ -681,6 +688,11 @@ fn bad_definitions_give_errors_naming_the_file_and_line() {
             "clue_edges = [\n  [1, 2],\n  [7, 7],\n]\n",
         ),
         ("negative node label", "clue_edges = [[1, -2]]\n"),
+        ("size and size factor", "size = 5.0\nsize_factor = 2.0\n"),
+        ("zero size", "# size\nsize = 0.0\n"),
+        ("transition not above 1", "transition = 0.9\n"),
+        ("unknown element type", "element = \"hex\"\n"),
+        ("label start 0", "node_label_start = 0\n"),
     ];
     let path = Path::new("defs/run.toml");
     let mut out = String::new();

@@ -1,0 +1,983 @@
+//! Issue 5 stages 6–10 over a partitioned patch: **size field**, per-face **2D mesh**, **lift**
+//! onto the original facets, **surface smoothing**, and the assembly of the patch's new mesh
+//! (paper §4 steps VII–IX, §7, §9). The stitch into the deck is [`crate::systems::stitch`]; the
+//! whole run on a deck with its report is [`crate::systems::run`].
+//!
+//! ```text
+//! Partitioned ─flatten_patch─▶ FaceUv per face ─┐
+//!      │                                        ├─ discretize_faces (size field at 3D points)
+//!      └── SizeField (frozen spacing, graded) ──┘        │ FaceBoundary2d per face
+//!                                                        ▼
+//!       per face, in parallel: mesh2d::triangulate (size in the face's UV metric)
+//!            → lift (boundary points exact, new points through the inverse map)
+//!            → 3D-measured edge flips and smoothing in UV → FaceMesh
+//!                                                        ▼
+//!                 assemble: one node per global point, one element per triangle → PatchMesh
+//! ```
+//!
+//! ## Size field ([`SizeField`])
+//! The target size `H` holds away from frozen edges. A frozen edge keeps its nodes, so next to it
+//! the mesh must start at the frozen spacing `h_b` (the mean length of the frozen edges at node
+//! `b`) and grade to `H`, each element layer at most `transition` times its neighbour. After `k`
+//! layers growing by `F` the size is `h_b F^k` at distance `h_b (F^k − 1)/(F − 1)`, i.e. the size
+//! grows *linearly* with distance, `h_b + (F − 1) d`. So the field at node `v` is
+//!
+//! `s(v) = min( min_b [h_b + (F − 1) d(b, v)] , max(H, max_b [h_b − (F − 1) d(b, v)]) )`, capped at H
+//! from the fine sources (`h_b < H`) and floored at H from the coarse ones (`h_b > H`),
+//!
+//! with `d` the shortest path along the patch's mesh edges (a geodesic distance, so a frozen edge
+//! on the other side of a thin wall does not shrink the mesh here). Both terms are multi-source
+//! Dijkstra runs over the facet mesh: linear-logarithmic in the patch, deterministic (the values
+//! do not depend on the visiting order). Between nodes the field is interpolated: at a 3D point
+//! (the discretizer's samples along feature polylines) it is the size of the nearest patch node
+//! (an `rstar` R*-tree); in a face's UV it is the barycentric interpolation of its nodes' sizes
+//! in the UV triangle that contains the point.
+//!
+//! **UV metric.** The flattening scales the UV area to the 3D area, but locally a facet is
+//! stretched by its distortion. The UV size at a local vertex is `s(v) / λ(v)`, with
+//! `λ(v) = sqrt(A_3D / A_UV)` over the vertex's incident facets, so a 3D length `s` is asked for.
+//! (The conformal part of the distortion, below 1.1 on almost every facet, is not corrected: the
+//! metric is isotropic.)
+//!
+//! ## Per face ([`mesh_face`])
+//! 1. **2D mesh**: [`triangulate`] on the face's loops, constraints and hard points at the UV size.
+//! 2. **Lift**: boundary points take their exact 3D positions (a kept node's position bit for bit,
+//!    a resampled point on its feature polyline); new points are lifted through the face's
+//!    [`UvIndex`] (barycentric on the original facet), so every node is on the input surface.
+//! 3. **Improve, measured in 3D** ([`RemeshOptions::smoothing_passes`] rounds): edge flips where
+//!    the two triangles' smaller 3D scaled Jacobian grows (never a loop side or a constraint, and
+//!    only where the flip is valid in UV, exact `orient2d`), then a smoothing pass that moves each
+//!    new point in UV towards the 3D centroid of its neighbours (the 3D step pulled back through the
+//!    facet's Jacobian), taken only when every triangle of its star stays counter-clockwise in UV
+//!    (exact), the point lifts without clamping, and the star's worst 3D scaled Jacobian does not
+//!    drop (full step, then halved twice). Kept and boundary points never move.
+//! 4. **Template**: each triangle takes the original facet under its UV centroid (its element gives
+//!    the part and properties), and is oriented like that element (reversed where the facet is used
+//!    flipped in the face).
+//!
+//! ## Assembly ([`assemble`])
+//! One node per global point: kept view nodes ([`MeshNode::Keep`]: corners, frozen, hard,
+//! frozen-edge nodes) and new points, a point on a virtual edge shared by the faces on both sides.
+//! Faces in order, their points in order: the numbering is deterministic.
+//!
+//! Failure is data: a face whose flattening, boundary or 2D mesh failed is
+//! [`FaceOutcome::Failed`] with the reason; the caller decides what is left as it was
+//! (per patch, see [`crate::systems::run`]).
+
+use std::collections::BinaryHeap;
+use std::time::Instant;
+
+use glam::{DVec2, DVec3};
+use rayon::prelude::*;
+use rustc_hash::FxHashMap;
+use serde::Serialize;
+use smallvec::SmallVec;
+
+use crate::quality::tri_scaled_jacobian;
+use crate::systems::discretize::{
+    discretize_faces, DiscretizeOptions, Discretized, EdgeDiscretization, EdgePoint,
+    FaceBoundary2d, PointRef,
+};
+use crate::systems::domains::{flatten_patch, Domains};
+use crate::systems::features::FacetMesh;
+use crate::systems::flatten::{FaceUv, FlattenOptions};
+use crate::systems::mesh2d::{triangulate, Domain2d, Mesh2dOptions, Mesh2dReport};
+use crate::systems::partition::{PartitionInput, PartitionOptions, Partitioned};
+use crate::uvmap::{UvIndex, UvIndexOptions};
+use crate::view::{ElemIdx, NodeIdx};
+
+/// Default [`RemeshOptions::transition`] (dimensionless growth per element layer).
+pub const DEFAULT_TRANSITION: f64 = crate::defs::DEFAULT_TRANSITION;
+/// Default [`RemeshOptions::smoothing_passes`] (rounds of flips + smoothing, measured in 3D).
+pub const DEFAULT_SMOOTHING_PASSES: usize = 4;
+
+/// Options of the remesh stages. `Default` gives the documented defaults (target size 1).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RemeshOptions {
+    /// Target element size `H` (edge length), model units. Default 1.
+    pub size: f64,
+    /// Largest size ratio of neighbouring element layers where the size grades from the frozen
+    /// spacing to `size` (`> 1`). Default [`DEFAULT_TRANSITION`].
+    pub transition: f64,
+    /// Rounds of 3D-measured edge flips and smoothing after the lift. Default
+    /// [`DEFAULT_SMOOTHING_PASSES`].
+    pub smoothing_passes: usize,
+    /// Partitioner options (used again when a face is recut for the flattening).
+    pub partition: PartitionOptions,
+    /// Flattening options.
+    pub flatten: FlattenOptions,
+    /// Discretizer options.
+    pub discretize: DiscretizeOptions,
+    /// 2D mesher options.
+    pub mesh2d: Mesh2dOptions,
+}
+
+impl Default for RemeshOptions {
+    fn default() -> Self {
+        RemeshOptions {
+            size: 1.0,
+            transition: DEFAULT_TRANSITION,
+            smoothing_passes: DEFAULT_SMOOTHING_PASSES,
+            partition: PartitionOptions::default(),
+            flatten: FlattenOptions::default(),
+            discretize: DiscretizeOptions::default(),
+            mesh2d: Mesh2dOptions::default(),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Size field
+
+/// The target size per patch node (see the module docs).
+#[derive(Clone, Debug)]
+pub struct SizeField {
+    /// Target size away from frozen edges.
+    pub target: f64,
+    /// Growth per layer.
+    pub transition: f64,
+    /// Size per view node (model units).
+    pub node: Vec<f64>,
+    /// Nodes whose size differs from the target (0 = uniform field).
+    pub graded_nodes: usize,
+    tree: Option<rstar::RTree<rstar::primitives::GeomWithData<[f64; 3], u32>>>,
+}
+
+/// A non-negative f64 as an ordered heap key (the bits of a non-negative float sort like it).
+fn key(x: f64) -> u64 {
+    x.max(0.0).to_bits()
+}
+
+impl SizeField {
+    /// Build the field of a patch: sources are the nodes of `input.frozen_edges`.
+    pub fn build(input: &PartitionInput, mesh: &FacetMesh, target: f64, transition: f64) -> Self {
+        let pos = &input.view.positions;
+        let n = pos.len();
+        let g = (transition - 1.0).max(0.0);
+        let mut sum = vec![0.0f64; n];
+        let mut cnt = vec![0u32; n];
+        for [a, b] in input.frozen_edges {
+            let (a, b) = (a.idx(), b.idx());
+            if a >= n || b >= n {
+                continue;
+            }
+            let l = (pos[a] - pos[b]).length();
+            if l.is_finite() {
+                sum[a] += l;
+                sum[b] += l;
+                cnt[a] += 1;
+                cnt[b] += 1;
+            }
+        }
+        let nbrs = |v: usize| {
+            let lo = mesh.node_edge_offsets.get(v).copied().unwrap_or(0) as usize;
+            let hi = mesh.node_edge_offsets.get(v + 1).copied().unwrap_or(0) as usize;
+            mesh.node_edges[lo..hi].iter().map(move |&e| {
+                let [a, b] = mesh.edges[e as usize];
+                if a.idx() == v {
+                    b.idx()
+                } else {
+                    a.idx()
+                }
+            })
+        };
+        // fine sources: s = min(h_b + g d), capped at the target
+        let mut fine = vec![f64::INFINITY; n];
+        let mut heap = BinaryHeap::new();
+        for v in 0..n {
+            if cnt[v] > 0 {
+                let h = sum[v] / cnt[v] as f64;
+                if h < target && h < fine[v] {
+                    fine[v] = h;
+                    heap.push(std::cmp::Reverse((key(h), v as u32)));
+                }
+            }
+        }
+        while let Some(std::cmp::Reverse((k, v))) = heap.pop() {
+            let v = v as usize;
+            if k != key(fine[v]) {
+                continue;
+            }
+            for w in nbrs(v) {
+                let s = fine[v] + g * (pos[v] - pos[w]).length();
+                if s < fine[w] && s < target {
+                    fine[w] = s;
+                    heap.push(std::cmp::Reverse((key(s), w as u32)));
+                }
+            }
+        }
+        // coarse sources: s = max(h_b - g d), floored at the target
+        let mut coarse = vec![f64::NEG_INFINITY; n];
+        let mut heap = BinaryHeap::new();
+        for v in 0..n {
+            if cnt[v] > 0 {
+                let h = sum[v] / cnt[v] as f64;
+                if h > target && h > coarse[v] {
+                    coarse[v] = h;
+                    heap.push((key(h), v as u32));
+                }
+            }
+        }
+        while let Some((k, v)) = heap.pop() {
+            let v = v as usize;
+            if k != key(coarse[v]) {
+                continue;
+            }
+            for w in nbrs(v) {
+                let s = coarse[v] - g * (pos[v] - pos[w]).length();
+                if s > coarse[w] && s > target {
+                    coarse[w] = s;
+                    heap.push((key(s), w as u32));
+                }
+            }
+        }
+        let node: Vec<f64> = fine
+            .iter()
+            .zip(&coarse)
+            .map(|(&f, &c)| f.min(c.max(target)))
+            .collect();
+        let graded_nodes = node.iter().filter(|&&s| s != target).count();
+        let tree = (graded_nodes > 0).then(|| {
+            rstar::RTree::bulk_load(
+                pos.iter()
+                    .enumerate()
+                    .map(|(i, p)| rstar::primitives::GeomWithData::new([p.x, p.y, p.z], i as u32))
+                    .collect(),
+            )
+        });
+        SizeField {
+            target,
+            transition,
+            node,
+            graded_nodes,
+            tree,
+        }
+    }
+
+    /// A uniform field of size `target` over `n` nodes.
+    pub fn uniform(target: f64, n: usize) -> Self {
+        SizeField {
+            target,
+            transition: DEFAULT_TRANSITION,
+            node: vec![target; n],
+            graded_nodes: 0,
+            tree: None,
+        }
+    }
+
+    /// The size at 3D point `x`: the size of the nearest patch node.
+    pub fn at_point(&self, x: DVec3) -> f64 {
+        match &self.tree {
+            None => self.target,
+            Some(t) => t
+                .nearest_neighbor(&[x.x, x.y, x.z])
+                .map_or(self.target, |g| self.node[g.data as usize]),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Per face
+
+/// Which global point a face mesh point is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum FacePoint {
+    /// A boundary, constraint or hard point (shared with other faces).
+    Boundary(PointRef),
+    /// A point the mesher added inside this face.
+    Interior,
+}
+
+/// Counts and quality of one face's mesh.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct FaceMeshReport {
+    /// The 2D mesher's report (its quality is in UV).
+    pub mesh2d: Option<Mesh2dReport>,
+    /// 3D scaled Jacobian of the triangles right after the lift.
+    pub lifted: Stat,
+    /// 3D scaled Jacobian after flips and smoothing.
+    pub scaled_jacobian: Stat,
+    /// Edge flips and smoothing moves made.
+    pub flips: usize,
+    /// Smoothing moves made.
+    pub moves: usize,
+    /// New points that lay outside every UV triangle and were clamped to the nearest one when
+    /// lifted (they are still on the surface).
+    pub clamped: usize,
+    /// Triangles whose 3D normal opposes their template facet's (should be 0).
+    pub inverted: usize,
+}
+
+/// The new mesh of one face.
+#[derive(Clone, Debug, Default)]
+pub struct FaceMesh {
+    /// What each point is.
+    pub points: Vec<FacePoint>,
+    /// UV of each point.
+    pub uv: Vec<DVec2>,
+    /// 3D position of each point (on the original facets).
+    pub pos: Vec<DVec3>,
+    /// Triangles (indices into `points`), counter-clockwise in UV (the face's orientation).
+    pub tris: Vec<[u32; 3]>,
+    /// Original facet under each triangle (its template).
+    pub facet: Vec<u32>,
+    /// Counts and quality.
+    pub report: FaceMeshReport,
+}
+
+/// What became of a face.
+#[derive(Clone, Debug)]
+pub enum FaceOutcome {
+    /// Meshed.
+    Meshed(Box<FaceMesh>),
+    /// Not meshed, with the reason (the face must be left as it was).
+    Failed(String),
+}
+
+impl FaceOutcome {
+    /// The mesh, if any.
+    pub fn mesh(&self) -> Option<&FaceMesh> {
+        match self {
+            FaceOutcome::Meshed(m) => Some(m),
+            FaceOutcome::Failed(_) => None,
+        }
+    }
+}
+
+/// min / mean / max of a quantity and its sample count (NaN when there is no sample).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Stat {
+    /// Smallest value.
+    pub min: f64,
+    /// Mean value.
+    pub mean: f64,
+    /// Largest value.
+    pub max: f64,
+    /// Samples.
+    pub count: usize,
+}
+
+fn stat(v: impl Iterator<Item = f64>) -> Stat {
+    let (mut min, mut max, mut sum, mut n) = (f64::INFINITY, f64::NEG_INFINITY, 0.0, 0usize);
+    for x in v {
+        min = min.min(x);
+        max = max.max(x);
+        sum += x;
+        n += 1;
+    }
+    if n == 0 {
+        Stat {
+            min: f64::NAN,
+            mean: f64::NAN,
+            max: f64::NAN,
+            count: 0,
+        }
+    } else {
+        Stat {
+            min,
+            mean: sum / n as f64,
+            max,
+            count: n,
+        }
+    }
+}
+
+fn orient(a: DVec2, b: DVec2, c: DVec2) -> f64 {
+    robust::orient2d(
+        robust::Coord { x: a.x, y: a.y },
+        robust::Coord { x: b.x, y: b.y },
+        robust::Coord { x: c.x, y: c.y },
+    )
+}
+
+/// One face to mesh: its id, flattening and 2D boundary.
+#[derive(Clone, Copy, Debug)]
+pub struct FaceJob<'a> {
+    /// Face id in the partition.
+    pub face: usize,
+    /// Its flattening.
+    pub uv: &'a FaceUv,
+    /// Its boundary in that flattening.
+    pub boundary: &'a FaceBoundary2d,
+}
+
+/// Mesh one face (see the module docs). `edges` are the patch's discretized virtual edges,
+/// `size` the patch's field.
+pub fn mesh_face(
+    input: &PartitionInput,
+    p: &Partitioned,
+    job: FaceJob,
+    edges: &[EdgeDiscretization],
+    size: &SizeField,
+    o: &RemeshOptions,
+) -> Result<FaceMesh, String> {
+    let FaceJob {
+        face,
+        uv,
+        boundary: b,
+    } = job;
+    let vf = p
+        .partition
+        .faces
+        .get(face)
+        .ok_or_else(|| format!("face {face} is not in the partition"))?;
+    if uv.tris.len() != vf.facets.len() {
+        return Err(format!(
+            "face {face}: its flattening has {} triangles for {} facets",
+            uv.tris.len(),
+            vf.facets.len()
+        ));
+    }
+    let pos3 = &input.view.positions;
+    let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
+    // UV size per local vertex: s(v) / sqrt(A3/Auv) over its facets
+    let nl = uv.uv.len();
+    let (mut a3, mut a2) = (vec![0.0f64; nl], vec![0.0f64; nl]);
+    for (t, tri) in uv.tris.iter().enumerate() {
+        let [i, j, k] = tri.map(|x| x as usize);
+        let area2 = 0.5 * (uv.uv[j] - uv.uv[i]).perp_dot(uv.uv[k] - uv.uv[i]).abs();
+        let facet = vf.facets[t] as usize;
+        let area3 = p.facets.area.get(facet).copied().unwrap_or(0.0);
+        for v in [i, j, k] {
+            a3[v] += area3;
+            a2[v] += area2;
+        }
+    }
+    let vsize: Vec<f64> = (0..nl)
+        .map(|v| {
+            let s = size.node[uv.nodes[v].idx()];
+            let lambda = if a2[v] > 0.0 && a3[v] > 0.0 {
+                (a3[v] / a2[v]).sqrt()
+            } else {
+                1.0
+            };
+            s / lambda
+        })
+        .collect();
+    let uv_size = |q: DVec2| -> f64 {
+        match ix.locate(q) {
+            Some(h) => {
+                let t = uv.tris[h.tri as usize];
+                h.bary[0] * vsize[t[0] as usize]
+                    + h.bary[1] * vsize[t[1] as usize]
+                    + h.bary[2] * vsize[t[2] as usize]
+            }
+            None => size.target,
+        }
+    };
+    let d = Domain2d {
+        points: b.points.clone(),
+        loops: b.loops.clone(),
+        constraints: b.constraints.clone(),
+        hard_points: b.hard_points.clone(),
+    };
+    let m = triangulate(&d, &uv_size, &o.mesh2d).map_err(|e| format!("2D mesh: {e}"))?;
+    let n_in = b.points.len();
+    let mut report = FaceMeshReport {
+        mesh2d: Some(m.report.clone()),
+        ..Default::default()
+    };
+    // lift
+    let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
+    let mut points = Vec::with_capacity(m.points.len());
+    let mut pos = Vec::with_capacity(m.points.len());
+    let mut hit_tri = Vec::with_capacity(m.points.len());
+    for (i, q) in m.points.iter().enumerate() {
+        if i < n_in {
+            let r = b.refs[i];
+            let x = match r {
+                PointRef::Node(n) => pos3[n.idx()],
+                PointRef::EdgePoint { vedge, index } => edges
+                    .get(vedge as usize)
+                    .and_then(|e| e.pos.get(index as usize))
+                    .copied()
+                    .ok_or_else(|| {
+                        format!("face {face}: boundary point {i} names a missing edge point")
+                    })?,
+            };
+            points.push(FacePoint::Boundary(r));
+            pos.push(x);
+            hit_tri.push(ix.locate(*q).map_or(u32::MAX, |h| h.tri));
+        } else {
+            let (x, h) = ix
+                .lift(*q, lift3)
+                .ok_or_else(|| format!("face {face}: point {i} could not be lifted"))?;
+            if h.clamped {
+                report.clamped += 1;
+            }
+            points.push(FacePoint::Interior);
+            pos.push(x);
+            hit_tri.push(h.tri);
+        }
+    }
+    let mut fm = FaceMesh {
+        points,
+        uv: m.points,
+        pos,
+        tris: m.tris,
+        facet: Vec::new(),
+        report,
+    };
+    let sj = |fm: &FaceMesh, t: &[u32; 3]| {
+        tri_scaled_jacobian([
+            fm.pos[t[0] as usize],
+            fm.pos[t[1] as usize],
+            fm.pos[t[2] as usize],
+        ])
+    };
+    fm.report.lifted = stat(fm.tris.iter().map(|t| sj(&fm, t)));
+    // locked edges: loop sides and constraints
+    let mut locked: rustc_hash::FxHashSet<(u32, u32)> = Default::default();
+    let lk = |a: u32, b: u32| (a.min(b), a.max(b));
+    for l in &b.loops {
+        for k in 0..l.len() {
+            locked.insert(lk(l[k], l[(k + 1) % l.len()]));
+        }
+    }
+    for c in &b.constraints {
+        locked.insert(lk(c[0], c[1]));
+    }
+    for _ in 0..o.smoothing_passes {
+        let f = flip_pass(&mut fm, &locked);
+        let mv = smooth_pass(&mut fm, n_in, &ix, &uv.uv, &uv.tris, lift3, &mut hit_tri);
+        fm.report.flips += f;
+        fm.report.moves += mv;
+        if f == 0 && mv == 0 {
+            break;
+        }
+    }
+    fm.report.scaled_jacobian = stat(fm.tris.iter().map(|t| sj(&fm, t)));
+    // templates and orientation
+    let mut facet = Vec::with_capacity(fm.tris.len());
+    let mut inverted = 0;
+    for t in fm.tris.iter_mut() {
+        let c = (fm.uv[t[0] as usize] + fm.uv[t[1] as usize] + fm.uv[t[2] as usize]) / 3.0;
+        let lt = ix.locate(c).map_or(0, |h| h.tri) as usize;
+        let f = vf.facets[lt];
+        let flipped = p.partition.flip.get(f as usize).copied().unwrap_or(false);
+        let n3 = (fm.pos[t[1] as usize] - fm.pos[t[0] as usize])
+            .cross(fm.pos[t[2] as usize] - fm.pos[t[0] as usize]);
+        let fnorm = p
+            .facets
+            .normal
+            .get(f as usize)
+            .copied()
+            .unwrap_or(DVec3::ZERO);
+        let face_normal = if flipped { -fnorm } else { fnorm };
+        if n3.dot(face_normal) < 0.0 {
+            inverted += 1;
+        }
+        facet.push(f);
+    }
+    fm.report.inverted = inverted;
+    fm.facet = facet;
+    Ok(fm)
+}
+
+/// One pass of 3D-measured edge flips; returns the flips made.
+fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> usize {
+    // directed edge -> triangle
+    let mut he: FxHashMap<(u32, u32), u32> = FxHashMap::default();
+    he.reserve(fm.tris.len() * 3);
+    for (ti, t) in fm.tris.iter().enumerate() {
+        for k in 0..3 {
+            he.insert((t[k], t[(k + 1) % 3]), ti as u32);
+        }
+    }
+    let mut dirty = vec![false; fm.tris.len()];
+    let mut flips = 0;
+    let q = |pos: &[DVec3], a: u32, b: u32, c: u32| {
+        tri_scaled_jacobian([pos[a as usize], pos[b as usize], pos[c as usize]])
+    };
+    for t1 in 0..fm.tris.len() {
+        if dirty[t1] {
+            continue;
+        }
+        for k in 0..3 {
+            let [a, b, c] = [
+                fm.tris[t1][k],
+                fm.tris[t1][(k + 1) % 3],
+                fm.tris[t1][(k + 2) % 3],
+            ];
+            if locked.contains(&(a.min(b), a.max(b))) {
+                continue;
+            }
+            let Some(&t2) = he.get(&(b, a)) else { continue };
+            let t2 = t2 as usize;
+            if t2 == t1 || dirty[t2] {
+                continue;
+            }
+            let tt = fm.tris[t2];
+            let Some(j) = (0..3).find(|&j| tt[j] == b && tt[(j + 1) % 3] == a) else {
+                continue;
+            };
+            let d = tt[(j + 2) % 3];
+            if d == c {
+                continue;
+            }
+            // new triangles (a, d, c) and (d, b, c): valid in UV?
+            let uv = &fm.uv;
+            if orient(uv[a as usize], uv[d as usize], uv[c as usize]) <= 0.0
+                || orient(uv[d as usize], uv[b as usize], uv[c as usize]) <= 0.0
+            {
+                continue;
+            }
+            // the new edge must not exist already
+            if he.contains_key(&(c, d)) || he.contains_key(&(d, c)) {
+                continue;
+            }
+            let old = q(&fm.pos, a, b, c).min(q(&fm.pos, b, a, d));
+            let new = q(&fm.pos, a, d, c).min(q(&fm.pos, d, b, c));
+            if new > old + 1e-9 {
+                fm.tris[t1] = [a, d, c];
+                fm.tris[t2] = [d, b, c];
+                dirty[t1] = true;
+                dirty[t2] = true;
+                flips += 1;
+                break;
+            }
+        }
+    }
+    flips
+}
+
+/// One Gauss–Seidel pass of smoothing the new points (index `>= n_in`); returns the moves made.
+#[allow(clippy::too_many_arguments)]
+fn smooth_pass(
+    fm: &mut FaceMesh,
+    n_in: usize,
+    ix: &UvIndex,
+    luv: &[DVec2],
+    ltris: &[[u32; 3]],
+    lift3: impl Fn(u32) -> DVec3 + Copy,
+    hit_tri: &mut [u32],
+) -> usize {
+    let n = fm.uv.len();
+    if n <= n_in {
+        return 0;
+    }
+    // vertex -> triangles (CSR)
+    let mut off = vec![0u32; n + 1];
+    for t in &fm.tris {
+        for &v in t {
+            off[v as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        off[i + 1] += off[i];
+    }
+    let mut fill = off.clone();
+    let mut star = vec![0u32; off[n] as usize];
+    for (ti, t) in fm.tris.iter().enumerate() {
+        for &v in t {
+            star[fill[v as usize] as usize] = ti as u32;
+            fill[v as usize] += 1;
+        }
+    }
+    let mut moves = 0;
+    let mut nb: SmallVec<[u32; 16]> = SmallVec::new();
+    for v in n_in..n {
+        let st = &star[off[v] as usize..off[v + 1] as usize];
+        if st.is_empty() {
+            continue;
+        }
+        let qmin = |pos: &[DVec3], pv: DVec3| {
+            st.iter()
+                .map(|&t| {
+                    let t = fm.tris[t as usize];
+                    let p = t.map(|k| if k as usize == v { pv } else { pos[k as usize] });
+                    tri_scaled_jacobian(p)
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let q0 = qmin(&fm.pos, fm.pos[v]);
+        nb.clear();
+        for &t in st {
+            for &k in &fm.tris[t as usize] {
+                if k as usize != v && !nb.contains(&k) {
+                    nb.push(k);
+                }
+            }
+        }
+        let target: DVec3 = nb.iter().map(|&k| fm.pos[k as usize]).sum::<DVec3>() / nb.len() as f64;
+        let d3 = target - fm.pos[v];
+        // pull the 3D step back to UV through the facet's Jacobian J (3×2): dUV = (JᵀJ)⁻¹ Jᵀ d3
+        let Some(&lt) = ltris.get(hit_tri[v] as usize) else {
+            continue;
+        };
+        let (u0, u1, u2) = (
+            luv[lt[0] as usize],
+            luv[lt[1] as usize],
+            luv[lt[2] as usize],
+        );
+        let (p0, p1, p2) = (lift3(lt[0]), lift3(lt[1]), lift3(lt[2]));
+        let du = [u1 - u0, u2 - u0];
+        let det = du[0].perp_dot(du[1]);
+        if det.abs() < 1e-300 {
+            continue;
+        }
+        // J = [p1-p0, p2-p0] · inv([du0 du1])
+        let inv = [
+            DVec2::new(du[1].y, -du[0].y) / det,
+            DVec2::new(-du[1].x, du[0].x) / det,
+        ]; // columns of the inverse
+        let e = [p1 - p0, p2 - p0];
+        let j0 = e[0] * inv[0].x + e[1] * inv[0].y; // J column 0 (d/du)
+        let j1 = e[0] * inv[1].x + e[1] * inv[1].y; // J column 1 (d/dv)
+        let (g00, g01, g11) = (j0.dot(j0), j0.dot(j1), j1.dot(j1));
+        let gd = g00 * g11 - g01 * g01;
+        if gd.abs() < 1e-300 {
+            continue;
+        }
+        let (b0, b1) = (j0.dot(d3), j1.dot(d3));
+        let duv = DVec2::new(g11 * b0 - g01 * b1, g00 * b1 - g01 * b0) / gd;
+        if !duv.is_finite() {
+            continue;
+        }
+        let uv0 = fm.uv[v];
+        let mut step = 1.0;
+        for _ in 0..3 {
+            let cand = uv0 + duv * step;
+            step *= 0.5;
+            let ok_uv = st.iter().all(|&t| {
+                let t = fm.tris[t as usize];
+                let q = t.map(|k| {
+                    if k as usize == v {
+                        cand
+                    } else {
+                        fm.uv[k as usize]
+                    }
+                });
+                orient(q[0], q[1], q[2]) > 0.0
+            });
+            if !ok_uv {
+                continue;
+            }
+            let Some((x, h)) = ix.lift(cand, lift3) else {
+                continue;
+            };
+            if h.clamped {
+                continue;
+            }
+            let q1 = qmin(&fm.pos, x);
+            if q1 >= q0 {
+                fm.uv[v] = cand;
+                fm.pos[v] = x;
+                hit_tri[v] = h.tri;
+                moves += 1;
+                break;
+            }
+        }
+    }
+    moves
+}
+
+// ---------------------------------------------------------------------------------------------
+// The patch
+
+/// Time and item count of one stage.
+#[derive(Clone, Debug, Serialize)]
+pub struct StageTime {
+    /// Stage name.
+    pub name: String,
+    /// Wall time (s).
+    pub seconds: f64,
+    /// Items processed (facets, edges, faces or elements; see the name).
+    pub items: usize,
+}
+
+/// Everything the remesh stages made for a patch.
+#[derive(Clone, Debug)]
+pub struct PatchRemesh {
+    /// The size field.
+    pub size: SizeField,
+    /// The flattening (the partition may have been recut for it).
+    pub domains: Domains,
+    /// The discretization and the face boundaries.
+    pub discretized: Discretized,
+    /// One per face of the (recut) partition.
+    pub faces: Vec<FaceOutcome>,
+    /// Stage timings.
+    pub stages: Vec<StageTime>,
+}
+
+/// Run the remesh stages on a partitioned patch (see the module docs). `p` is updated when the
+/// flattening recuts faces.
+pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptions) -> PatchRemesh {
+    let mut stages = Vec::new();
+    let t = Instant::now();
+    let domains = flatten_patch(input, p, &o.partition, &o.flatten);
+    stages.push(StageTime {
+        name: "flatten".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        items: p.facets.tris.len(),
+    });
+    let t = Instant::now();
+    let size = SizeField::build(input, &p.mesh, o.size, o.transition);
+    stages.push(StageTime {
+        name: "size field".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        items: input.view.positions.len(),
+    });
+    let t = Instant::now();
+    let discretized = discretize_faces(
+        input,
+        p,
+        &domains.faces,
+        &|x| size.at_point(x),
+        &o.discretize,
+    );
+    stages.push(StageTime {
+        name: "discretize".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        items: p.partition.vedges.len(),
+    });
+    let t = Instant::now();
+    let pr: &Partitioned = p;
+    let faces: Vec<FaceOutcome> = (0..pr.partition.faces.len())
+        .into_par_iter()
+        .map(|f| match (&discretized.faces[f], domains.faces.get(f)) {
+            (Err(e), _) => FaceOutcome::Failed(format!("boundary: {e}")),
+            (Ok(_), None) => FaceOutcome::Failed("no flattening".into()),
+            (Ok(b), Some(uv)) => {
+                let job = FaceJob {
+                    face: f,
+                    uv,
+                    boundary: b,
+                };
+                match mesh_face(input, pr, job, &discretized.edges, &size, o) {
+                    Ok(m) => FaceOutcome::Meshed(Box::new(m)),
+                    Err(e) => FaceOutcome::Failed(e),
+                }
+            }
+        })
+        .collect();
+    let tris: usize = faces
+        .iter()
+        .filter_map(|f| f.mesh())
+        .map(|m| m.tris.len())
+        .sum();
+    stages.push(StageTime {
+        name: "mesh, lift, smooth".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        items: tris,
+    });
+    PatchRemesh {
+        size,
+        domains,
+        discretized,
+        faces,
+        stages,
+    }
+}
+
+/// A node of the assembled patch mesh.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum MeshNode {
+    /// An existing view node, kept with its label and position.
+    Keep(NodeIdx),
+    /// A new node.
+    New(DVec3),
+}
+
+/// The new mesh of a patch: nodes and elements, before the stitch.
+#[derive(Clone, Debug, Default)]
+pub struct PatchMesh {
+    /// The nodes.
+    pub nodes: Vec<MeshNode>,
+    /// Element corners (indices into `nodes`), oriented like their template.
+    pub elems: Vec<SmallVec<[u32; 4]>>,
+    /// Template element (view index) per element: its part and properties carry over.
+    pub template: Vec<ElemIdx>,
+    /// Face per element.
+    pub face: Vec<u32>,
+}
+
+impl PatchMesh {
+    /// The position of node `i` (`view_pos` for kept nodes).
+    pub fn position(&self, i: usize, view_pos: &[DVec3]) -> DVec3 {
+        match self.nodes[i] {
+            MeshNode::Keep(n) => view_pos[n.idx()],
+            MeshNode::New(x) => x,
+        }
+    }
+}
+
+/// Assemble the meshes of the faces that `take(face)` accepts into one [`PatchMesh`] (see the
+/// module docs).
+pub fn assemble(
+    p: &Partitioned,
+    edges: &[EdgeDiscretization],
+    faces: &[FaceOutcome],
+    take: impl Fn(usize) -> bool,
+) -> PatchMesh {
+    #[derive(Clone, Copy, PartialEq, Eq, Hash)]
+    enum Key {
+        Node(NodeIdx),
+        Edge(u32, u32),
+    }
+    let mut out = PatchMesh::default();
+    let mut ids: FxHashMap<Key, u32> = FxHashMap::default();
+    let mut local: Vec<u32> = Vec::new();
+    for (f, fo) in faces.iter().enumerate() {
+        let Some(m) = fo.mesh() else { continue };
+        if !take(f) {
+            continue;
+        }
+        local.clear();
+        for (i, pt) in m.points.iter().enumerate() {
+            let key = match *pt {
+                FacePoint::Boundary(PointRef::Node(n)) => Some(Key::Node(n)),
+                FacePoint::Boundary(PointRef::EdgePoint { vedge, index }) => {
+                    match edges
+                        .get(vedge as usize)
+                        .and_then(|e| e.points.get(index as usize))
+                    {
+                        Some(EdgePoint::Node(n)) => Some(Key::Node(*n)),
+                        _ => Some(Key::Edge(vedge, index)),
+                    }
+                }
+                FacePoint::Interior => None,
+            };
+            let node = match key {
+                Some(Key::Node(n)) => MeshNode::Keep(n),
+                _ => MeshNode::New(m.pos[i]),
+            };
+            let id = match key {
+                Some(k) => *ids.entry(k).or_insert_with(|| {
+                    out.nodes.push(node);
+                    (out.nodes.len() - 1) as u32
+                }),
+                None => {
+                    out.nodes.push(node);
+                    (out.nodes.len() - 1) as u32
+                }
+            };
+            local.push(id);
+        }
+        for (t, &facet) in m.tris.iter().zip(&m.facet) {
+            let flipped = p
+                .partition
+                .flip
+                .get(facet as usize)
+                .copied()
+                .unwrap_or(false);
+            let c = t.map(|k| local[k as usize]);
+            let c: SmallVec<[u32; 4]> = if flipped {
+                SmallVec::from_slice(&[c[0], c[2], c[1]])
+            } else {
+                SmallVec::from_slice(&c)
+            };
+            out.elems.push(c);
+            out.template.push(
+                p.facets
+                    .elem
+                    .get(facet as usize)
+                    .copied()
+                    .unwrap_or(ElemIdx(0)),
+            );
+            out.face.push(f as u32);
+        }
+    }
+    out
+}

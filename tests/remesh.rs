@@ -1,0 +1,285 @@
+//! Remesh stages 6–10 on hot arrays (size field, per-face 2D mesh, lift, 3D smoothing, assembly)
+//! on the ground-truth parts and a real deck.
+
+mod common;
+
+use orphan_remesh::quality::tri_scaled_jacobian;
+use orphan_remesh::systems::partition::{partition, PartitionInput, PartitionOptions};
+use orphan_remesh::systems::remesh::{assemble, remesh_faces, FaceOutcome, RemeshOptions};
+use orphan_remesh::view::SurfaceView;
+
+struct Outcome {
+    faces: usize,
+    failed: usize,
+    tris: usize,
+    nodes: usize,
+    lifted_min: f64,
+    sj_min: f64,
+    sj_mean: f64,
+    below_half: usize,
+    inverted: usize,
+    clamped: usize,
+}
+
+fn remesh_whole(view: &SurfaceView, h: f64) -> Outcome {
+    let input = PartitionInput::whole(view);
+    let mut p = partition(&input, &PartitionOptions::default());
+    let o = RemeshOptions {
+        size: h,
+        ..Default::default()
+    };
+    let r = remesh_faces(&input, &mut p, &o);
+    let mut out = Outcome {
+        faces: r.faces.len(),
+        failed: 0,
+        tris: 0,
+        nodes: 0,
+        lifted_min: f64::INFINITY,
+        sj_min: f64::INFINITY,
+        sj_mean: 0.0,
+        below_half: 0,
+        inverted: 0,
+        clamped: 0,
+    };
+    for (f, fo) in r.faces.iter().enumerate() {
+        match fo {
+            FaceOutcome::Failed(e) => {
+                eprintln!("face {f} failed: {e}");
+                out.failed += 1;
+            }
+            FaceOutcome::Meshed(m) => {
+                if std::env::var_os("REMESH_DEBUG").is_some() {
+                    let nb = m
+                        .points
+                        .iter()
+                        .filter(|p| {
+                            matches!(p, orphan_remesh::systems::remesh::FacePoint::Boundary(_))
+                        })
+                        .count();
+                    for t in &m.tris {
+                        let s = tri_scaled_jacobian(t.map(|k| m.pos[k as usize]));
+                        if s < 0.5 {
+                            let on_b = t.iter().filter(|&&k| (k as usize) < nb).count();
+                            eprintln!("face {f} area {:.0} bpts {nb} pts {} tri sj {s:.2} boundary corners {on_b}", p.partition.faces[f].area, m.points.len());
+                        }
+                    }
+                }
+                out.inverted += m.report.inverted;
+                out.clamped += m.report.clamped;
+                out.lifted_min = out.lifted_min.min(m.report.lifted.min);
+            }
+        }
+    }
+    let pm = assemble(&p, &r.discretized.edges, &r.faces, |_| true);
+    out.nodes = pm.nodes.len();
+    out.tris = pm.elems.len();
+    let mut sum = 0.0;
+    for e in &pm.elems {
+        let s = tri_scaled_jacobian([0, 1, 2].map(|k| pm.position(e[k] as usize, &view.positions)));
+        out.sj_min = out.sj_min.min(s);
+        sum += s;
+        if s < 0.5 {
+            out.below_half += 1;
+        }
+    }
+    out.sj_mean = sum / out.tris.max(1) as f64;
+    out
+}
+
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(
+            f,
+            "{} faces ({} failed), {} nodes, {} triangles; SJ lifted min {:.2}, after smoothing min {:.2} mean {:.3}, {} below 0.5; {} inverted, {} clamped lifts",
+            self.faces, self.failed, self.nodes, self.tris, self.lifted_min, self.sj_min, self.sj_mean,
+            self.below_half, self.inverted, self.clamped
+        )
+    }
+}
+
+#[test]
+fn every_face_of_the_ground_truth_parts_and_a_real_deck_is_remeshed_on_the_surface() {
+    let mut out = String::new();
+    for s in orphan_remesh::shapes::all() {
+        let o = remesh_whole(&s.view, 4.0);
+        assert!(
+            o.failed == 0 && o.inverted == 0 && o.sj_min >= 0.5 && o.sj_mean >= 0.9,
+            "{}: {o}",
+            s.name
+        );
+        out += &format!("{} at h = 4: {o}\n", s.name);
+    }
+    let deck = orphan_remesh::io::read(&common::fixture("real/W1000BOstat.dat")).unwrap();
+    let o = remesh_whole(&SurfaceView::of_deck(&deck), 8.0);
+    // small faces (narrower than h) force triangles with three boundary corners
+    assert!(
+        o.failed == 0 && o.inverted == 0 && o.sj_min >= 0.3 && o.sj_mean >= 0.9,
+        "W1000: {o}"
+    );
+    out += &format!("W1000BOstat at h = 8: {o}\n");
+    common::snapshot_settings().bind(|| insta::assert_snapshot!("remesh_faces", out));
+}
+
+/// An n×n grid of unit quads in the plane z = 0.
+fn grid(n: usize) -> SurfaceView {
+    use orphan_remesh::model::ShellKind;
+    use orphan_remesh::view::{Face, NodeIdx};
+    let id = |i: usize, j: usize| NodeIdx((j * (n + 1) + i) as u32);
+    let mut v = SurfaceView::default();
+    for j in 0..=n {
+        for i in 0..=n {
+            v.positions.push(glam::DVec3::new(i as f64, j as f64, 0.0));
+            v.node_labels.push(v.positions.len() as u64);
+        }
+    }
+    for j in 0..n {
+        for i in 0..n {
+            v.elems.push(Face {
+                n: [id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1)],
+            });
+            v.elem_labels.push(v.elems.len() as u64);
+            v.parts.push(1);
+            v.kinds.push(ShellKind::Quad4);
+        }
+    }
+    v
+}
+
+/// The boundary edges of `grid(n)` (as frozen edges would be, were the grid inside a larger mesh).
+fn grid_boundary(n: usize) -> Vec<[orphan_remesh::view::NodeIdx; 2]> {
+    use orphan_remesh::view::NodeIdx;
+    let id = |i: usize, j: usize| NodeIdx((j * (n + 1) + i) as u32);
+    let mut e = Vec::new();
+    for k in 0..n {
+        for [a, b] in [
+            [id(k, 0), id(k + 1, 0)],
+            [id(k, n), id(k + 1, n)],
+            [id(0, k), id(0, k + 1)],
+            [id(n, k), id(n, k + 1)],
+        ] {
+            e.push([a.min(b), a.max(b)]);
+        }
+    }
+    e.sort();
+    e
+}
+
+#[test]
+fn the_size_field_grows_linearly_from_the_frozen_spacing_to_the_target_and_back_down() {
+    use orphan_remesh::systems::remesh::SizeField;
+    let n = 30;
+    let v = grid(n);
+    let fe = grid_boundary(n);
+    let frozen: Vec<bool> = (0..v.positions.len())
+        .map(|i| {
+            let (x, y) = (i % (n + 1), i / (n + 1));
+            x == 0 || y == 0 || x == n || y == n
+        })
+        .collect();
+    let input = PartitionInput {
+        frozen_edges: &fe,
+        frozen: &frozen,
+        ..PartitionInput::whole(&v)
+    };
+    let p = partition(&input, &PartitionOptions::default());
+    // fine frozen spacing 1, target 4, growth 1.25 per layer: s = min(4, 1 + 0.25 d)
+    let s = SizeField::build(&input, &p.mesh, 4.0, 1.25);
+    let at = |i: usize, j: usize| s.node[j * (n + 1) + i];
+    assert_eq!(at(0, 0), 1.0);
+    assert_eq!(at(0, 15), 1.0);
+    assert!((at(1, 15) - 1.25).abs() < 1e-12, "{}", at(1, 15));
+    assert!((at(4, 15) - 2.0).abs() < 1e-12, "{}", at(4, 15));
+    assert_eq!(at(15, 15), 4.0);
+    // monotone away from the boundary along a row
+    for i in 0..15 {
+        assert!(at(i + 1, 15) >= at(i, 15));
+    }
+    assert!(s.graded_nodes > 0);
+    // a point between nodes takes its nearest node's size
+    assert!((s.at_point(glam::DVec3::new(1.1, 15.2, 0.0)) - 1.25).abs() < 1e-12);
+    // coarse frozen spacing 1, target 0.5: s = max(0.5, 1 - 0.25 d)
+    let c = SizeField::build(&input, &p.mesh, 0.5, 1.25);
+    assert_eq!(c.node[15 * (n + 1)], 1.0);
+    assert!((c.node[15 * (n + 1) + 1] - 0.75).abs() < 1e-12);
+    assert_eq!(c.node[15 * (n + 1) + 2], 0.5);
+    assert_eq!(c.node[15 * (n + 1) + 15], 0.5);
+    // nothing frozen: uniform
+    let whole = PartitionInput::whole(&v);
+    let u = SizeField::build(&whole, &p.mesh, 3.0, 1.25);
+    assert_eq!(u.graded_nodes, 0);
+    assert_eq!(u.at_point(glam::DVec3::new(5.0, 5.0, 0.0)), 3.0);
+}
+
+#[test]
+fn a_patch_with_a_fine_frozen_boundary_grades_to_the_target_and_keeps_every_frozen_node() {
+    use orphan_remesh::systems::remesh::MeshNode;
+    let n = 40;
+    let v = grid(n);
+    let fe = grid_boundary(n);
+    let frozen: Vec<bool> = (0..v.positions.len())
+        .map(|i| {
+            let (x, y) = (i % (n + 1), i / (n + 1));
+            x == 0 || y == 0 || x == n || y == n
+        })
+        .collect();
+    let input = PartitionInput {
+        frozen_edges: &fe,
+        frozen: &frozen,
+        ..PartitionInput::whole(&v)
+    };
+    let mut p = partition(&input, &PartitionOptions::default());
+    let o = RemeshOptions {
+        size: 4.0,
+        ..Default::default()
+    };
+    let r = remesh_faces(&input, &mut p, &o);
+    assert!(r.faces.iter().all(|f| f.mesh().is_some()));
+    for f in r.faces.iter().filter_map(|f| f.mesh()) {
+        eprintln!(
+            "uv {:?}\nlifted {:?}\nafter {:?} flips {} moves {}",
+            f.report.mesh2d.as_ref().map(|m| m.scaled_jacobian),
+            f.report.lifted,
+            f.report.scaled_jacobian,
+            f.report.flips,
+            f.report.moves
+        );
+    }
+    let pm = assemble(&p, &r.discretized.edges, &r.faces, |_| true);
+    let kept: Vec<usize> = pm
+        .nodes
+        .iter()
+        .filter_map(|n| match n {
+            MeshNode::Keep(i) => Some(i.idx()),
+            MeshNode::New(_) => None,
+        })
+        .collect();
+    // all 160 frozen boundary nodes are kept, and nothing else of the old mesh
+    assert_eq!(kept.len(), 4 * n);
+    assert!(kept.iter().all(|&i| frozen[i]));
+    // quality, and edge length / size near the centre close to 1
+    let pos = |i: u32| pm.position(i as usize, &v.positions);
+    let (mut min, mut sum) = (f64::INFINITY, 0.0);
+    let (mut centre, mut centre_n) = (0.0, 0);
+    for e in &pm.elems {
+        let q = tri_scaled_jacobian([pos(e[0]), pos(e[1]), pos(e[2])]);
+        min = min.min(q);
+        sum += q;
+        for k in 0..3 {
+            let (a, b) = (pos(e[k]), pos(e[(k + 1) % 3]));
+            let m = (a + b) / 2.0;
+            if (m.x - 20.0).abs() < 6.0 && (m.y - 20.0).abs() < 6.0 {
+                centre += (a - b).length() / 4.0;
+                centre_n += 1;
+            }
+        }
+    }
+    let mean = sum / pm.elems.len() as f64;
+    let centre = centre / centre_n as f64;
+    eprintln!(
+        "graded plate: {} triangles, SJ min {min:.3} mean {mean:.3}, centre edge/H {centre:.3}",
+        pm.elems.len()
+    );
+    // the grading rows pull the mean below the uniform meshes' (0.95+)
+    assert!(min >= 0.5 && mean >= 0.88, "SJ min {min} mean {mean}");
+    assert!((centre - 1.0).abs() < 0.15, "centre edge / H = {centre}");
+}
