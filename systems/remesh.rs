@@ -25,7 +25,13 @@
 //! `s(v) = min( min_b [h_b + (F − 1) d(b, v)] , max(H, max_b [h_b − (F − 1) d(b, v)]) )`, capped at H
 //! from the fine sources (`h_b < H`) and floored at H from the coarse ones (`h_b > H`),
 //!
-//! with `d` the shortest path along the patch's mesh edges (a geodesic distance, so a frozen edge
+//! **Narrow faces.** A face narrower than `H` cannot hold well-shaped triangles of size `H`
+//! (a strip 3 wide meshed at 8 gives 20° slivers). Its width is estimated as `2A/P` (area over
+//! the length of all its loops: the width of a strip, the radius of a disk, the width of a ring),
+//! and where that is below `H` its nodes are fine sources at that size, so the face is meshed at
+//! its width and its neighbours grade up from it.
+//!
+//! `d` is the shortest path along the patch's mesh edges (a geodesic distance, so a frozen edge
 //! on the other side of a thin wall does not shrink the mesh here). Both terms are multi-source
 //! Dijkstra runs over the facet mesh: linear-logarithmic in the patch, deterministic (the values
 //! do not depend on the visiting order). Between nodes the field is interpolated: at a 3D point
@@ -79,7 +85,6 @@ use crate::systems::discretize::{
     FaceBoundary2d, PointRef,
 };
 use crate::systems::domains::{flatten_patch, Domains};
-use crate::systems::features::FacetMesh;
 use crate::systems::flatten::{FaceUv, FlattenOptions};
 use crate::systems::mesh2d::{triangulate, Domain2d, Mesh2dOptions, Mesh2dReport};
 use crate::systems::partition::{PartitionInput, PartitionOptions, Partitioned};
@@ -149,10 +154,35 @@ fn key(x: f64) -> u64 {
 }
 
 impl SizeField {
-    /// Build the field of a patch: sources are the nodes of `input.frozen_edges`.
-    pub fn build(input: &PartitionInput, mesh: &FacetMesh, target: f64, transition: f64) -> Self {
+    /// Build the field of a patch: sources are the nodes of `input.frozen_edges`, and the nodes
+    /// of faces narrower than the target (see the module docs).
+    pub fn build(input: &PartitionInput, p: &Partitioned, target: f64, transition: f64) -> Self {
+        let mesh = &p.mesh;
         let pos = &input.view.positions;
         let n = pos.len();
+        // narrow faces: cap = 2 A / P (the width of a strip, the radius of a disk)
+        let mut cap = vec![f64::INFINITY; n];
+        for vf in &p.partition.faces {
+            let perimeter: f64 = vf
+                .loops
+                .iter()
+                .filter_map(|&l| p.partition.loops.get(l as usize))
+                .map(|l| l.length)
+                .sum();
+            let c = 2.0 * vf.area / perimeter;
+            if !(c.is_finite() && c > 0.0 && c < target) {
+                continue;
+            }
+            for &f in &vf.facets {
+                if let Some(t) = p.facets.tris.get(f as usize) {
+                    for v in t {
+                        if let Some(x) = cap.get_mut(v.idx()) {
+                            *x = x.min(c);
+                        }
+                    }
+                }
+            }
+        }
         let g = (transition - 1.0).max(0.0);
         let mut sum = vec![0.0f64; n];
         let mut cnt = vec![0u32; n];
@@ -185,12 +215,13 @@ impl SizeField {
         let mut fine = vec![f64::INFINITY; n];
         let mut heap = BinaryHeap::new();
         for v in 0..n {
+            let mut h = cap[v];
             if cnt[v] > 0 {
-                let h = sum[v] / cnt[v] as f64;
-                if h < target && h < fine[v] {
-                    fine[v] = h;
-                    heap.push(std::cmp::Reverse((key(h), v as u32)));
-                }
+                h = h.min(sum[v] / cnt[v] as f64);
+            }
+            if h < target {
+                fine[v] = h;
+                heap.push(std::cmp::Reverse((key(h), v as u32)));
             }
         }
         while let Some(std::cmp::Reverse((k, v))) = heap.pop() {
@@ -813,7 +844,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         items: p.facets.tris.len(),
     });
     let t = Instant::now();
-    let size = SizeField::build(input, &p.mesh, o.size, o.transition);
+    let size = SizeField::build(input, p, o.size, o.transition);
     stages.push(StageTime {
         name: "size field".into(),
         seconds: t.elapsed().as_secs_f64(),

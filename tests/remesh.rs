@@ -183,7 +183,7 @@ fn the_size_field_grows_linearly_from_the_frozen_spacing_to_the_target_and_back_
     };
     let p = partition(&input, &PartitionOptions::default());
     // fine frozen spacing 1, target 4, growth 1.25 per layer: s = min(4, 1 + 0.25 d)
-    let s = SizeField::build(&input, &p.mesh, 4.0, 1.25);
+    let s = SizeField::build(&input, &p, 4.0, 1.25);
     let at = |i: usize, j: usize| s.node[j * (n + 1) + i];
     assert_eq!(at(0, 0), 1.0);
     assert_eq!(at(0, 15), 1.0);
@@ -198,14 +198,14 @@ fn the_size_field_grows_linearly_from_the_frozen_spacing_to_the_target_and_back_
     // a point between nodes takes its nearest node's size
     assert!((s.at_point(glam::DVec3::new(1.1, 15.2, 0.0)) - 1.25).abs() < 1e-12);
     // coarse frozen spacing 1, target 0.5: s = max(0.5, 1 - 0.25 d)
-    let c = SizeField::build(&input, &p.mesh, 0.5, 1.25);
+    let c = SizeField::build(&input, &p, 0.5, 1.25);
     assert_eq!(c.node[15 * (n + 1)], 1.0);
     assert!((c.node[15 * (n + 1) + 1] - 0.75).abs() < 1e-12);
     assert_eq!(c.node[15 * (n + 1) + 2], 0.5);
     assert_eq!(c.node[15 * (n + 1) + 15], 0.5);
     // nothing frozen: uniform
     let whole = PartitionInput::whole(&v);
-    let u = SizeField::build(&whole, &p.mesh, 3.0, 1.25);
+    let u = SizeField::build(&whole, &p, 3.0, 1.25);
     assert_eq!(u.graded_nodes, 0);
     assert_eq!(u.at_point(glam::DVec3::new(5.0, 5.0, 0.0)), 3.0);
 }
