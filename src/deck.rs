@@ -214,6 +214,38 @@ impl Deck {
         self.model.elements.insert(label, e);
         e
     }
+    /// Add a new node with a given label (the caller checked that the label is free and at
+    /// most [`MAX_LABEL`]); the deck's largest node label is raised to it when above.
+    pub fn add_node_labelled(&mut self, label: u64, pos: glam::DVec3) -> Entity {
+        self.model.max_node_label = self.model.max_node_label.max(label);
+        let e = self.world.spawn((NodeLabel(label), Position(pos)));
+        self.model.nodes.insert(label, e);
+        e
+    }
+    /// Add a new shell element with a given label (the caller checked that the label is free
+    /// and at most [`MAX_LABEL`]); the deck's largest element label is raised to it when above.
+    pub fn add_shell_labelled(
+        &mut self,
+        label: u64,
+        kind: ShellKind,
+        card: CardName,
+        pid: u64,
+        nodes: &[Entity],
+    ) -> Entity {
+        self.model.max_elem_label = self.model.max_elem_label.max(label);
+        let e = self.world.spawn((
+            ElemLabel(label),
+            Shell {
+                kind,
+                card,
+                nodes: nodes.iter().copied().collect(),
+                mid: Default::default(),
+            },
+            PartId(pid),
+        ));
+        self.model.elements.insert(label, e);
+        e
+    }
     /// Move a node: it is marked modified and its card re-emitted on write.
     pub fn move_node(&mut self, e: Entity, pos: glam::DVec3) {
         if let Ok(mut p) = self.world.get::<&mut Position>(e) {

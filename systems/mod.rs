@@ -18,6 +18,8 @@
 //!   fallbacks, distortion report).
 //! - [`mesh2d`]: stage 7, the 2D triangle mesher: closed loops + constraints + hard points →
 //!   triangles at a size field (spade CDT kernel, frontal point placement, smoothing).
+//! - [`stitch`]: issue 5 system 6, the transactional stitch: a patch's new mesh replaces its old
+//!   shells (labels, cards, deletion of unused nodes, conformity checks; all or nothing).
 
 pub mod discretize;
 pub mod domains;
@@ -28,4 +30,5 @@ pub mod flatten;
 pub mod mesh2d;
 pub mod partition;
 pub mod patch;
+pub mod stitch;
 pub mod topology;
