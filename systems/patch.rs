@@ -11,7 +11,13 @@
 //!   touching the patch at that vertex only;
 //! - **free edges**: edges with exactly one element side in the whole deck (the deck's own
 //!   boundary). Their nodes are [`NodeFlags::FREE`]; a free edge is never frozen (its node may
-//!   still be frozen through another edge or a vertex contact);
+//!   still be frozen through another edge or a vertex contact) — except on a **seam**:
+//! - **seam edges**: a free edge whose two nodes each coincide (within [`SEAM_TOLERANCE`] of the
+//!   bounding-box diagonal) with another node of the deck is half of an unconnected seam (two
+//!   boundaries meshed on top of each other, common where parts were meshed apart and never
+//!   merged, or a tied interface). It is frozen, so the seam's two sides keep matching nodes;
+//!   remeshing one side alone would leave the other side's nodes unmatched and put new nodes on
+//!   top of each other. Counted in [`PatchReport::seam_edges`];
 //! - **hard nodes**: patch nodes that something else in the deck references (connectors, rigid
 //!   elements, loads, constraints, sets): [`NodeFlags::HARD`]. Later stages keep them in place.
 //!
@@ -33,6 +39,48 @@ use serde::Serialize;
 use crate::deck::Deck;
 use crate::systems::topology::EdgeTable;
 use crate::view::{NodeIdx, SurfaceView};
+
+/// Two nodes closer than this fraction of the bounding-box diagonal coincide (seam rule).
+pub const SEAM_TOLERANCE: f64 = 1e-9;
+
+/// Per node of `v`: does another node used by a shell coincide with it (within
+/// [`SEAM_TOLERANCE`] of the diagonal of the used nodes' bounding box)? A sweep over x-sorted
+/// nodes; exact ties included.
+fn coincident_nodes(v: &SurfaceView, used: &[bool]) -> Vec<bool> {
+    let mut idx: Vec<u32> = (0..v.positions.len() as u32)
+        .filter(|&i| used[i as usize] && v.positions[i as usize].is_finite())
+        .collect();
+    let mut twin = vec![false; v.positions.len()];
+    if idx.len() < 2 {
+        return twin;
+    }
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for &i in &idx {
+        lo = lo.min(v.positions[i as usize]);
+        hi = hi.max(v.positions[i as usize]);
+    }
+    let tol = SEAM_TOLERANCE * (hi - lo).length();
+    idx.sort_unstable_by(|&a, &b| {
+        v.positions[a as usize]
+            .x
+            .total_cmp(&v.positions[b as usize].x)
+            .then(a.cmp(&b))
+    });
+    for k in 0..idx.len() {
+        let p = v.positions[idx[k] as usize];
+        for &j in &idx[k + 1..] {
+            let q = v.positions[j as usize];
+            if q.x - p.x > tol {
+                break;
+            }
+            if (q - p).length() <= tol {
+                twin[idx[k] as usize] = true;
+                twin[j as usize] = true;
+            }
+        }
+    }
+    twin
+}
 
 /// The syntax of a selection text, as shown in error messages.
 pub const SELECTION_SYNTAX: &str = "all | pid:ID[,ID...] | elements:FIRST-LAST|LABEL[,...] | \
@@ -315,6 +363,9 @@ pub struct PatchReport {
     pub free_edges: usize,
     /// Patch edges with 3 or more element sides in the whole deck (T-junctions).
     pub non_manifold_edges: usize,
+    /// Free edges frozen because they are half of an unconnected seam (see the module docs);
+    /// included in `frozen_edges`, not in `free_edges`.
+    pub seam_edges: usize,
     /// Selected labels not found: part ids no shell carries (`pid:`), labels inside the element
     /// ranges that no shell has (`elements:`); 0 for `all` and `box:`.
     pub missing_labels: u64,
@@ -604,9 +655,12 @@ pub fn select(
     }
     // Edge rules on the whole view's edge table.
     let table = EdgeTable::build(all);
+    let used: Vec<bool> = in_patch.iter().zip(&outside).map(|(a, b)| *a || *b).collect();
+    let twin = coincident_nodes(all, &used);
     let mut frozen_edges = Vec::new();
     let mut free_edges = Vec::new();
     let mut non_manifold_edges = 0usize;
+    let mut seam_edges = 0usize;
     for (k, &[a, b]) in table.edges.iter().enumerate() {
         if a == b {
             continue;
@@ -633,7 +687,9 @@ pub fn select(
             non_manifold_edges += 1;
         }
         let edge = [map[a.idx()], map[b.idx()]];
-        if inside < es.len() || (opts.by_part && mixed) {
+        let seam = es.len() == 1 && twin[a.idx()] && twin[b.idx()];
+        seam_edges += seam as usize;
+        if inside < es.len() || (opts.by_part && mixed) || seam {
             node_flags[edge[0].idx()].insert(NodeFlags::FROZEN);
             node_flags[edge[1].idx()].insert(NodeFlags::FROZEN);
             frozen_edges.push(edge);
@@ -656,6 +712,7 @@ pub fn select(
         hard_nodes: count(NodeFlags::HARD),
         free_edges: free_edges.len(),
         non_manifold_edges,
+        seam_edges,
         missing_labels,
     };
     let patch = Patch {

@@ -29,7 +29,9 @@
 //! (a strip 3 wide meshed at 8 gives 20° slivers). Its width is estimated as `2A/P` (area over
 //! the length of all its loops: the width of a strip, the radius of a disk, the width of a ring),
 //! and where that is below `H` its nodes are fine sources at that size, so the face is meshed at
-//! its width and its neighbours grade up from it.
+//! its width and its neighbours grade up from it. A face with frozen edges is capped at no less
+//! than their largest spacing (a one-element flange between a frozen edge and a free one meshes
+//! best with the free side at the frozen spacing, not finer).
 //!
 //! `d` is the shortest path along the patch's mesh edges (a geodesic distance, so a frozen edge
 //! on the other side of a thin wall does not shrink the mesh here). Both terms are multi-source
@@ -160,29 +162,6 @@ impl SizeField {
         let mesh = &p.mesh;
         let pos = &input.view.positions;
         let n = pos.len();
-        // narrow faces: cap = 2 A / P (the width of a strip, the radius of a disk)
-        let mut cap = vec![f64::INFINITY; n];
-        for vf in &p.partition.faces {
-            let perimeter: f64 = vf
-                .loops
-                .iter()
-                .filter_map(|&l| p.partition.loops.get(l as usize))
-                .map(|l| l.length)
-                .sum();
-            let c = 2.0 * vf.area / perimeter;
-            if !(c.is_finite() && c > 0.0 && c < target) {
-                continue;
-            }
-            for &f in &vf.facets {
-                if let Some(t) = p.facets.tris.get(f as usize) {
-                    for v in t {
-                        if let Some(x) = cap.get_mut(v.idx()) {
-                            *x = x.min(c);
-                        }
-                    }
-                }
-            }
-        }
         let g = (transition - 1.0).max(0.0);
         let mut sum = vec![0.0f64; n];
         let mut cnt = vec![0u32; n];
@@ -197,6 +176,39 @@ impl SizeField {
                 sum[b] += l;
                 cnt[a] += 1;
                 cnt[b] += 1;
+            }
+        }
+        // narrow faces: cap = 2 A / P (the width of a strip, the radius of a disk)
+        let mut cap = vec![f64::INFINITY; n];
+        for vf in &p.partition.faces {
+            let perimeter: f64 = vf
+                .loops
+                .iter()
+                .filter_map(|&l| p.partition.loops.get(l as usize))
+                .map(|l| l.length)
+                .sum();
+            // a face with frozen edges takes at least their spacing: a strip between a frozen
+            // side and a free one meshes best with the free side at the frozen spacing
+            let frozen_h = vf
+                .facets
+                .iter()
+                .filter_map(|&f| p.facets.tris.get(f as usize))
+                .flatten()
+                .filter(|v| cnt.get(v.idx()).is_some_and(|&c| c > 0))
+                .map(|v| sum[v.idx()] / cnt[v.idx()] as f64)
+                .fold(0.0, f64::max);
+            let c = (2.0 * vf.area / perimeter).max(frozen_h);
+            if !(c.is_finite() && c > 0.0 && c < target) {
+                continue;
+            }
+            for &f in &vf.facets {
+                if let Some(t) = p.facets.tris.get(f as usize) {
+                    for v in t {
+                        if let Some(x) = cap.get_mut(v.idx()) {
+                            *x = x.min(c);
+                        }
+                    }
+                }
             }
         }
         let nbrs = |v: usize| {
@@ -974,6 +986,12 @@ pub fn assemble(
                 Some(Key::Node(n)) => MeshNode::Keep(n),
                 _ => MeshNode::New(m.pos[i]),
             };
+            if std::env::var_os("ASM_DEBUG").is_some() {
+                let x = m.pos[i];
+                if (x.x - 3487.0129).abs() < 1e-3 && (x.y + 1058.4265).abs() < 1e-3 {
+                    eprintln!("face {f} point {i} {:?} -> node {}", pt, out.nodes.len());
+                }
+            }
             let id = match key {
                 Some(k) => *ids.entry(k).or_insert_with(|| {
                     out.nodes.push(node);
