@@ -37,12 +37,12 @@
 //!
 //! ## Conformity checks (in this order; the first failure is returned)
 //!
-//! 1. each element has 3 or 4 corners, every corner index is in range, no corner repeats, the
+//! 1. **no duplicate nodes**: no two new nodes, and no new node and surviving old node (kept,
+//!    used outside or referenced), closer than the tolerance (a uniform grid, linear);
+//! 2. each element has 3 or 4 corners, every corner index is in range, no corner repeats, the
 //!    template is a shell of the old patch, and the element is not degenerate: twice its area
 //!    (|d1 × d2| for a quad) over the square of its longest edge is above
 //!    [`StitchOptions::degenerate_ratio`];
-//! 2. **no duplicate nodes**: no two new nodes, and no new node and surviving old node (kept,
-//!    used outside or referenced), closer than the tolerance (a uniform grid, linear);
 //! 3. every **frozen edge** (an old patch edge shared with a shell outside the patch) is an edge
 //!    of as many new elements as old patch elements (one, except at T-junctions), so its two
 //!    nodes are kept; every **frozen node** (used by a shell outside the patch, even at a vertex
@@ -828,7 +828,80 @@ fn validate(
         0.0
     };
 
-    // --- 1. Elements. ---
+    // --- 1. Duplicate nodes: new nodes against each other and against surviving old nodes. ---
+    {
+        let survives =
+            |id: usize| kept_by[id] != u32::MAX || outside_label[id] != u64::MAX || referenced[id];
+        // Points in a fixed order: surviving old nodes (patch order), then new nodes.
+        let mut pts: Vec<(u32, DVec3)> = Vec::new();
+        for (id, &p) in ppos.iter().enumerate() {
+            if survives(id) {
+                pts.push((id as u32, p));
+            }
+        }
+        let first_new = pts.len();
+        for (k, p) in new_positions.iter().enumerate() {
+            pts.push(((np + k) as u32, *p));
+        }
+        let cell = tol.max(diag * 1e-15);
+        let grid = Grid {
+            origin: lo,
+            inv: if cell > 0.0 && cell.is_finite() {
+                1.0 / cell
+            } else {
+                0.0
+            },
+        };
+        let mut cells: FxHashMap<[i64; 3], SmallVec<[u32; 2]>> = FxHashMap::default();
+        cells.reserve(pts.len());
+        for (i, &(v, p)) in pts.iter().enumerate() {
+            let c = grid.cell(p);
+            if i >= first_new {
+                for dx in -1..=1 {
+                    for dy in -1..=1 {
+                        for dz in -1..=1 {
+                            let Some(list) = cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
+                                continue;
+                            };
+                            for &q in list {
+                                let (u, pq) = pts[q as usize];
+                                let d = (pq - p).length();
+                                if d <= tol {
+                                    let da = |x: u32| {
+                                        if (x as usize) < np && kept_by[x as usize] == u32::MAX {
+                                            let x = x as usize;
+                                            if outside_label[x] != u64::MAX {
+                                                format!(
+                                                    "old node {} (used by element {} outside the patch)",
+                                                    plabel[x], outside_label[x]
+                                                )
+                                            } else {
+                                                format!(
+                                                    "old node {} (kept: another card references it)",
+                                                    plabel[x]
+                                                )
+                                            }
+                                        } else {
+                                            describe(node_of_vid(x))
+                                        }
+                                    };
+                                    return Err(StitchError::DuplicateNode {
+                                        a: da(u),
+                                        b: da(v),
+                                        distance: d,
+                                        tolerance: tol,
+                                    });
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            cells.entry(c).or_default().push(i as u32);
+        }
+    }
+
+    // --- 2. Elements. ---
     let mut elems: Vec<PlannedElem> = Vec::with_capacity(new.elems.len());
     let mut counts = ElemCounts::default();
     let mut flipped = 0usize;
@@ -874,7 +947,9 @@ fn validate(
         let longest2 = (0..k)
             .map(|c| (ps[(c + 1) % k] - ps[c]).length_squared())
             .fold(0.0f64, f64::max);
-        if !(nrm.length() > o.degenerate_ratio * longest2) {
+        // NaN compares false: a non-finite area is degenerate too.
+        let has_area = nrm.length() > o.degenerate_ratio * longest2;
+        if !has_area {
             return Err(bad(format!(
                 "is degenerate (zero area relative to its edges: {}); remove it or move its nodes apart",
                 ps.iter().map(|p| fmt_pos(*p)).collect::<Vec<_>>().join(", ")
@@ -936,71 +1011,6 @@ fn validate(
                 .collect(),
         });
         evids.push(vs);
-    }
-
-    // --- 2. Duplicate nodes: new nodes against each other and against surviving old nodes. ---
-    {
-        let survives =
-            |id: usize| kept_by[id] != u32::MAX || outside_label[id] != u64::MAX || referenced[id];
-        // Points in a fixed order: surviving old nodes (patch order), then new nodes.
-        let mut pts: Vec<(u32, DVec3)> = Vec::new();
-        for id in 0..np {
-            if survives(id) {
-                pts.push((id as u32, ppos[id]));
-            }
-        }
-        let first_new = pts.len();
-        for (k, p) in new_positions.iter().enumerate() {
-            pts.push(((np + k) as u32, *p));
-        }
-        let cell = tol.max(diag * 1e-15);
-        let grid = Grid {
-            origin: lo,
-            inv: if cell > 0.0 && cell.is_finite() {
-                1.0 / cell
-            } else {
-                0.0
-            },
-        };
-        let mut cells: FxHashMap<[i64; 3], SmallVec<[u32; 2]>> = FxHashMap::default();
-        cells.reserve(pts.len());
-        for (i, &(v, p)) in pts.iter().enumerate() {
-            let c = grid.cell(p);
-            if i >= first_new {
-                for dx in -1..=1 {
-                    for dy in -1..=1 {
-                        for dz in -1..=1 {
-                            let Some(list) = cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
-                                continue;
-                            };
-                            for &q in list {
-                                let (u, pq) = pts[q as usize];
-                                let d = (pq - p).length();
-                                if d <= tol {
-                                    let da = |x: u32| {
-                                        if (x as usize) < np && kept_by[x as usize] == u32::MAX {
-                                            format!(
-                                                "old node {} (kept: used outside or referenced)",
-                                                plabel[x as usize]
-                                            )
-                                        } else {
-                                            describe(node_of_vid(x))
-                                        }
-                                    };
-                                    return Err(StitchError::DuplicateNode {
-                                        a: da(u),
-                                        b: da(v),
-                                        distance: d,
-                                        tolerance: tol,
-                                    });
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-            cells.entry(c).or_default().push(i as u32);
-        }
     }
 
     // --- New edges. ---
