@@ -1445,6 +1445,34 @@ mod tests {
         );
     }
 
+    fn empty_deck(format: Format, style: DeckStyle) -> Deck {
+        crate::deck::DeckBuilder::default()
+            .finish(format, style)
+            .unwrap()
+    }
+
+    #[test]
+    fn label_limits_follow_the_decks_field_widths() {
+        let small = DeckStyle::Nastran {
+            nodes: NastranField::Small,
+            elements: NastranField::Large,
+        };
+        let (l, _) = label_limits(&empty_deck(Format::Nastran, small));
+        assert_eq!(l, [NASTRAN_SMALL_FIELD_MAX, NASTRAN_INTEGER_MAX]);
+        let fixed = DeckStyle::LsDyna {
+            nodes: DynaField::Fixed,
+            elements: DynaField::Long,
+        };
+        let mut d = empty_deck(Format::LsDyna, fixed);
+        assert_eq!(label_limits(&d).0, [DYNA_I8_MAX, MAX_LABEL]);
+        // A deck that already has a 9-digit label uses I10 (or long) columns.
+        d.model.max_node_label = 123_456_789;
+        assert_eq!(label_limits(&d).0, [DYNA_I10_MAX, MAX_LABEL]);
+        let (l, why) = label_limits(&empty_deck(Format::Abaqus, DeckStyle::Abaqus));
+        assert_eq!(l, [ABAQUS_LABEL_MAX; 2]);
+        assert!(why[0].contains("32-bit"));
+    }
+
     #[test]
     fn point_segment_distance_clamps_to_the_ends() {
         let (a, b) = (DVec3::ZERO, DVec3::X);

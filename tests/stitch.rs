@@ -14,7 +14,7 @@ use orphan_remesh::deck::Deck;
 use orphan_remesh::io;
 use orphan_remesh::model::*;
 use orphan_remesh::systems::stitch::{
-    stitch, NewElem, NewMesh, NewNode, StitchError, StitchOptions, StitchReport,
+    dry_run, stitch, NewElem, NewMesh, NewNode, StitchError, StitchOptions, StitchReport,
 };
 use orphan_remesh::systems::topology::EdgeTable;
 use orphan_remesh::view::SurfaceView;
@@ -837,18 +837,105 @@ fn a_large_patch_stitches_in_linear_time() {
     }
     let mesh = NewMesh { nodes, elems };
     let t0 = Instant::now();
+    let dry = dry_run(&deck, &old, &mesh, &StitchOptions::default()).unwrap();
+    let dt_check = t0.elapsed().as_secs_f64();
+    let t0 = Instant::now();
     let r = stitch(&mut deck, &old, &mesh, &StitchOptions::default()).unwrap();
     let dt = t0.elapsed().as_secs_f64();
     eprintln!(
-        "stitch of {} old / {} new elements in a {}-shell deck: {:.1} ms (this build)",
+        "stitch of {} old / {} new elements in a {}-shell deck: {:.1} ms (validation alone {:.1} ms; this build)",
         old.len(),
         mesh.elems.len(),
         M * M,
-        dt * 1e3
+        dt * 1e3,
+        dt_check * 1e3
     );
+    assert_eq!(dry, r);
     assert_eq!(r.old_elements_deleted, 10_000);
     assert_eq!(r.new_elements.tria, 20_000);
     assert_eq!(r.checks.frozen_edges, 400);
     assert_eq!(r.old_nodes_deleted, 99 * 99);
     assert_eq!(deck.shell_count(), M * M - 10_000 + 20_000);
+}
+
+#[test]
+fn an_edge_of_three_new_elements_is_refused_as_non_manifold() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut deck = nastran_deck(dir.path());
+    let old = patch_entities(&deck);
+    let mut mesh = new_mesh(&deck);
+    // Two more copies of a middle triangle: its edges get 3 or 4 users.
+    let copy = mesh.elems[8].clone();
+    mesh.elems.push(copy.clone());
+    mesh.elems.push(copy);
+    let e = assert_refused(
+        &mut deck,
+        &old,
+        &mesh,
+        &StitchOptions::default(),
+        &[
+            "used by 4 new elements (NewMesh elements [3, 8, 18, 19])",
+            "at most twice",
+        ],
+    );
+    assert!(matches!(e, StitchError::NonManifoldEdge { .. }), "{e:?}");
+}
+
+#[test]
+fn keeping_a_node_outside_the_patch_or_twice_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut deck = nastran_deck(dir.path());
+    let old = patch_entities(&deck);
+    let mut mesh = new_mesh(&deck);
+    mesh.nodes[0] = NewNode::Keep(node(&deck, 1)); // the plate corner, not a patch node
+    assert_refused(
+        &mut deck,
+        &old,
+        &mesh,
+        &StitchOptions::default(),
+        &[
+            "NewMesh node 0",
+            "node 1 is not a node of an old patch shell",
+        ],
+    );
+    let mut mesh = new_mesh(&deck);
+    mesh.nodes[1] = mesh.nodes[0];
+    assert_refused(
+        &mut deck,
+        &old,
+        &mesh,
+        &StitchOptions::default(),
+        &[
+            "NewMesh node 1 (kept node 8)",
+            "also kept by NewMesh node 0",
+        ],
+    );
+    // A template outside the patch.
+    let mut mesh = new_mesh(&deck);
+    mesh.elems[0].template = elem(&deck, 1);
+    assert_refused(
+        &mut deck,
+        &old,
+        &mesh,
+        &StitchOptions::default(),
+        &["NewMesh element 0", "is not a shell of the old patch"],
+    );
+}
+
+#[test]
+fn the_written_deck_does_not_depend_on_the_order_of_the_old_patch() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut outs = Vec::new();
+    for reverse in [false, true] {
+        let mut deck = nastran_deck(dir.path());
+        let mut old = patch_entities(&deck);
+        if reverse {
+            old.reverse();
+        }
+        let mesh = new_mesh(&deck);
+        let r = stitch(&mut deck, &old, &mesh, &StitchOptions::default()).unwrap();
+        outs.push((written(&deck, dir.path(), "o.bdf"), r));
+    }
+    assert_eq!(outs[0].0, outs[1].0);
+    assert_eq!(outs[0].1, outs[1].1);
 }
