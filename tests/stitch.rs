@@ -939,3 +939,72 @@ fn the_written_deck_does_not_depend_on_the_order_of_the_old_patch() {
     assert_eq!(outs[0].0, outs[1].0);
     assert_eq!(outs[0].1, outs[1].1);
 }
+
+#[test]
+fn lsdyna_thickness_templates_give_their_mean_thickness_to_every_corner() {
+    // The patch quads are *ELEMENT_SHELL_THICKNESS with corner thicknesses 1.0, 1.2, 1.4, 1.6.
+    let text = lsdyna_plate();
+    let mut s = String::new();
+    let mut thick = String::from("*ELEMENT_SHELL_THICKNESS\n");
+    for l in text.lines() {
+        let is_patch_elem = l.len() == 48
+            && l[8..16].trim() == "2"
+            && !l.starts_with('*')
+            && s.contains("*ELEMENT_SHELL");
+        if is_patch_elem {
+            thick += &format!(
+                "{l}\n{:>16}{:>16}{:>16}{:>16}\n",
+                "1.0", "1.2", "1.4", "1.6"
+            );
+        } else {
+            if l == "*PART" && !s.contains("*ELEMENT_SHELL_THICKNESS") {
+                s += &thick;
+            }
+            s += l;
+            s += "\n";
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (_, mut deck) = read_text(dir.path(), "thick.k", &s);
+    let t13 = deck
+        .world
+        .get::<&Thickness>(elem(&deck, elem_label(2, 2)))
+        .unwrap()
+        .0
+        .to_vec();
+    assert_eq!(t13, vec![1.0, 1.2, 1.4, 1.6]);
+    let old = patch_entities(&deck);
+    let mesh = new_mesh(&deck);
+    let r = stitch(&mut deck, &old, &mesh, &StitchOptions::default()).unwrap();
+    let out = written(&deck, dir.path(), "thick.k");
+    let back_path = dir.path().join("back.k");
+    std::fs::write(&back_path, &out).unwrap();
+    let back = io::read(&back_path).unwrap();
+    let el = r.elem_labels.unwrap();
+    for l in el.first..=el.last {
+        let e = back.model.elements[&l];
+        let t = back.world.get::<&Thickness>(e).unwrap().0.to_vec();
+        assert!(
+            t[..3].iter().all(|&x| (x - 1.3).abs() < 1e-12),
+            "element {l}: {t:?}"
+        );
+    }
+    // The new triangles come in their own *ELEMENT_SHELL_THICKNESS block.
+    let text = String::from_utf8(out).unwrap();
+    assert_eq!(text.matches("*ELEMENT_SHELL_THICKNESS").count(), 2);
+}
+
+#[test]
+fn a_cquadr_template_gives_ctriar_triangles() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = nastran_plate().replace("CQUAD4  ", "CQUADR  ");
+    let (_, mut deck) = read_text(dir.path(), "r.bdf", &text);
+    let old = patch_entities(&deck);
+    let mesh = new_mesh(&deck);
+    let r = stitch(&mut deck, &old, &mesh, &StitchOptions::default()).unwrap();
+    let el = r.elem_labels.unwrap();
+    for l in el.first..=el.last {
+        let e = deck.model.elements[&l];
+        assert_eq!(&deck.world.get::<&Shell>(e).unwrap().card[..], b"CTRIAR");
+    }
+}
