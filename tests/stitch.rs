@@ -1008,3 +1008,71 @@ fn a_cquadr_template_gives_ctriar_triangles() {
         assert_eq!(&deck.world.get::<&Shell>(e).unwrap().card[..], b"CTRIAR");
     }
 }
+
+#[test]
+fn an_obj_plate_is_exported_with_the_new_triangles() {
+    let mut s = String::from("# plate\n");
+    for j in 0..=N {
+        for i in 0..=N {
+            s += &format!("v {i} {j} 0\n");
+        }
+    }
+    for j in 0..N {
+        for i in 0..N {
+            let n = quad_nodes(i, j);
+            s += &format!("f {} {} {} {}\n", n[0], n[1], n[2], n[3]);
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (_, mut deck) = read_text(dir.path(), "plate.obj", &s);
+    let old = patch_entities(&deck);
+    let mesh = new_mesh(&deck);
+    let r = stitch(&mut deck, &old, &mesh, &StitchOptions::default()).unwrap();
+    assert_eq!(r.old_nodes_deleted, 4);
+    let out = written(&deck, dir.path(), "plate.obj");
+    let back_path = dir.path().join("back.obj");
+    std::fs::write(&back_path, &out).unwrap();
+    let back = io::read(&back_path).unwrap();
+    assert_eq!(back.node_count(), 36);
+    assert_eq!(back.shell_count(), 25 - 9 + 18);
+    let v = SurfaceView::of_deck(&back);
+    assert_eq!(v.kinds.iter().filter(|k| k.is_tria()).count(), 18);
+    assert_eq!(EdgeTable::build(&v).free_edges().count(), 4 * N);
+}
+
+#[test]
+fn a_node_shared_at_a_vertex_only_must_be_kept() {
+    // Triangles 1 (nodes 1 2 3) and 2 (nodes 3 4 5) touch at node 3 only; the patch is 1.
+    let text = "BEGIN BULK\nGRID,1,,0.,0.,0.\nGRID,2,,1.,0.,0.\nGRID,3,,1.,1.,0.\nGRID,4,,2.,1.,0.\nGRID,5,,2.,2.,0.\nCTRIA3,1,1,1,2,3\nCTRIA3,2,1,3,4,5\nENDDATA\n";
+    let dir = tempfile::tempdir().unwrap();
+    let (_, mut deck) = read_text(dir.path(), "v.bdf", text);
+    let t = elem(&deck, 1);
+    let mesh = NewMesh {
+        nodes: vec![
+            NewNode::Keep(node(&deck, 1)),
+            NewNode::Keep(node(&deck, 2)),
+            NewNode::New(DVec3::new(0.9, 0.9, 0.0)),
+        ],
+        elems: vec![NewElem {
+            corners: smallvec![0, 1, 2],
+            template: t,
+        }],
+    };
+    let e = assert_refused(
+        &mut deck,
+        &[t],
+        &mesh,
+        &StitchOptions::default(),
+        &[
+            "frozen node 3 (used by element 2 outside the patch)",
+            "NewNode::Keep",
+        ],
+    );
+    assert!(matches!(
+        e,
+        StitchError::FrozenNodeNotKept {
+            label: 3,
+            outside: 2
+        }
+    ));
+}
