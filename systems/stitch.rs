@@ -521,6 +521,17 @@ fn commit(deck: &mut Deck, plan: Plan) -> StitchReport {
     plan.report
 }
 
+/// An old patch shell, read once.
+struct OldShell {
+    label: u64,
+    /// Corner nodes as local patch node ids.
+    ids: SmallVec<[u32; 4]>,
+    card: CardName,
+    pid: u64,
+    /// Mean of its per-corner thicknesses, if it has them.
+    thickness: Option<f64>,
+}
+
 /// Per old patch edge (local node ids, `a < b`).
 #[derive(Clone, Copy)]
 struct OldEdge {
@@ -616,7 +627,7 @@ fn validate(
     // --- The old patch: shells, their nodes (local ids), their edges. ---
     let mut shell_index: FxHashMap<Entity, u32> = FxHashMap::default();
     shell_index.reserve(old_patch.len());
-    let mut shell_labels: Vec<u64> = Vec::with_capacity(old_patch.len());
+    let mut olds: Vec<OldShell> = Vec::with_capacity(old_patch.len());
     let mut local: FxHashMap<Entity, u32> = FxHashMap::default();
     let mut pents: Vec<Entity> = Vec::new();
     let mut ppos: Vec<DVec3> = Vec::new();
@@ -657,7 +668,6 @@ fn validate(
             });
         }
         shell_index.insert(e, i as u32);
-        shell_labels.push(label);
         let mut ids: SmallVec<[u32; 4]> = SmallVec::new();
         for &n in &shell.nodes {
             let id = match local.get(&n) {
@@ -697,6 +707,18 @@ fn validate(
                     forward: a < b,
                 });
         }
+        let thickness = w
+            .get::<&Thickness>(e)
+            .ok()
+            .filter(|t| !t.0.is_empty())
+            .map(|t| t.0.iter().sum::<f64>() / t.0.len() as f64);
+        olds.push(OldShell {
+            label,
+            ids,
+            card: shell.card.clone(),
+            pid: w.get::<&PartId>(e).map(|p| p.0).unwrap_or(0),
+            thickness,
+        });
     }
     let np = pents.len();
 
@@ -955,22 +977,9 @@ fn validate(
                 ps.iter().map(|p| fmt_pos(*p)).collect::<Vec<_>>().join(", ")
             )));
         }
-        // Template data (checked shell above).
-        let (tkind_card, pid, thick, tnrm) = {
-            let ts = w
-                .get::<&Shell>(el.template)
-                .map_err(|_| bad("its template vanished".into()))?;
-            let tp: SmallVec<[DVec3; 4]> =
-                ts.nodes.iter().map(|n| ppos[local[n] as usize]).collect();
-            let pid = w.get::<&PartId>(el.template).map(|p| p.0).unwrap_or(0);
-            let thick = w.get::<&Thickness>(el.template).ok().and_then(|t| {
-                (!t.0.is_empty()).then(|| {
-                    let m = t.0.iter().sum::<f64>() / t.0.len() as f64;
-                    SmallVec::from_elem(m, k)
-                })
-            });
-            (ts.card.clone(), pid, thick, normal(&tp))
-        };
+        let old = &olds[ti as usize];
+        let tp: SmallVec<[DVec3; 4]> = old.ids.iter().map(|&n| ppos[n as usize]).collect();
+        let tnrm = normal(&tp);
         if tnrm.length_squared() > 0.0 && tnrm.is_finite() {
             if nrm.dot(tnrm) <= 0.0 {
                 flipped += 1;
@@ -979,7 +988,7 @@ fn validate(
                         j,
                         format!(
                             "its normal points against that of template element {}",
-                            shell_labels[ti as usize]
+                            old.label
                         ),
                     ));
                 }
@@ -996,9 +1005,9 @@ fn validate(
         };
         elems.push(PlannedElem {
             kind,
-            card: card_for(deck.format, &tkind_card, k),
-            pid,
-            thickness: thick,
+            card: card_for(deck.format, &old.card, k),
+            pid: old.pid,
+            thickness: old.thickness.map(|m| SmallVec::from_elem(m, k)),
             corners: vs
                 .iter()
                 .map(|&v| {
@@ -1031,12 +1040,8 @@ fn validate(
     let mut reversed = 0usize;
     let mut first_rev: Option<(usize, String)> = None;
     {
-        let shells_again = old_patch;
-        for &e in shells_again {
-            let Ok(shell) = w.get::<&Shell>(e) else {
-                continue;
-            };
-            let ids: SmallVec<[u32; 4]> = shell.nodes.iter().map(|n| local[n]).collect();
+        for old in &olds {
+            let ids = &old.ids;
             let k = ids.len();
             for c in 0..k {
                 let (a, b) = (ids[c], ids[(c + 1) % k]);
@@ -1080,7 +1085,7 @@ fn validate(
                             first_rev = Some((
                                 j,
                                 format!(
-                                    "it runs frozen edge {}-{} backwards (the outside element {} runs it the other way)",
+                                    "it runs frozen edge {}-{} the way outside element {} does (the old patch element ran it the other way)",
                                     plabel[a as usize], plabel[b as usize], oe.outside_label
                                 ),
                             ));
@@ -1108,11 +1113,8 @@ fn validate(
     let free_segments: Vec<(DVec3, DVec3)> = {
         // In old patch order for determinism of the grid lists.
         let mut segs = Vec::new();
-        for &e in old_patch {
-            let Ok(shell) = w.get::<&Shell>(e) else {
-                continue;
-            };
-            let ids: SmallVec<[u32; 4]> = shell.nodes.iter().map(|n| local[n]).collect();
+        for old in &olds {
+            let ids = &old.ids;
             let k = ids.len();
             for c in 0..k {
                 let (a, b) = (ids[c], ids[(c + 1) % k]);
@@ -1288,8 +1290,8 @@ fn validate(
     // --- Deletions. ---
     let mut delete_shells: Vec<(u64, Entity)> = old_patch
         .iter()
-        .zip(&shell_labels)
-        .map(|(&e, &l)| (l, e))
+        .zip(&olds)
+        .map(|(&e, old)| (old.label, e))
         .collect();
     delete_shells.sort_unstable_by_key(|x| x.0);
     let mut delete_nodes: Vec<(u64, Entity)> = Vec::new();

@@ -1076,3 +1076,32 @@ fn a_node_shared_at_a_vertex_only_must_be_kept() {
         }
     ));
 }
+
+#[test]
+fn a_triangle_running_a_frozen_edge_backwards_is_counted_as_reversed() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut deck = nastran_deck(dir.path());
+    let old = patch_entities(&deck);
+    let mut mesh = new_mesh(&deck);
+    // Triangle 0 has the frozen edge 8-9 (bottom of cell (1, 1)); flipped, it runs 9 → 8.
+    mesh.elems[0].corners.swap(1, 2);
+    assert_refused(
+        &mut deck,
+        &old,
+        &mesh,
+        &StitchOptions::default(),
+        &["2 new element(s) are flipped", "NewMesh element 0"],
+    );
+    let r = stitch(
+        &mut deck,
+        &old,
+        &mesh,
+        &StitchOptions {
+            reject_flipped: false,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(r.checks.flipped_elements, 1);
+    assert_eq!(r.checks.reversed_frozen_edges, 1);
+}
