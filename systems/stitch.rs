@@ -50,8 +50,10 @@
 //! 4. no new edge is used by more than two new elements unless the old patch had the same edge
 //!    between the same kept nodes at least as many times;
 //! 5. **no new free edge inside the patch**: a new edge used once that is not frozen must have
-//!    both nodes within the tolerance of the old patch's free boundary (edges with one element
-//!    side in the whole deck; a grid over its segments);
+//!    both nodes within the tolerance of the same chain or loop of the old patch's free boundary
+//!    (edges with one element side in the whole deck; a grid over its segments). An edge from a
+//!    hole to the outer boundary is thus a crack; a chord between two points of the same free
+//!    loop is not detected;
 //! 6. **orientation**: a new element whose normal points against its template's (dot ≤ 0), or a
 //!    new element that runs a frozen edge against the old patch element's direction, is counted;
 //!    with [`StitchOptions::reject_flipped`] (the default) any such element is an error, since a
@@ -1110,8 +1112,18 @@ fn validate(
     }
 
     // --- 4. Non-manifold edges; 5. free edges (both in NewMesh order). ---
-    let free_segments: Vec<(DVec3, DVec3)> = {
-        // In old patch order for determinism of the grid lists.
+    // Free segments (end positions, and the free-boundary component = connected chain or loop
+    // of free edges, by union-find over their nodes), in old patch order.
+    let mut comp: Vec<u32> = (0..np as u32).collect();
+    fn find(comp: &mut [u32], mut x: u32) -> u32 {
+        while comp[x as usize] != x {
+            let up = comp[comp[x as usize] as usize];
+            comp[x as usize] = up;
+            x = up;
+        }
+        x
+    }
+    let free_segments: Vec<(DVec3, DVec3, u32)> = {
         let mut segs = Vec::new();
         for old in &olds {
             let ids = &old.ids;
@@ -1123,15 +1135,19 @@ fn validate(
                 }
                 let oe = old_edges[&key(a, b)];
                 if oe.patch == 1 && oe.outside == 0 {
-                    segs.push((ppos[a as usize], ppos[b as usize]));
+                    segs.push((ppos[a as usize], ppos[b as usize], a));
+                    let (ra, rb) = (find(&mut comp, a), find(&mut comp, b));
+                    comp[ra.max(rb) as usize] = ra.min(rb);
                 }
             }
         }
-        segs
+        segs.into_iter()
+            .map(|(p, q, a)| (p, q, find(&mut comp, a)))
+            .collect()
     };
     let seg_len = free_segments
         .iter()
-        .map(|(a, b)| (*b - *a).length())
+        .map(|(a, b, _)| (*b - *a).length())
         .fold(0.0f64, f64::max);
     let seg_cell = seg_len.max(tol).max(diag * 1e-12);
     let seg_grid = Grid {
@@ -1143,7 +1159,7 @@ fn validate(
         },
     };
     let mut seg_cells: FxHashMap<[i64; 3], Vec<u32>> = FxHashMap::default();
-    for (s, (a, b)) in free_segments.iter().enumerate() {
+    for (s, (a, b, _)) in free_segments.iter().enumerate() {
         let c0 = seg_grid.cell(a.min(*b) - DVec3::splat(tol));
         let c1 = seg_grid.cell(a.max(*b) + DVec3::splat(tol));
         for x in c0[0]..=c1[0] {
@@ -1154,14 +1170,18 @@ fn validate(
             }
         }
     }
-    let on_free = |p: DVec3| -> bool {
-        let Some(list) = seg_cells.get(&seg_grid.cell(p)) else {
-            return false;
-        };
-        list.iter().any(|&s| {
-            let (a, b) = free_segments[s as usize];
-            dist_point_segment(p, a, b) <= tol
-        })
+    // The free-boundary components within the tolerance of `p`, ascending.
+    let on_free = |p: DVec3| -> SmallVec<[u32; 2]> {
+        let mut out: SmallVec<[u32; 2]> = SmallVec::new();
+        if let Some(list) = seg_cells.get(&seg_grid.cell(p)) {
+            for &s in list {
+                let (a, b, c) = free_segments[s as usize];
+                if dist_point_segment(p, a, b) <= tol && !out.contains(&c) {
+                    out.push(c);
+                }
+            }
+        }
+        out
     };
     let mut non_manifold = 0usize;
     let mut new_free = 0usize;
@@ -1205,7 +1225,10 @@ fn validate(
                 if old.is_some_and(|x| x.outside > 0) {
                     continue; // frozen (checked above)
                 }
-                if on_free(pos_of(a)) && on_free(pos_of(b)) {
+                // Both ends on the same free chain or loop (an edge from a hole to the outer
+                // boundary is a crack, not a boundary edge).
+                let ca = on_free(pos_of(a));
+                if !ca.is_empty() && on_free(pos_of(b)).iter().any(|c| ca.contains(c)) {
                     new_free += 1;
                     continue;
                 }

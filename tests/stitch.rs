@@ -1105,3 +1105,41 @@ fn a_triangle_running_a_frozen_edge_backwards_is_counted_as_reversed() {
     assert_eq!(r.checks.flipped_elements, 1);
     assert_eq!(r.checks.reversed_frozen_edges, 1);
 }
+
+#[test]
+fn an_edge_between_two_free_boundaries_is_a_crack_not_a_boundary() {
+    // Quad 2 (0..1 × 0..1) between quads 1 and 3: frozen sides x = 0 and x = 1, free bottom and
+    // top (two separate free chains).
+    let text = "BEGIN BULK\nGRID,1,,-1.,0.,0.\nGRID,2,,0.,0.,0.\nGRID,3,,1.,0.,0.\nGRID,4,,2.,0.,0.\nGRID,5,,-1.,1.,0.\nGRID,6,,0.,1.,0.\nGRID,7,,1.,1.,0.\nGRID,8,,2.,1.,0.\nCQUAD4,1,1,1,2,6,5\nCQUAD4,2,1,2,3,7,6\nCQUAD4,3,1,3,4,8,7\nENDDATA\n";
+    let dir = tempfile::tempdir().unwrap();
+    let (_, mut deck) = read_text(dir.path(), "strip.bdf", text);
+    let t = elem(&deck, 2);
+    let mut nodes: Vec<NewNode> = [2, 3, 7, 6]
+        .iter()
+        .map(|&l| NewNode::Keep(node(&deck, l)))
+        .collect();
+    nodes.push(NewNode::New(DVec3::new(0.5, 0.0, 0.0))); // 4: on the bottom
+    let tri = |c: [u32; 3]| NewElem {
+        corners: smallvec![c[0], c[1], c[2]],
+        template: t,
+    };
+    // The triangle (4, 1, 3) is missing: edges 4-3 and 1-3 run from the bottom to the top once.
+    let cracked = NewMesh {
+        nodes: nodes.clone(),
+        elems: vec![tri([0, 4, 3]), tri([1, 2, 3])],
+    };
+    assert_refused(
+        &mut deck,
+        &[t],
+        &cracked,
+        &StitchOptions::default(),
+        &["new free edge inside the patch", "NewMesh element 0"],
+    );
+    let whole = NewMesh {
+        nodes,
+        elems: vec![tri([0, 4, 3]), tri([4, 1, 3]), tri([1, 2, 3])],
+    };
+    let r = stitch(&mut deck, &[t], &whole, &StitchOptions::default()).unwrap();
+    assert_eq!(r.checks.new_free_edges, 3);
+    assert_eq!(r.checks.frozen_edges, 2);
+}
