@@ -60,6 +60,17 @@
 //!    flipped shell silently swaps its offset and contact side. A degenerate template normal
 //!    counts as unknown and is never an error.
 //!
+//! ## Building a [`NewMesh`] from the pipeline
+//!
+//! - `old_patch`: the patch's shell entities, [`crate::systems::patch::Patch::view`]'s
+//!   `elem_entities`;
+//! - nodes kept by the discretization (frozen edges, corners, hard nodes):
+//!   `NewNode::Keep(patch.view.node_entities[i])`; every other node `NewNode::New(lifted)`;
+//! - `template`: the old shell under the new element, e.g. the element of the facet its centroid
+//!   lifts onto (`Facets::elem[facet]` → `patch.view.elem_entities`);
+//! - corners counter-clockwise about the template's normal (the 2D mesher's orientation when the
+//!   face's UV map keeps the facets' orientation); [`dry_run`] checks a mesh without stitching.
+//!
 //! ## Cost
 //!
 //! One pass over the deck's shells (a hash lookup per corner) finds the shells outside the patch
