@@ -37,12 +37,12 @@
 //!
 //! ## Conformity checks (in this order; the first failure is returned)
 //!
-//! 1. each element has 3 or 4 corners, every corner index is in range, no corner repeats, the
+//! 1. **no duplicate nodes**: no two new nodes, and no new node and surviving old node (kept,
+//!    used outside or referenced), closer than the tolerance (a uniform grid, linear);
+//! 2. each element has 3 or 4 corners, every corner index is in range, no corner repeats, the
 //!    template is a shell of the old patch, and the element is not degenerate: twice its area
 //!    (|d1 × d2| for a quad) over the square of its longest edge is above
 //!    [`StitchOptions::degenerate_ratio`];
-//! 2. **no duplicate nodes**: no two new nodes, and no new node and surviving old node (kept,
-//!    used outside or referenced), closer than the tolerance (a uniform grid, linear);
 //! 3. every **frozen edge** (an old patch edge shared with a shell outside the patch) is an edge
 //!    of as many new elements as old patch elements (one, except at T-junctions), so its two
 //!    nodes are kept; every **frozen node** (used by a shell outside the patch, even at a vertex
@@ -50,13 +50,26 @@
 //! 4. no new edge is used by more than two new elements unless the old patch had the same edge
 //!    between the same kept nodes at least as many times;
 //! 5. **no new free edge inside the patch**: a new edge used once that is not frozen must have
-//!    both nodes within the tolerance of the old patch's free boundary (edges with one element
-//!    side in the whole deck; a grid over its segments);
+//!    both nodes within the tolerance of the same chain or loop of the old patch's free boundary
+//!    (edges with one element side in the whole deck; a grid over its segments). An edge from a
+//!    hole to the outer boundary is thus a crack; a chord between two points of the same free
+//!    loop is not detected;
 //! 6. **orientation**: a new element whose normal points against its template's (dot ≤ 0), or a
 //!    new element that runs a frozen edge against the old patch element's direction, is counted;
 //!    with [`StitchOptions::reject_flipped`] (the default) any such element is an error, since a
 //!    flipped shell silently swaps its offset and contact side. A degenerate template normal
 //!    counts as unknown and is never an error.
+//!
+//! ## Building a [`NewMesh`] from the pipeline
+//!
+//! - `old_patch`: the patch's shell entities, [`crate::systems::patch::Patch::view`]'s
+//!   `elem_entities`;
+//! - nodes kept by the discretization (frozen edges, corners, hard nodes):
+//!   `NewNode::Keep(patch.view.node_entities[i])`; every other node `NewNode::New(lifted)`;
+//! - `template`: the old shell under the new element, e.g. the element of the facet its centroid
+//!   lifts onto (`Facets::elem[facet]` → `patch.view.elem_entities`);
+//! - corners counter-clockwise about the template's normal (the 2D mesher's orientation when the
+//!   face's UV map keeps the facets' orientation); [`dry_run`] checks a mesh without stitching.
 //!
 //! ## Cost
 //!
@@ -521,6 +534,17 @@ fn commit(deck: &mut Deck, plan: Plan) -> StitchReport {
     plan.report
 }
 
+/// An old patch shell, read once.
+struct OldShell {
+    label: u64,
+    /// Corner nodes as local patch node ids.
+    ids: SmallVec<[u32; 4]>,
+    card: CardName,
+    pid: u64,
+    /// Mean of its per-corner thicknesses, if it has them.
+    thickness: Option<f64>,
+}
+
 /// Per old patch edge (local node ids, `a < b`).
 #[derive(Clone, Copy)]
 struct OldEdge {
@@ -616,7 +640,7 @@ fn validate(
     // --- The old patch: shells, their nodes (local ids), their edges. ---
     let mut shell_index: FxHashMap<Entity, u32> = FxHashMap::default();
     shell_index.reserve(old_patch.len());
-    let mut shell_labels: Vec<u64> = Vec::with_capacity(old_patch.len());
+    let mut olds: Vec<OldShell> = Vec::with_capacity(old_patch.len());
     let mut local: FxHashMap<Entity, u32> = FxHashMap::default();
     let mut pents: Vec<Entity> = Vec::new();
     let mut ppos: Vec<DVec3> = Vec::new();
@@ -657,7 +681,6 @@ fn validate(
             });
         }
         shell_index.insert(e, i as u32);
-        shell_labels.push(label);
         let mut ids: SmallVec<[u32; 4]> = SmallVec::new();
         for &n in &shell.nodes {
             let id = match local.get(&n) {
@@ -697,6 +720,18 @@ fn validate(
                     forward: a < b,
                 });
         }
+        let thickness = w
+            .get::<&Thickness>(e)
+            .ok()
+            .filter(|t| !t.0.is_empty())
+            .map(|t| t.0.iter().sum::<f64>() / t.0.len() as f64);
+        olds.push(OldShell {
+            label,
+            ids,
+            card: shell.card.clone(),
+            pid: w.get::<&PartId>(e).map(|p| p.0).unwrap_or(0),
+            thickness,
+        });
     }
     let np = pents.len();
 
@@ -828,7 +863,80 @@ fn validate(
         0.0
     };
 
-    // --- 1. Elements. ---
+    // --- 1. Duplicate nodes: new nodes against each other and against surviving old nodes. ---
+    {
+        let survives =
+            |id: usize| kept_by[id] != u32::MAX || outside_label[id] != u64::MAX || referenced[id];
+        // Points in a fixed order: surviving old nodes (patch order), then new nodes.
+        let mut pts: Vec<(u32, DVec3)> = Vec::new();
+        for (id, &p) in ppos.iter().enumerate() {
+            if survives(id) {
+                pts.push((id as u32, p));
+            }
+        }
+        let first_new = pts.len();
+        for (k, p) in new_positions.iter().enumerate() {
+            pts.push(((np + k) as u32, *p));
+        }
+        let cell = tol.max(diag * 1e-15);
+        let grid = Grid {
+            origin: lo,
+            inv: if cell > 0.0 && cell.is_finite() {
+                1.0 / cell
+            } else {
+                0.0
+            },
+        };
+        let mut cells: FxHashMap<[i64; 3], SmallVec<[u32; 2]>> = FxHashMap::default();
+        cells.reserve(pts.len());
+        for (i, &(v, p)) in pts.iter().enumerate() {
+            let c = grid.cell(p);
+            if i >= first_new {
+                for dx in -1..=1 {
+                    for dy in -1..=1 {
+                        for dz in -1..=1 {
+                            let Some(list) = cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
+                                continue;
+                            };
+                            for &q in list {
+                                let (u, pq) = pts[q as usize];
+                                let d = (pq - p).length();
+                                if d <= tol {
+                                    let da = |x: u32| {
+                                        if (x as usize) < np && kept_by[x as usize] == u32::MAX {
+                                            let x = x as usize;
+                                            if outside_label[x] != u64::MAX {
+                                                format!(
+                                                    "old node {} (used by element {} outside the patch)",
+                                                    plabel[x], outside_label[x]
+                                                )
+                                            } else {
+                                                format!(
+                                                    "old node {} (kept: another card references it)",
+                                                    plabel[x]
+                                                )
+                                            }
+                                        } else {
+                                            describe(node_of_vid(x))
+                                        }
+                                    };
+                                    return Err(StitchError::DuplicateNode {
+                                        a: da(u),
+                                        b: da(v),
+                                        distance: d,
+                                        tolerance: tol,
+                                    });
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            cells.entry(c).or_default().push(i as u32);
+        }
+    }
+
+    // --- 2. Elements. ---
     let mut elems: Vec<PlannedElem> = Vec::with_capacity(new.elems.len());
     let mut counts = ElemCounts::default();
     let mut flipped = 0usize;
@@ -874,28 +982,17 @@ fn validate(
         let longest2 = (0..k)
             .map(|c| (ps[(c + 1) % k] - ps[c]).length_squared())
             .fold(0.0f64, f64::max);
-        if !(nrm.length() > o.degenerate_ratio * longest2) {
+        // NaN compares false: a non-finite area is degenerate too.
+        let has_area = nrm.length() > o.degenerate_ratio * longest2;
+        if !has_area {
             return Err(bad(format!(
                 "is degenerate (zero area relative to its edges: {}); remove it or move its nodes apart",
                 ps.iter().map(|p| fmt_pos(*p)).collect::<Vec<_>>().join(", ")
             )));
         }
-        // Template data (checked shell above).
-        let (tkind_card, pid, thick, tnrm) = {
-            let ts = w
-                .get::<&Shell>(el.template)
-                .map_err(|_| bad("its template vanished".into()))?;
-            let tp: SmallVec<[DVec3; 4]> =
-                ts.nodes.iter().map(|n| ppos[local[n] as usize]).collect();
-            let pid = w.get::<&PartId>(el.template).map(|p| p.0).unwrap_or(0);
-            let thick = w.get::<&Thickness>(el.template).ok().and_then(|t| {
-                (!t.0.is_empty()).then(|| {
-                    let m = t.0.iter().sum::<f64>() / t.0.len() as f64;
-                    SmallVec::from_elem(m, k)
-                })
-            });
-            (ts.card.clone(), pid, thick, normal(&tp))
-        };
+        let old = &olds[ti as usize];
+        let tp: SmallVec<[DVec3; 4]> = old.ids.iter().map(|&n| ppos[n as usize]).collect();
+        let tnrm = normal(&tp);
         if tnrm.length_squared() > 0.0 && tnrm.is_finite() {
             if nrm.dot(tnrm) <= 0.0 {
                 flipped += 1;
@@ -904,7 +1001,7 @@ fn validate(
                         j,
                         format!(
                             "its normal points against that of template element {}",
-                            shell_labels[ti as usize]
+                            old.label
                         ),
                     ));
                 }
@@ -921,9 +1018,9 @@ fn validate(
         };
         elems.push(PlannedElem {
             kind,
-            card: card_for(deck.format, &tkind_card, k),
-            pid,
-            thickness: thick,
+            card: card_for(deck.format, &old.card, k),
+            pid: old.pid,
+            thickness: old.thickness.map(|m| SmallVec::from_elem(m, k)),
             corners: vs
                 .iter()
                 .map(|&v| {
@@ -936,71 +1033,6 @@ fn validate(
                 .collect(),
         });
         evids.push(vs);
-    }
-
-    // --- 2. Duplicate nodes: new nodes against each other and against surviving old nodes. ---
-    {
-        let survives =
-            |id: usize| kept_by[id] != u32::MAX || outside_label[id] != u64::MAX || referenced[id];
-        // Points in a fixed order: surviving old nodes (patch order), then new nodes.
-        let mut pts: Vec<(u32, DVec3)> = Vec::new();
-        for id in 0..np {
-            if survives(id) {
-                pts.push((id as u32, ppos[id]));
-            }
-        }
-        let first_new = pts.len();
-        for (k, p) in new_positions.iter().enumerate() {
-            pts.push(((np + k) as u32, *p));
-        }
-        let cell = tol.max(diag * 1e-15);
-        let grid = Grid {
-            origin: lo,
-            inv: if cell > 0.0 && cell.is_finite() {
-                1.0 / cell
-            } else {
-                0.0
-            },
-        };
-        let mut cells: FxHashMap<[i64; 3], SmallVec<[u32; 2]>> = FxHashMap::default();
-        cells.reserve(pts.len());
-        for (i, &(v, p)) in pts.iter().enumerate() {
-            let c = grid.cell(p);
-            if i >= first_new {
-                for dx in -1..=1 {
-                    for dy in -1..=1 {
-                        for dz in -1..=1 {
-                            let Some(list) = cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
-                                continue;
-                            };
-                            for &q in list {
-                                let (u, pq) = pts[q as usize];
-                                let d = (pq - p).length();
-                                if d <= tol {
-                                    let da = |x: u32| {
-                                        if (x as usize) < np && kept_by[x as usize] == u32::MAX {
-                                            format!(
-                                                "old node {} (kept: used outside or referenced)",
-                                                plabel[x as usize]
-                                            )
-                                        } else {
-                                            describe(node_of_vid(x))
-                                        }
-                                    };
-                                    return Err(StitchError::DuplicateNode {
-                                        a: da(u),
-                                        b: da(v),
-                                        distance: d,
-                                        tolerance: tol,
-                                    });
-                                }
-                            }
-                        }
-                    }
-                }
-            }
-            cells.entry(c).or_default().push(i as u32);
-        }
     }
 
     // --- New edges. ---
@@ -1021,12 +1053,8 @@ fn validate(
     let mut reversed = 0usize;
     let mut first_rev: Option<(usize, String)> = None;
     {
-        let shells_again = old_patch;
-        for &e in shells_again {
-            let Ok(shell) = w.get::<&Shell>(e) else {
-                continue;
-            };
-            let ids: SmallVec<[u32; 4]> = shell.nodes.iter().map(|n| local[n]).collect();
+        for old in &olds {
+            let ids = &old.ids;
             let k = ids.len();
             for c in 0..k {
                 let (a, b) = (ids[c], ids[(c + 1) % k]);
@@ -1070,7 +1098,7 @@ fn validate(
                             first_rev = Some((
                                 j,
                                 format!(
-                                    "it runs frozen edge {}-{} backwards (the outside element {} runs it the other way)",
+                                    "it runs frozen edge {}-{} the way outside element {} does (the old patch element ran it the other way)",
                                     plabel[a as usize], plabel[b as usize], oe.outside_label
                                 ),
                             ));
@@ -1095,14 +1123,21 @@ fn validate(
     }
 
     // --- 4. Non-manifold edges; 5. free edges (both in NewMesh order). ---
-    let free_segments: Vec<(DVec3, DVec3)> = {
-        // In old patch order for determinism of the grid lists.
+    // Free segments (end positions, and the free-boundary component = connected chain or loop
+    // of free edges, by union-find over their nodes), in old patch order.
+    let mut comp: Vec<u32> = (0..np as u32).collect();
+    fn find(comp: &mut [u32], mut x: u32) -> u32 {
+        while comp[x as usize] != x {
+            let up = comp[comp[x as usize] as usize];
+            comp[x as usize] = up;
+            x = up;
+        }
+        x
+    }
+    let free_segments: Vec<(DVec3, DVec3, u32)> = {
         let mut segs = Vec::new();
-        for &e in old_patch {
-            let Ok(shell) = w.get::<&Shell>(e) else {
-                continue;
-            };
-            let ids: SmallVec<[u32; 4]> = shell.nodes.iter().map(|n| local[n]).collect();
+        for old in &olds {
+            let ids = &old.ids;
             let k = ids.len();
             for c in 0..k {
                 let (a, b) = (ids[c], ids[(c + 1) % k]);
@@ -1111,15 +1146,19 @@ fn validate(
                 }
                 let oe = old_edges[&key(a, b)];
                 if oe.patch == 1 && oe.outside == 0 {
-                    segs.push((ppos[a as usize], ppos[b as usize]));
+                    segs.push((ppos[a as usize], ppos[b as usize], a));
+                    let (ra, rb) = (find(&mut comp, a), find(&mut comp, b));
+                    comp[ra.max(rb) as usize] = ra.min(rb);
                 }
             }
         }
-        segs
+        segs.into_iter()
+            .map(|(p, q, a)| (p, q, find(&mut comp, a)))
+            .collect()
     };
     let seg_len = free_segments
         .iter()
-        .map(|(a, b)| (*b - *a).length())
+        .map(|(a, b, _)| (*b - *a).length())
         .fold(0.0f64, f64::max);
     let seg_cell = seg_len.max(tol).max(diag * 1e-12);
     let seg_grid = Grid {
@@ -1131,7 +1170,7 @@ fn validate(
         },
     };
     let mut seg_cells: FxHashMap<[i64; 3], Vec<u32>> = FxHashMap::default();
-    for (s, (a, b)) in free_segments.iter().enumerate() {
+    for (s, (a, b, _)) in free_segments.iter().enumerate() {
         let c0 = seg_grid.cell(a.min(*b) - DVec3::splat(tol));
         let c1 = seg_grid.cell(a.max(*b) + DVec3::splat(tol));
         for x in c0[0]..=c1[0] {
@@ -1142,14 +1181,18 @@ fn validate(
             }
         }
     }
-    let on_free = |p: DVec3| -> bool {
-        let Some(list) = seg_cells.get(&seg_grid.cell(p)) else {
-            return false;
-        };
-        list.iter().any(|&s| {
-            let (a, b) = free_segments[s as usize];
-            dist_point_segment(p, a, b) <= tol
-        })
+    // The free-boundary components within the tolerance of `p`, ascending.
+    let on_free = |p: DVec3| -> SmallVec<[u32; 2]> {
+        let mut out: SmallVec<[u32; 2]> = SmallVec::new();
+        if let Some(list) = seg_cells.get(&seg_grid.cell(p)) {
+            for &s in list {
+                let (a, b, c) = free_segments[s as usize];
+                if dist_point_segment(p, a, b) <= tol && !out.contains(&c) {
+                    out.push(c);
+                }
+            }
+        }
+        out
     };
     let mut non_manifold = 0usize;
     let mut new_free = 0usize;
@@ -1193,7 +1236,10 @@ fn validate(
                 if old.is_some_and(|x| x.outside > 0) {
                     continue; // frozen (checked above)
                 }
-                if on_free(pos_of(a)) && on_free(pos_of(b)) {
+                // Both ends on the same free chain or loop (an edge from a hole to the outer
+                // boundary is a crack, not a boundary edge).
+                let ca = on_free(pos_of(a));
+                if !ca.is_empty() && on_free(pos_of(b)).iter().any(|c| ca.contains(c)) {
                     new_free += 1;
                     continue;
                 }
@@ -1278,8 +1324,8 @@ fn validate(
     // --- Deletions. ---
     let mut delete_shells: Vec<(u64, Entity)> = old_patch
         .iter()
-        .zip(&shell_labels)
-        .map(|(&e, &l)| (l, e))
+        .zip(&olds)
+        .map(|(&e, old)| (old.label, e))
         .collect();
     delete_shells.sort_unstable_by_key(|x| x.0);
     let mut delete_nodes: Vec<(u64, Entity)> = Vec::new();
@@ -1433,6 +1479,34 @@ mod tests {
             check_range("node", 0, 0, 100, "x", true, free).unwrap(),
             None
         );
+    }
+
+    fn empty_deck(format: Format, style: DeckStyle) -> Deck {
+        crate::deck::DeckBuilder::default()
+            .finish(format, style)
+            .unwrap()
+    }
+
+    #[test]
+    fn label_limits_follow_the_decks_field_widths() {
+        let small = DeckStyle::Nastran {
+            nodes: NastranField::Small,
+            elements: NastranField::Large,
+        };
+        let (l, _) = label_limits(&empty_deck(Format::Nastran, small));
+        assert_eq!(l, [NASTRAN_SMALL_FIELD_MAX, NASTRAN_INTEGER_MAX]);
+        let fixed = DeckStyle::LsDyna {
+            nodes: DynaField::Fixed,
+            elements: DynaField::Long,
+        };
+        let mut d = empty_deck(Format::LsDyna, fixed);
+        assert_eq!(label_limits(&d).0, [DYNA_I8_MAX, MAX_LABEL]);
+        // A deck that already has a 9-digit label uses I10 (or long) columns.
+        d.model.max_node_label = 123_456_789;
+        assert_eq!(label_limits(&d).0, [DYNA_I10_MAX, MAX_LABEL]);
+        let (l, why) = label_limits(&empty_deck(Format::Abaqus, DeckStyle::Abaqus));
+        assert_eq!(l, [ABAQUS_LABEL_MAX; 2]);
+        assert!(why[0].contains("32-bit"));
     }
 
     #[test]
