@@ -58,6 +58,7 @@ pub mod generate;
 pub mod info;
 pub mod io;
 pub mod model;
+pub mod pipeline;
 pub mod quality;
 pub mod shapes;
 pub mod uvmap;

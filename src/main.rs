@@ -1,7 +1,8 @@
 //! `orphan-remesh`: the command-line tool.
 //!
 //! Exit status: 0 success; 2 the input could not be read (the message names file, line, card and
-//! field); 1 any other failure (writing, bad options).
+//! field); 1 any other failure (writing, bad options); 3 `remesh` left some patch as it was (the
+//! output deck is still written and valid; the report says which faces failed and why).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -15,7 +16,7 @@ use orphan_remesh::io::{self, CellData};
 use orphan_remesh::systems::flatten::FlattenOptions;
 use orphan_remesh::systems::{domains, partition};
 use orphan_remesh::view::SurfaceView;
-use orphan_remesh::{info, quality};
+use orphan_remesh::{info, pipeline, quality};
 
 #[derive(Parser)]
 #[command(
@@ -34,7 +35,7 @@ struct Cli {
 /// Stage timings for `--profile`.
 #[derive(Default)]
 struct Profile {
-    rows: Vec<(&'static str, usize, f64)>,
+    rows: Vec<(String, usize, f64)>,
 }
 
 impl Profile {
@@ -47,12 +48,12 @@ impl Profile {
         let t0 = Instant::now();
         let r = f();
         self.rows
-            .push((stage, elements(&r), t0.elapsed().as_secs_f64()));
+            .push((stage.to_string(), elements(&r), t0.elapsed().as_secs_f64()));
         r
     }
     fn print(&self) {
         eprintln!(
-            "{:<10} {:>10} {:>10} {:>14}",
+            "{:<22} {:>10} {:>10} {:>14}",
             "stage", "elements", "seconds", "elements/s"
         );
         for (s, n, t) in &self.rows {
@@ -61,7 +62,7 @@ impl Profile {
             } else {
                 f64::INFINITY
             };
-            eprintln!("{s:<10} {n:>10} {t:>10.4} {rate:>14.0}");
+            eprintln!("{s:<22} {n:>10} {t:>10.4} {rate:>14.0}");
         }
     }
 }
@@ -149,6 +150,42 @@ enum Cmd {
         #[arg(long)]
         json: bool,
         /// Write the 2D layouts side by side as VTK, coloured by distortion.
+        #[arg(long)]
+        vtk: Option<PathBuf>,
+    },
+    /// Remesh the patch: flatten each virtual face, mesh it anew at the target size, lift the
+    /// nodes back onto the original surface, smooth, and stitch the result into the deck (frozen
+    /// and hard nodes keep their labels and coordinates). Writes the deck in the input's format,
+    /// every untouched card byte for byte, and prints quality before and after.
+    Remesh {
+        /// Input mesh or deck.
+        input: PathBuf,
+        /// Output deck (written in the input's format; INCLUDE files next to it).
+        #[arg(short, long)]
+        output: PathBuf,
+        /// Target element size (edge length, model units). Default: the definitions file's
+        /// `size`, else `--size-factor` × the patch's median edge length.
+        #[arg(long)]
+        size: Option<f64>,
+        /// Target size as a factor of the patch's median element edge length (default 1).
+        #[arg(long, conflicts_with = "size")]
+        size_factor: Option<f64>,
+        /// Size growth per element layer from the frozen boundary spacing to the target size
+        /// (> 1, default 1.25).
+        #[arg(long)]
+        transition: Option<f64>,
+        /// Element type: tri (quad and quad-only are not built yet). Default tri.
+        #[arg(long)]
+        element: Option<orphan_remesh::defs::ElementKind>,
+        #[command(flatten)]
+        sel: PatchArgs,
+        /// Write the report JSON (schema `orphan-remesh.remesh/1`) to this file.
+        #[arg(long)]
+        report: Option<PathBuf>,
+        /// Print the report JSON instead of the text summary.
+        #[arg(long)]
+        json: bool,
+        /// Write the remeshed deck's shells as VTK, with every element metric as cell data.
         #[arg(long)]
         vtk: Option<PathBuf>,
     },
@@ -427,6 +464,95 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
                     "warning: {} face(s) could not be flattened injectively (see the report)",
                     s.totals.not_injective
                 );
+            }
+        }
+        Cmd::Remesh {
+            input,
+            output,
+            size,
+            size_factor,
+            transition,
+            element,
+            sel,
+            report,
+            json,
+            vtk,
+        } => {
+            let mut d = definitions(sel)?;
+            if let Some(s) = size {
+                d.size = Some(s);
+                d.size_factor = None;
+            }
+            if let Some(f) = size_factor {
+                d.size_factor = Some(f);
+                d.size = None;
+            }
+            if let Some(t) = transition {
+                d.transition = t;
+            }
+            if let Some(e) = element {
+                d.element = e;
+            }
+            if let Err(e) = d.validate() {
+                eprintln!("error: {e}");
+                return Err(ExitCode::from(1));
+            }
+            let mut deck = timed_read(&input, prof)?;
+            let n = deck.shell_count();
+            let t0 = Instant::now();
+            let r = match pipeline::remesh(&mut deck, &d, |_| {}) {
+                Ok(r) => r,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return Err(ExitCode::from(1));
+                }
+            };
+            for st in &r.stages {
+                prof.rows
+                    .push((format!("  {}", st.name), st.items, st.seconds));
+            }
+            prof.rows
+                .push(("remesh".into(), n, t0.elapsed().as_secs_f64()));
+            print_report(json, &r, pipeline::render_text);
+            if let Some(out) = report {
+                let text = serde_json::to_string_pretty(&r).expect("reports serialize");
+                write_file(&out, text.as_bytes())?;
+            }
+            let format = deck.format;
+            let n = deck.shell_count();
+            match prof.time(
+                "write",
+                |_| n,
+                || io::write_with(&deck, &output, Some(format), |_| CellData::default()),
+            ) {
+                Ok(rep) => {
+                    for f in &rep.files {
+                        eprintln!("wrote {}", f.display());
+                    }
+                    for n in &rep.not_carried {
+                        eprintln!("not carried: {n}");
+                    }
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return Err(ExitCode::from(1));
+                }
+            }
+            if let Some(out) = vtk {
+                if let Err(e) = io::write_with(&deck, &out, Some(Format::Vtk), |view| {
+                    quality::element_metrics(view).to_cell_data()
+                }) {
+                    eprintln!("error: {e}");
+                    return Err(ExitCode::from(1));
+                }
+                eprintln!("wrote {}", out.display());
+            }
+            if r.result != "remeshed" {
+                eprintln!(
+                    "warning: {}: some patch was left as it was (see the faces not remeshed)",
+                    r.result
+                );
+                return Err(ExitCode::from(3));
             }
         }
         Cmd::Generate {

@@ -46,7 +46,7 @@ pub const SEAM_TOLERANCE: f64 = 1e-9;
 /// Per node of `v`: does another node used by a shell coincide with it (within
 /// [`SEAM_TOLERANCE`] of the diagonal of the used nodes' bounding box)? A sweep over x-sorted
 /// nodes; exact ties included.
-fn coincident_nodes(v: &SurfaceView, used: &[bool]) -> Vec<bool> {
+pub fn coincident_nodes(v: &SurfaceView, used: &[bool]) -> Vec<bool> {
     let mut idx: Vec<u32> = (0..v.positions.len() as u32)
         .filter(|&i| used[i as usize] && v.positions[i as usize].is_finite())
         .collect();
@@ -655,7 +655,11 @@ pub fn select(
     }
     // Edge rules on the whole view's edge table.
     let table = EdgeTable::build(all);
-    let used: Vec<bool> = in_patch.iter().zip(&outside).map(|(a, b)| *a || *b).collect();
+    let used: Vec<bool> = in_patch
+        .iter()
+        .zip(&outside)
+        .map(|(a, b)| *a || *b)
+        .collect();
     let twin = coincident_nodes(all, &used);
     let mut frozen_edges = Vec::new();
     let mut free_edges = Vec::new();

@@ -26,9 +26,11 @@
 //! from the fine sources (`h_b < H`) and floored at H from the coarse ones (`h_b > H`),
 //!
 //! **Narrow faces.** A face narrower than `H` cannot hold well-shaped triangles of size `H`
-//! (a strip 3 wide meshed at 8 gives 20° slivers). Its width is estimated as `2A/P` (area over
-//! the length of all its loops: the width of a strip, the radius of a disk, the width of a ring),
-//! and where that is below `H` its nodes are fine sources at that size, so the face is meshed at
+//! (a strip 3 wide meshed at 8 gives 20° slivers). Its width `w` is estimated as `2A/P` (area
+//! over the length of all its loops: the width of a strip, the radius of a disk, the width of a
+//! ring), and where `2w` ([`NARROW_FACE_FACTOR`]) is below `H` its nodes are fine sources at
+//! `2w` (right-angled triangles across a strip; `w` for a face with cut edges, half of a tube,
+//! whose chords would coincide with the other half's), so the face is meshed at
 //! its width and its neighbours grade up from it. A face with frozen edges is capped at no less
 //! than their largest spacing (a one-element flange between a frozen edge and a free one meshes
 //! best with the free side at the frozen spacing, not finer).
@@ -87,6 +89,7 @@ use crate::systems::discretize::{
     FaceBoundary2d, PointRef,
 };
 use crate::systems::domains::{flatten_patch, Domains};
+use crate::systems::features::EdgeClass;
 use crate::systems::flatten::{FaceUv, FlattenOptions};
 use crate::systems::mesh2d::{triangulate, Domain2d, Mesh2dOptions, Mesh2dReport};
 use crate::systems::partition::{PartitionInput, PartitionOptions, Partitioned};
@@ -95,6 +98,10 @@ use crate::view::{ElemIdx, NodeIdx};
 
 /// Default [`RemeshOptions::transition`] (dimensionless growth per element layer).
 pub const DEFAULT_TRANSITION: f64 = crate::defs::DEFAULT_TRANSITION;
+/// A face narrower than the target is meshed at `NARROW_FACE_FACTOR · A / P` (its area over its
+/// loops' length): 4 gives twice the width of a strip (right-angled triangles across it, scaled
+/// Jacobian 0.82) and the diameter of a disk.
+pub const NARROW_FACE_FACTOR: f64 = 4.0;
 /// Default [`RemeshOptions::smoothing_passes`] (rounds of flips + smoothing, measured in 3D).
 pub const DEFAULT_SMOOTHING_PASSES: usize = 4;
 
@@ -197,7 +204,21 @@ impl SizeField {
                 .filter(|v| cnt.get(v.idx()).is_some_and(|&c| c > 0))
                 .map(|v| sum[v.idx()] / cnt[v.idx()] as f64)
                 .fold(0.0, f64::max);
-            let c = (2.0 * vf.area / perimeter).max(frozen_h);
+            // a face cut out of a tube or a closed surface: the other half lies across the cut
+            // edges, and a chord across this half would be the same 3D edge as one across that
+            // half (the tube pinches): take the width itself, so the cut faces get 2+ segments
+            let cut = vf.loops.iter().any(|&l| {
+                p.partition.loops.get(l as usize).is_some_and(|l| {
+                    l.vedges.iter().any(|&(ve, _)| {
+                        p.partition
+                            .vedges
+                            .get(ve as usize)
+                            .is_some_and(|v| v.class == EdgeClass::Cut)
+                    })
+                })
+            });
+            let factor = if cut { 2.0 } else { NARROW_FACE_FACTOR };
+            let c = (factor * vf.area / perimeter).max(frozen_h);
             if !(c.is_finite() && c > 0.0 && c < target) {
                 continue;
             }
@@ -842,6 +863,8 @@ pub struct PatchRemesh {
     pub faces: Vec<FaceOutcome>,
     /// Stage timings.
     pub stages: Vec<StageTime>,
+    /// Chords split by [`split_shared_chords`].
+    pub shared_chords_split: usize,
 }
 
 /// Run the remesh stages on a partitioned patch (see the module docs). `p` is updated when the
@@ -895,6 +918,8 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
             }
         })
         .collect();
+    let mut faces = faces;
+    let chords = split_shared_chords(input, p, &discretized.edges, &domains.faces, &mut faces);
     let tris: usize = faces
         .iter()
         .filter_map(|f| f.mesh())
@@ -906,12 +931,157 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         items: tris,
     });
     PatchRemesh {
+        shared_chords_split: chords,
         size,
         domains,
         discretized,
         faces,
         stages,
     }
+}
+
+/// The global point of a face boundary point (as [`assemble`] numbers them).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+enum Key {
+    Node(NodeIdx),
+    Edge(u32, u32),
+}
+
+fn key_of(edges: &[EdgeDiscretization], r: PointRef) -> Key {
+    match r {
+        PointRef::Node(n) => Key::Node(n),
+        PointRef::EdgePoint { vedge, index } => match edges
+            .get(vedge as usize)
+            .and_then(|e| e.points.get(index as usize))
+        {
+            Some(EdgePoint::Node(n)) => Key::Node(*n),
+            _ => Key::Edge(vedge, index),
+        },
+    }
+}
+
+/// Split the **shared chords**: an interior edge of a face between two boundary points that
+/// another face also joins (by an edge of its own). Two faces that share two boundary points
+/// (the two halves of a cut tube or of a closed surface, two faces of a narrow band) can each
+/// join them by a chord; in 3D both chords are the same straight edge, so the mesh would pinch
+/// there (an edge of four triangles). Each such chord is split at its UV midpoint (lifted onto
+/// the face), its two triangles becoming four. Returns the chords split.
+pub fn split_shared_chords(
+    input: &PartitionInput,
+    p: &Partitioned,
+    edges: &[EdgeDiscretization],
+    uvs: &[FaceUv],
+    faces: &mut [FaceOutcome],
+) -> usize {
+    // every edge between two boundary points, per face: (pair) -> faces using it
+    let mut users: FxHashMap<(Key, Key), SmallVec<[u32; 2]>> = FxHashMap::default();
+    for (f, fo) in faces.iter().enumerate() {
+        let Some(m) = fo.mesh() else { continue };
+        for t in &m.tris {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                let (FacePoint::Boundary(ra), FacePoint::Boundary(rb)) =
+                    (m.points[a as usize], m.points[b as usize])
+                else {
+                    continue;
+                };
+                let (ka, kb) = (key_of(edges, ra), key_of(edges, rb));
+                let pair = (ka.min(kb), ka.max(kb));
+                let u = users.entry(pair).or_default();
+                if !u.contains(&(f as u32)) {
+                    u.push(f as u32);
+                }
+            }
+        }
+    }
+    let mut split = 0;
+    for (f, fo) in faces.iter_mut().enumerate() {
+        let FaceOutcome::Meshed(m) = fo else { continue };
+        let Some(uv) = uvs.get(f) else { continue };
+        // this face's interior chords whose pair another face uses too
+        let mut he: FxHashMap<(u32, u32), u32> = FxHashMap::default();
+        for (ti, t) in m.tris.iter().enumerate() {
+            for k in 0..3 {
+                he.insert((t[k], t[(k + 1) % 3]), ti as u32);
+            }
+        }
+        let mut todo: Vec<(u32, u32)> = Vec::new();
+        for t in &m.tris {
+            for k in 0..3 {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                if a > b || !he.contains_key(&(b, a)) {
+                    continue;
+                }
+                let (FacePoint::Boundary(ra), FacePoint::Boundary(rb)) =
+                    (m.points[a as usize], m.points[b as usize])
+                else {
+                    continue;
+                };
+                let (ka, kb) = (key_of(edges, ra), key_of(edges, rb));
+                if users
+                    .get(&(ka.min(kb), ka.max(kb)))
+                    .is_some_and(|u| u.len() > 1)
+                {
+                    todo.push((a, b));
+                }
+            }
+        }
+        if todo.is_empty() {
+            continue;
+        }
+        todo.sort_unstable();
+        let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
+        let pos3 = &input.view.positions;
+        let vf = &p.partition.faces[f];
+        for (a, b) in todo {
+            let (Some(&t1), Some(&t2)) = (he.get(&(a, b)), he.get(&(b, a))) else {
+                continue;
+            };
+            let q = (m.uv[a as usize] + m.uv[b as usize]) / 2.0;
+            let Some((x, _)) = ix.lift(q, |k| pos3[uv.nodes[k as usize].idx()]) else {
+                continue;
+            };
+            let c = *m.tris[t1 as usize]
+                .iter()
+                .find(|&&v| v != a && v != b)
+                .expect("a triangle has a third corner");
+            let d = *m.tris[t2 as usize]
+                .iter()
+                .find(|&&v| v != a && v != b)
+                .expect("a triangle has a third corner");
+            let mi = m.points.len() as u32;
+            m.points.push(FacePoint::Interior);
+            m.uv.push(q);
+            m.pos.push(x);
+            // t1 = (a, b, c) → (a, m, c), (m, b, c); t2 = (b, a, d) → (b, m, d), (m, a, d)
+            m.tris[t1 as usize] = [a, mi, c];
+            m.tris[t2 as usize] = [b, mi, d];
+            m.tris.push([mi, b, c]);
+            m.tris.push([mi, a, d]);
+            for t in [t1, t2] {
+                let f0 = m.facet[t as usize];
+                m.facet.push(f0);
+            }
+            // the new triangles' templates (the facet under their centroid)
+            let n = m.tris.len();
+            for ti in [t1 as usize, t2 as usize, n - 2, n - 1] {
+                let t = m.tris[ti];
+                let c = (m.uv[t[0] as usize] + m.uv[t[1] as usize] + m.uv[t[2] as usize]) / 3.0;
+                if let Some(h) = ix.locate(c) {
+                    m.facet[ti] = vf.facets[h.tri as usize];
+                }
+            }
+            // keep the edge map current for the next chord of this face
+            he.clear();
+            for (ti, t) in m.tris.iter().enumerate() {
+                for k in 0..3 {
+                    he.insert((t[k], t[(k + 1) % 3]), ti as u32);
+                }
+            }
+            split += 1;
+        }
+    }
+    split
 }
 
 /// A node of the assembled patch mesh.
@@ -934,6 +1104,8 @@ pub struct PatchMesh {
     pub template: Vec<ElemIdx>,
     /// Face per element.
     pub face: Vec<u32>,
+    /// Per node: it lies on a virtual edge of three or more faces (a non-manifold feature line).
+    pub on_non_manifold_line: Vec<bool>,
 }
 
 impl PatchMesh {
@@ -954,13 +1126,18 @@ pub fn assemble(
     faces: &[FaceOutcome],
     take: impl Fn(usize) -> bool,
 ) -> PatchMesh {
-    #[derive(Clone, Copy, PartialEq, Eq, Hash)]
-    enum Key {
-        Node(NodeIdx),
-        Edge(u32, u32),
-    }
     let mut out = PatchMesh::default();
     let mut ids: FxHashMap<Key, u32> = FxHashMap::default();
+    // view nodes on a virtual edge of three or more faces
+    let n_nodes = p.mesh.node_offsets.len().saturating_sub(1);
+    let mut nm_node = vec![false; n_nodes];
+    for v in p.partition.vedges.iter().filter(|v| v.faces.len() > 2) {
+        for n in &v.nodes {
+            if let Some(x) = nm_node.get_mut(n.idx()) {
+                *x = true;
+            }
+        }
+    }
     let mut local: Vec<u32> = Vec::new();
     for (f, fo) in faces.iter().enumerate() {
         let Some(m) = fo.mesh() else { continue };
@@ -986,22 +1163,28 @@ pub fn assemble(
                 Some(Key::Node(n)) => MeshNode::Keep(n),
                 _ => MeshNode::New(m.pos[i]),
             };
-            if std::env::var_os("ASM_DEBUG").is_some() {
-                let x = m.pos[i];
-                if (x.x - 3487.0129).abs() < 1e-3 && (x.y + 1058.4265).abs() < 1e-3 {
-                    eprintln!("face {f} point {i} {:?} -> node {}", pt, out.nodes.len());
-                }
-            }
+            let nm = match (*pt, key) {
+                (FacePoint::Boundary(PointRef::EdgePoint { vedge, .. }), _) => p
+                    .partition
+                    .vedges
+                    .get(vedge as usize)
+                    .is_some_and(|v| v.faces.len() > 2),
+                (_, Some(Key::Node(n))) => nm_node.get(n.idx()).copied().unwrap_or(false),
+                _ => false,
+            };
             let id = match key {
                 Some(k) => *ids.entry(k).or_insert_with(|| {
                     out.nodes.push(node);
+                    out.on_non_manifold_line.push(false);
                     (out.nodes.len() - 1) as u32
                 }),
                 None => {
                     out.nodes.push(node);
+                    out.on_non_manifold_line.push(false);
                     (out.nodes.len() - 1) as u32
                 }
             };
+            out.on_non_manifold_line[id as usize] |= nm;
             local.push(id);
         }
         for (t, &facet) in m.tris.iter().zip(&m.facet) {

@@ -134,6 +134,14 @@ pub struct NewMesh {
     pub nodes: Vec<NewNode>,
     /// Elements; they get labels in this order.
     pub elems: Vec<NewElem>,
+    /// Per node (empty = all false): the node lies on a doubled surface (two faces of the input
+    /// on top of each other), so it may coincide with another node flagged so; the duplicate
+    /// check skips such pairs.
+    pub may_coincide: Vec<bool>,
+    /// Per node (empty = all false): the node lies on a non-manifold feature line of the input
+    /// (a T-junction of three or more faces), so an edge between two nodes flagged so may be used
+    /// by more than two new elements.
+    pub on_non_manifold_line: Vec<bool>,
 }
 
 /// Options of [`stitch`].
@@ -901,7 +909,12 @@ fn validate(
                             for &q in list {
                                 let (u, pq) = pts[q as usize];
                                 let d = (pq - p).length();
-                                if d <= tol {
+                                let coincide_ok = |x: u32| {
+                                    let i = node_of_vid(x);
+                                    ((x as usize) >= np || kept_by[x as usize] != u32::MAX)
+                                        && new.may_coincide.get(i).copied().unwrap_or(false)
+                                };
+                                if d <= tol && !(coincide_ok(u) && coincide_ok(v)) {
                                     let da = |x: u32| {
                                         if (x as usize) < np && kept_by[x as usize] == u32::MAX {
                                             let x = x as usize;
@@ -1209,7 +1222,22 @@ fn validate(
                 None
             };
             if count > 2 {
-                if old.is_some_and(|x| x.patch >= count) {
+                let nm = |x: u32| {
+                    new.on_non_manifold_line
+                        .get(node_of_vid(x))
+                        .copied()
+                        .unwrap_or(false)
+                };
+                let doubled = |x: u32| {
+                    new.may_coincide
+                        .get(node_of_vid(x))
+                        .copied()
+                        .unwrap_or(false)
+                };
+                if old.is_some_and(|x| x.patch >= count)
+                    || (nm(a) && nm(b))
+                    || (doubled(a) && doubled(b))
+                {
                     if seen.insert(kk) {
                         non_manifold += 1;
                     }

@@ -216,7 +216,11 @@ fn new_mesh(deck: &Deck) -> NewMesh {
             });
         }
     }
-    NewMesh { nodes, elems }
+    NewMesh {
+        nodes,
+        elems,
+        ..Default::default()
+    }
 }
 
 fn lines(b: &[u8]) -> Vec<&[u8]> {
@@ -684,6 +688,7 @@ fn a_quadratic_template_is_refused_naming_the_element() {
                 template: e7,
             },
         ],
+        ..Default::default()
     };
     let e = assert_refused(
         &mut deck,
@@ -747,7 +752,11 @@ fn a_patch_on_the_free_boundary_may_resample_it_with_new_nodes() {
         corners: smallvec![9, 3, 4],
         template: t(0, 1),
     });
-    let mesh = NewMesh { nodes, elems };
+    let mesh = NewMesh {
+        nodes,
+        elems,
+        ..Default::default()
+    };
     // A new node on the referenced corner duplicates the node that stays.
     let mut on_hard = mesh.clone();
     on_hard.nodes[5] = NewNode::New(DVec3::ZERO);
@@ -835,7 +844,11 @@ fn a_large_patch_stitches_in_linear_time() {
             });
         }
     }
-    let mesh = NewMesh { nodes, elems };
+    let mesh = NewMesh {
+        nodes,
+        elems,
+        ..Default::default()
+    };
     let t0 = Instant::now();
     let dry = dry_run(&deck, &old, &mesh, &StitchOptions::default()).unwrap();
     let dt_check = t0.elapsed().as_secs_f64();
@@ -1057,6 +1070,7 @@ fn a_node_shared_at_a_vertex_only_must_be_kept() {
             corners: smallvec![0, 1, 2],
             template: t,
         }],
+        ..Default::default()
     };
     let e = assert_refused(
         &mut deck,
@@ -1127,6 +1141,7 @@ fn an_edge_between_two_free_boundaries_is_a_crack_not_a_boundary() {
     let cracked = NewMesh {
         nodes: nodes.clone(),
         elems: vec![tri([0, 4, 3]), tri([1, 2, 3])],
+        ..Default::default()
     };
     assert_refused(
         &mut deck,
@@ -1138,6 +1153,7 @@ fn an_edge_between_two_free_boundaries_is_a_crack_not_a_boundary() {
     let whole = NewMesh {
         nodes,
         elems: vec![tri([0, 4, 3]), tri([4, 1, 3]), tri([1, 2, 3])],
+        ..Default::default()
     };
     let r = stitch(&mut deck, &[t], &whole, &StitchOptions::default()).unwrap();
     assert_eq!(r.checks.new_free_edges, 3);

@@ -1,0 +1,628 @@
+//! The remesh of a deck, end to end (issue 5): the schedule that runs every stage on the patch
+//! the mesh definitions select, stitches the result into the deck and reports before/after.
+//!
+//! ```text
+//! deck ─patch, partition (stages 1–4)─▶ remesh_faces (flatten, size field, discretize,
+//!      mesh 2D, lift, smooth: systems::remesh) ─▶ per-patch verdict ─▶ assemble ─▶ stitch
+//!      ─▶ quality before/after, frozen/hard nodes checked, report (schema orphan-remesh.remesh/1)
+//! ```
+//!
+//! **Failure is per patch.** The selection is one patch, or one patch per part with `by_part`
+//! (part boundaries are then frozen, so each part is remeshed on its own). A patch with any face
+//! that could not be meshed is left exactly as it was (its elements and nodes untouched) and
+//! reported with the faces' reasons; the other patches are remeshed. The stitch is
+//! transactional: if it refuses the new mesh (a conformity check fails), the deck is left exactly
+//! as it was read and the error says why. The only thing the run adds to an unchanged deck is the
+//! partition entities (feature edges, faces... : never written).
+//!
+//! **Guarantees checked after the stitch** (and reported as `frozen_nodes` / `hard_nodes`): every
+//! frozen and hard node of a remeshed patch still exists with its label and its coordinates bit
+//! for bit.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use glam::DVec3;
+use serde::Serialize;
+
+use crate::deck::Deck;
+use crate::defs::{ElementKind, MeshDefinitions};
+use crate::model::{NodeLabel, Position};
+use crate::quality::{self, QualityReport};
+use crate::systems::partition::{self, PartitionRun};
+use crate::systems::patch::{NodeFlags, PatchReport};
+use crate::systems::remesh::{
+    assemble, remesh_faces, FaceOutcome, MeshNode, RemeshOptions, StageTime,
+};
+use crate::systems::stitch::{self, NewElem, NewMesh, NewNode, StitchOptions, StitchReport};
+use crate::systems::topology::EdgeTable;
+use crate::view::SurfaceView;
+
+/// Schema name of [`RemeshReport`].
+pub const SCHEMA: &str = "orphan-remesh.remesh/1";
+
+/// Why a remesh could not run at all (per-patch failures are data in the report instead).
+#[derive(Debug, thiserror::Error)]
+pub enum RemeshError {
+    /// The definitions or the selection are wrong.
+    #[error(transparent)]
+    Partition(#[from] partition::PartitionError),
+    /// The element type is not built yet.
+    #[error(
+        "element type `{0}` is not available yet (the quad mesher is the next piece of work); \
+         use --element tri"
+    )]
+    ElementNotBuilt(ElementKind),
+    /// The patch has no element edges to measure a size from.
+    #[error("the patch has no element edges, so no size can be derived from it; give --size")]
+    NoSize,
+    /// The stitch refused the new mesh; the deck is unchanged.
+    #[error("the new mesh was not stitched, the deck is unchanged: {0}")]
+    Stitch(#[from] stitch::StitchError),
+}
+
+/// Kept-node check.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct KeptNodes {
+    /// Nodes of the class in the patch.
+    pub total: usize,
+    /// Of them, still in the deck with label and coordinates bit for bit.
+    pub kept: usize,
+}
+
+/// One face's outcome.
+#[derive(Clone, Debug, Serialize)]
+pub struct FaceOutcomeReport {
+    /// Face id (in the partition after any recut).
+    pub id: usize,
+    /// Part id.
+    pub part: u64,
+    /// Patch (see [`PatchOutcome::name`]).
+    pub patch: String,
+    /// Original facets.
+    pub facets: usize,
+    /// `ok`, or why it was not meshed.
+    pub status: String,
+    /// New triangles.
+    pub triangles: usize,
+    /// 3D scaled Jacobian min / mean of its new triangles.
+    pub sj_min: Option<f64>,
+    pub sj_mean: Option<f64>,
+}
+
+/// One patch's outcome.
+#[derive(Clone, Debug, Serialize)]
+pub struct PatchOutcome {
+    /// `all` (one patch), or `pid:N` (by part).
+    pub name: String,
+    /// `remeshed`, or `left as it was: N faces failed`.
+    pub status: String,
+    /// Faces.
+    pub faces: usize,
+    /// Faces that failed.
+    pub failed_faces: usize,
+    /// Old elements.
+    pub elements_before: usize,
+    /// New elements (0 when left as it was).
+    pub elements_after: usize,
+}
+
+/// Element and node counts.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct Counts {
+    /// Shells of the deck before.
+    pub deck_shells_before: usize,
+    /// Shells of the deck after.
+    pub deck_shells_after: usize,
+    /// Patch shells before.
+    pub patch_elements: usize,
+    /// Patch shells replaced.
+    pub replaced_elements: usize,
+    /// New triangles.
+    pub new_triangles: usize,
+    /// New quads.
+    pub new_quads: usize,
+}
+
+/// The report of a remesh run (schema [`SCHEMA`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct RemeshReport {
+    pub schema: &'static str,
+    /// `tri`, ...
+    pub element: ElementKind,
+    /// Target size (model units) and how it was set.
+    pub size: f64,
+    pub size_from: String,
+    /// Median element edge length of the patch before.
+    pub median_edge_before: f64,
+    /// Size transition factor.
+    pub transition: f64,
+    /// `remeshed`, `partly remeshed` (some patches left as they were) or `unchanged`.
+    pub result: String,
+    /// The patch stage's counts.
+    pub patch: PatchReport,
+    /// Quality of the patch elements before (schema `orphan-remesh.quality/1`).
+    pub before: QualityReport,
+    /// Quality of the patch after: the new elements and the patches left as they were.
+    pub after: QualityReport,
+    pub counts: Counts,
+    pub frozen_nodes: KeptNodes,
+    pub hard_nodes: KeptNodes,
+    pub patches: Vec<PatchOutcome>,
+    pub faces: Vec<FaceOutcomeReport>,
+    /// The stitch's counts (absent when nothing was stitched).
+    pub stitch: Option<StitchReport>,
+    /// Per stage: name, seconds, items.
+    pub stages: Vec<StageTime>,
+}
+
+/// Remesh options from the definitions and the patch's median edge length.
+pub fn options_from(defs: &MeshDefinitions, median: f64) -> RemeshOptions {
+    RemeshOptions {
+        size: defs.target_size(median),
+        transition: defs.transition,
+        partition: partition::options_from(defs),
+        ..Default::default()
+    }
+}
+
+fn median_edge(view: &SurfaceView) -> f64 {
+    let t = EdgeTable::build(view);
+    let mut l = quality::edge_lengths(view, &t);
+    l.retain(|x| x.is_finite() && *x > 0.0);
+    if l.is_empty() {
+        return f64::NAN;
+    }
+    l.sort_by(f64::total_cmp);
+    l[l.len() / 2]
+}
+
+/// Remesh the patch of `deck` that `defs` selects (see the module docs). `tune` may adjust the
+/// stage options after they are derived from the definitions.
+pub fn remesh(
+    deck: &mut Deck,
+    defs: &MeshDefinitions,
+    tune: impl FnOnce(&mut RemeshOptions),
+) -> Result<RemeshReport, RemeshError> {
+    if defs.element != ElementKind::Tri {
+        return Err(RemeshError::ElementNotBuilt(defs.element));
+    }
+    let mut stages = Vec::new();
+    let t = Instant::now();
+    let popts = partition::options_from(defs);
+    let mut run: PartitionRun = partition::run(deck, defs, &popts)?;
+    stages.push(StageTime {
+        name: "patch + partition".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        items: run.patch.view.elems.len(),
+    });
+    let t = Instant::now();
+    let view = run.patch.view.clone();
+    let median = median_edge(&view);
+    if defs.size.is_none() && !median.is_finite() {
+        return Err(RemeshError::NoSize);
+    }
+    let mut o = options_from(defs, median);
+    tune(&mut o);
+    let before = quality::evaluate(&view, Some(o.size));
+    stages.push(StageTime {
+        name: "quality before".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        items: view.elems.len(),
+    });
+    let mut p = std::mem::take(&mut run.result);
+    let input = run.input();
+    let r = remesh_faces(&input, &mut p, &o);
+    stages.extend(r.stages.iter().cloned());
+
+    // per-patch verdict
+    let t = Instant::now();
+    let group = |part: u64| -> String {
+        if defs.by_part {
+            format!("pid:{part}")
+        } else {
+            "all".to_string()
+        }
+    };
+    let mut groups: BTreeMap<String, (usize, usize, usize)> = BTreeMap::new(); // faces, failed, elems
+    for (f, vf) in p.partition.faces.iter().enumerate() {
+        let g = groups.entry(group(vf.part)).or_default();
+        g.0 += 1;
+        if matches!(r.faces[f], FaceOutcome::Failed(_)) {
+            g.1 += 1;
+        }
+    }
+    for &part in &view.parts {
+        groups.entry(group(part)).or_default().2 += 1;
+    }
+    let ok = |name: &str| groups.get(name).is_some_and(|g| g.1 == 0);
+    let pm = assemble(&p, &r.discretized.edges, &r.faces, |f| {
+        ok(&group(p.partition.faces[f].part))
+    });
+    let old_patch: Vec<hecs::Entity> = (0..view.elems.len())
+        .filter(|&e| ok(&group(view.parts[e])))
+        .filter_map(|e| view.elem_entities.get(e).copied())
+        .collect();
+    // doubled faces: every element of the face lies on another element (the same corner
+    // positions: two elements on the same nodes, or on coincident copies of them); their remeshes
+    // coincide too, and the stitch is told so
+    let elem_key = |e: usize| {
+        let mut k: smallvec::SmallVec<[[u64; 3]; 4]> = view.elems[e]
+            .corners()
+            .iter()
+            .map(|v| {
+                let x = view.positions[v.idx()];
+                [
+                    (x.x + 0.0).to_bits(),
+                    (x.y + 0.0).to_bits(),
+                    (x.z + 0.0).to_bits(),
+                ]
+            })
+            .collect();
+        k.sort_unstable();
+        k
+    };
+    let mut elem_count: rustc_hash::FxHashMap<smallvec::SmallVec<[[u64; 3]; 4]>, u32> =
+        Default::default();
+    for e in 0..view.elems.len() {
+        *elem_count.entry(elem_key(e)).or_default() += 1;
+    }
+    let facet_key = |t: &[crate::view::NodeIdx; 3]| {
+        let mut k = t.map(|v| {
+            let x = view.positions[v.idx()];
+            [
+                (x.x + 0.0).to_bits(),
+                (x.y + 0.0).to_bits(),
+                (x.z + 0.0).to_bits(),
+            ]
+        });
+        k.sort_unstable();
+        k
+    };
+    let mut facet_count: rustc_hash::FxHashMap<[[u64; 3]; 3], u32> = Default::default();
+    for t in &p.facets.tris {
+        *facet_count.entry(facet_key(t)).or_default() += 1;
+    }
+    let doubled: Vec<bool> =
+        p.partition
+            .faces
+            .iter()
+            .map(|vf| {
+                vf.facets.iter().all(|&f| {
+                    let by_elem = p.facets.elem.get(f as usize).is_some_and(|e| {
+                        elem_count
+                            .get(&elem_key(e.0 as usize))
+                            .is_some_and(|&c| c > 1)
+                    });
+                    let by_facet =
+                        p.facets.tris.get(f as usize).is_some_and(|t| {
+                            facet_count.get(&facet_key(t)).is_some_and(|&c| c > 1)
+                        });
+                    by_elem || by_facet
+                })
+            })
+            .collect();
+    let mut may_coincide = vec![false; pm.nodes.len()];
+    for (c, &f) in pm.elems.iter().zip(&pm.face) {
+        if doubled[f as usize] {
+            for &k in c {
+                may_coincide[k as usize] = true;
+            }
+        }
+    }
+    let new = NewMesh {
+        may_coincide,
+        on_non_manifold_line: pm.on_non_manifold_line.clone(),
+        nodes: pm
+            .nodes
+            .iter()
+            .map(|n| match *n {
+                MeshNode::Keep(i) => NewNode::Keep(view.node_entities[i.idx()]),
+                MeshNode::New(x) => NewNode::New(x),
+            })
+            .collect(),
+        elems: pm
+            .elems
+            .iter()
+            .zip(&pm.template)
+            .map(|(c, t)| NewElem {
+                corners: c.clone(),
+                template: view.elem_entities[t.0 as usize],
+            })
+            .collect(),
+    };
+    stages.push(StageTime {
+        name: "assemble".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        items: new.elems.len(),
+    });
+    // frozen / hard nodes of the remeshed patches, before
+    let remeshed_node = {
+        let mut m = vec![false; view.positions.len()];
+        for (e, f) in view.elems.iter().enumerate() {
+            if ok(&group(view.parts[e])) {
+                for c in f.corners() {
+                    m[c.idx()] = true;
+                }
+            }
+        }
+        m
+    };
+    let watch = |flag: NodeFlags| -> Vec<(hecs::Entity, u64, DVec3)> {
+        run.patch
+            .node_flags
+            .iter()
+            .enumerate()
+            .filter(|(i, f)| f.contains(flag) && remeshed_node[*i])
+            .map(|(i, _)| {
+                (
+                    view.node_entities[i],
+                    view.node_labels[i],
+                    view.positions[i],
+                )
+            })
+            .collect()
+    };
+    let watch_frozen = watch(NodeFlags::FROZEN);
+    let watch_hard = watch(NodeFlags::HARD);
+    let shells_before = deck.shell_count();
+    let t = Instant::now();
+    let stitched = if new.elems.is_empty() {
+        None
+    } else {
+        Some(stitch::stitch(
+            deck,
+            &old_patch,
+            &new,
+            &StitchOptions {
+                node_label_start: defs.node_label_start,
+                elem_label_start: defs.element_label_start,
+                ..Default::default()
+            },
+        )?)
+    };
+    stages.push(StageTime {
+        name: "stitch".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        items: new.elems.len(),
+    });
+    let still = |w: &[(hecs::Entity, u64, DVec3)]| KeptNodes {
+        total: w.len(),
+        kept: w
+            .iter()
+            .filter(|(e, l, x)| {
+                deck.world.get::<&NodeLabel>(*e).is_ok_and(|n| n.0 == *l)
+                    && deck.world.get::<&Position>(*e).is_ok_and(|p| {
+                        p.0.x.to_bits() == x.x.to_bits()
+                            && p.0.y.to_bits() == x.y.to_bits()
+                            && p.0.z.to_bits() == x.z.to_bits()
+                    })
+            })
+            .count(),
+    };
+    let frozen_nodes = still(&watch_frozen);
+    let hard_nodes = still(&watch_hard);
+
+    // quality after: the new elements and the patches left as they were
+    let t = Instant::now();
+    let kept_old: rustc_hash::FxHashSet<hecs::Entity> = (0..view.elems.len())
+        .filter(|&e| !ok(&group(view.parts[e])))
+        .filter_map(|e| view.elem_entities.get(e).copied())
+        .collect();
+    let new_set: rustc_hash::FxHashSet<hecs::Entity> = stitched
+        .as_ref()
+        .and_then(|s| s.elem_labels.as_ref())
+        .map(|r| {
+            (r.first..=r.last)
+                .filter_map(|l| deck.model.elements.get(&l).copied())
+                .collect()
+        })
+        .unwrap_or_default();
+    let after_view = SurfaceView::build(deck, |e| new_set.contains(&e) || kept_old.contains(&e));
+    let after = quality::evaluate(&after_view, Some(o.size));
+    stages.push(StageTime {
+        name: "quality after".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        items: after_view.elems.len(),
+    });
+
+    let faces: Vec<FaceOutcomeReport> = p
+        .partition
+        .faces
+        .iter()
+        .enumerate()
+        .map(|(f, vf)| {
+            let g = group(vf.part);
+            let (status, tris, sj) = match &r.faces[f] {
+                FaceOutcome::Failed(e) => (e.clone(), 0, None),
+                FaceOutcome::Meshed(m) if ok(&g) => (
+                    "ok".to_string(),
+                    m.tris.len(),
+                    Some((m.report.scaled_jacobian.min, m.report.scaled_jacobian.mean)),
+                ),
+                FaceOutcome::Meshed(_) => (
+                    "meshed, but left as it was: another face of its patch failed".to_string(),
+                    0,
+                    None,
+                ),
+            };
+            FaceOutcomeReport {
+                id: f,
+                part: vf.part,
+                patch: g,
+                facets: vf.facets.len(),
+                status,
+                triangles: tris,
+                sj_min: sj.map(|s| s.0),
+                sj_mean: sj.map(|s| s.1),
+            }
+        })
+        .collect();
+    let mut new_per_group: BTreeMap<String, usize> = BTreeMap::new();
+    for &f in &pm.face {
+        *new_per_group
+            .entry(group(p.partition.faces[f as usize].part))
+            .or_default() += 1;
+    }
+    let patches: Vec<PatchOutcome> = groups
+        .iter()
+        .map(|(name, &(nf, failed, elems))| PatchOutcome {
+            name: name.clone(),
+            status: if failed == 0 {
+                "remeshed".into()
+            } else {
+                format!("left as it was: {failed} of {nf} faces failed")
+            },
+            faces: nf,
+            failed_faces: failed,
+            elements_before: elems,
+            elements_after: if failed == 0 {
+                new_per_group.get(name).copied().unwrap_or(0)
+            } else {
+                elems
+            },
+        })
+        .collect();
+    let n_ok = patches.iter().filter(|p| p.failed_faces == 0).count();
+    let result = if n_ok == patches.len() {
+        "remeshed"
+    } else if n_ok == 0 {
+        "unchanged"
+    } else {
+        "partly remeshed"
+    };
+    let counts = Counts {
+        deck_shells_before: shells_before,
+        deck_shells_after: deck.shell_count(),
+        patch_elements: view.elems.len(),
+        replaced_elements: old_patch.len(),
+        new_triangles: pm.elems.iter().filter(|c| c.len() == 3).count(),
+        new_quads: pm.elems.iter().filter(|c| c.len() == 4).count(),
+    };
+    Ok(RemeshReport {
+        schema: SCHEMA,
+        element: defs.element,
+        size: o.size,
+        size_from: match (defs.size, defs.size_factor) {
+            (Some(_), _) => "size".into(),
+            (None, f) => format!(
+                "size_factor {} × median edge length",
+                f.unwrap_or(crate::defs::DEFAULT_SIZE_FACTOR)
+            ),
+        },
+        median_edge_before: median,
+        transition: o.transition,
+        result: result.into(),
+        patch: run.patch.report.clone(),
+        before,
+        after,
+        counts,
+        frozen_nodes,
+        hard_nodes,
+        patches,
+        faces,
+        stitch: stitched,
+        stages,
+    })
+}
+
+/// The text the `remesh` command prints: before/after quality side by side, counts, kept nodes,
+/// patches, failed faces.
+pub fn render_text(r: &RemeshReport) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "remesh: {} at size {:.4} ({}; median edge before {:.4}), transition {}",
+        r.element, r.size, r.size_from, r.median_edge_before, r.transition
+    );
+    let _ = writeln!(s, "result: {}", r.result);
+    let c = &r.counts;
+    let _ = writeln!(
+        s,
+        "elements: patch {} → {} new ({} triangles, {} quads); deck {} → {}",
+        c.patch_elements,
+        c.new_triangles + c.new_quads,
+        c.new_triangles,
+        c.new_quads,
+        c.deck_shells_before,
+        c.deck_shells_after
+    );
+    let _ = writeln!(
+        s,
+        "frozen nodes kept: {} / {}; hard nodes kept: {} / {}",
+        r.frozen_nodes.kept, r.frozen_nodes.total, r.hard_nodes.kept, r.hard_nodes.total
+    );
+    let _ = writeln!(s, "\nquality            before        after");
+    let row = |s: &mut String, name: &str, a: Option<f64>, b: Option<f64>| {
+        let f = |x: Option<f64>| {
+            x.map_or("-".to_string(), |x| {
+                if name == "elements" || name == "triangles" || name == "quads" {
+                    format!("{x:.0}")
+                } else {
+                    format!("{x:.3}")
+                }
+            })
+        };
+        let _ = writeln!(s, "{name:<16} {:>10} {:>12}", f(a), f(b));
+    };
+    type Get = fn(&QualityReport) -> Option<f64>;
+    let rows: [(&str, Get); 12] = [
+        ("elements", |q| Some(q.elements as f64)),
+        ("triangles", |q| {
+            Some(q.tria.as_ref().map_or(0, |t| t.count) as f64)
+        }),
+        ("quads", |q| {
+            Some(q.quad.as_ref().map_or(0, |t| t.count) as f64)
+        }),
+        ("SJ min", |q| q.scaled_jacobian_all.as_ref().map(|x| x.min)),
+        ("SJ mean", |q| {
+            q.scaled_jacobian_all.as_ref().map(|x| x.mean)
+        }),
+        ("SJ < 0.3 (frac)", |q| {
+            q.scaled_jacobian_all
+                .as_ref()
+                .and_then(|x| x.get("frac_below_0.3"))
+        }),
+        ("tri min angle", |q| {
+            q.tria.as_ref()?.min_angle_deg.as_ref().map(|x| x.min)
+        }),
+        ("tri max angle", |q| {
+            q.tria.as_ref()?.max_angle_deg.as_ref().map(|x| x.max)
+        }),
+        ("tri aspect max", |q| {
+            q.tria.as_ref()?.aspect_ratio.as_ref().map(|x| x.max)
+        }),
+        ("edge min", |q| q.edge_length.as_ref().map(|e| e.stats.min)),
+        ("edge mean / H", |q| {
+            q.edge_length.as_ref()?.rel.as_ref().map(|r| r.mean)
+        }),
+        ("edge max", |q| q.edge_length.as_ref().map(|e| e.stats.max)),
+    ];
+    for (name, get) in rows {
+        row(&mut s, name, get(&r.before), get(&r.after));
+    }
+    let _ = writeln!(s, "\npatches:");
+    for p in &r.patches {
+        let _ = writeln!(
+            s,
+            "  {:<12} {:>5} faces  {:>7} → {:>7} elements  {}",
+            p.name, p.faces, p.elements_before, p.elements_after, p.status
+        );
+    }
+    let failed: Vec<&FaceOutcomeReport> = r.faces.iter().filter(|f| f.status != "ok").collect();
+    if !failed.is_empty() {
+        let _ = writeln!(s, "\nfaces not remeshed:");
+        for f in failed.iter().take(50) {
+            let _ = writeln!(
+                s,
+                "  face {} (part {}, {} facets): {}",
+                f.id, f.part, f.facets, f.status
+            );
+        }
+        if failed.len() > 50 {
+            let _ = writeln!(s, "  ... and {} more (see --report)", failed.len() - 50);
+        }
+    }
+    s
+}
