@@ -236,7 +236,7 @@ pub fn remesh(
         groups.entry(group(part)).or_default().2 += 1;
     }
     let ok = |name: &str| groups.get(name).is_some_and(|g| g.1 == 0);
-    let pm = assemble(&p, &r.discretized.edges, &r.faces, |f| {
+    let mut pm = assemble(&p, &r.discretized.edges, &r.faces, |f| {
         ok(&group(p.partition.faces[f].part))
     });
     let old_patch: Vec<hecs::Entity> = (0..view.elems.len())
@@ -310,6 +310,57 @@ pub fn remesh(
             }
         }
     }
+    // elements along a frozen edge run it the way the old patch element there did (the outside
+    // neighbour's orientation is kept consistent, even where the input's elements are not
+    // consistently oriented) and take that element as their template
+    {
+        let frozen: rustc_hash::FxHashSet<[crate::view::NodeIdx; 2]> =
+            run.patch.frozen_edges.iter().copied().collect();
+        let mut old_dir: rustc_hash::FxHashMap<
+            (crate::view::NodeIdx, crate::view::NodeIdx),
+            smallvec::SmallVec<[u32; 2]>,
+        > = Default::default();
+        for (e, f) in view.elems.iter().enumerate() {
+            let c = f.corners();
+            for k in 0..c.len() {
+                let (u, v) = (c[k], c[(k + 1) % c.len()]);
+                if frozen.contains(&[u.min(v), u.max(v)]) {
+                    old_dir.entry((u, v)).or_default().push(e as u32);
+                }
+            }
+        }
+        for (corners, tmpl) in pm.elems.iter_mut().zip(pm.template.iter_mut()) {
+            let part = view.parts[tmpl.0 as usize];
+            let keep = |k: u32| match pm.nodes[k as usize] {
+                MeshNode::Keep(n) => Some(n),
+                MeshNode::New(_) => None,
+            };
+            let m = corners.len();
+            let mut found = None;
+            for k in 0..m {
+                let (Some(u), Some(v)) = (keep(corners[k]), keep(corners[(k + 1) % m])) else {
+                    continue;
+                };
+                let pick = |list: Option<&smallvec::SmallVec<[u32; 2]>>| {
+                    list.and_then(|l| l.iter().copied().find(|&e| view.parts[e as usize] == part))
+                };
+                if let Some(e) = pick(old_dir.get(&(u, v))) {
+                    found = Some((e, false));
+                } else if let Some(e) = pick(old_dir.get(&(v, u))) {
+                    found = Some((e, true));
+                }
+                if found.is_some() {
+                    break;
+                }
+            }
+            if let Some((e, reverse)) = found {
+                *tmpl = crate::view::ElemIdx(e);
+                if reverse {
+                    corners.reverse();
+                }
+            }
+        }
+    }
     let new = NewMesh {
         may_coincide,
         on_non_manifold_line: pm.on_non_manifold_line.clone(),
@@ -377,6 +428,10 @@ pub fn remesh(
             &StitchOptions {
                 node_label_start: defs.node_label_start,
                 elem_label_start: defs.element_label_start,
+                // inputs whose elements are not consistently oriented leave a few elements whose
+                // two orientation clues (template normal, frozen-edge direction) disagree:
+                // counted in the report (`stitch.checks`), not refused
+                reject_flipped: false,
                 ..Default::default()
             },
         )?)
