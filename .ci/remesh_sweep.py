@@ -14,7 +14,8 @@ then, with the shared tools' own reader and metrics (mesh_quality.py):
   - the input's boundary nodes present in the output (boundary_preservation);
   - free-edge loops of the output = those of the input, and no fold / orientation flips added.
 It FAILS (exit 1) on a broken invariant: the remesh command erred (exit not 0 or 3), a frozen or
-hard node was not kept (report), a node off the surface (> 1e-9 of the diagonal), boundary loops
+hard node was not kept (report), a node off the surface (> 1e-9 of the diagonal; for STL output,
+whose coordinates are float32, 2^-23 of the largest coordinate), boundary loops
 changed, an output the tools cannot read. Quality below the issue's bars is reported in the table
 (column `bars`), not failed: the table is the measurement.
 """
@@ -83,7 +84,7 @@ def main():
         surf = mq.TriSurface(ref.points, ref_tris)
         diag = ref.bbox_diag()
         bxyz, bed = mq.ref_boundary(ref)
-        ref_topo = mq.topology_checks(ref, 1e-9 * diag)
+        ref_topo, _ = mq.topology_checks(ref, 1e-9 * diag)
         ext = os.path.splitext(name)[1]
         for fac in factors:
             h = fac * median
@@ -149,11 +150,13 @@ def main():
                         used = m.points[m.used_mask()]
                         d = surf.distance(used)
                         row["dist"] = float(d.max() / diag) if len(d) else 0.0
-                        if row["dist"] > 1e-9:
+                        # STL stores float32 coordinates: 2^-24 of the largest coordinate
+                        dist_tol = 1e-9 if ext.lower() != ".stl" else max(1e-9, 2.0 ** -23 * float(np.abs(ref.points).max()) / diag)
+                        if row["dist"] > dist_tol:
                             problems.append(f"a node is {row['dist']:.2e} of the diagonal off the input surface")
                         bp = mq.boundary_preservation(m, bxyz, 1e-9 * diag, bed)
                         kept = bp.get("n_exact", bp.get("n_within_tol"))
-                        row["bnodes"] = f"{kept}/{bp.get('n_given')}"
+                        row["bnodes"] = f"{kept}/{bp.get('n_given')}" if bp.get("n_given") else "-"
                         topo = q["topology"]
                         if topo["boundary_loops"] != ref_topo["boundary_loops"]:
                             problems.append(f"boundary loops {ref_topo['boundary_loops']} -> {topo['boundary_loops']}")

@@ -268,6 +268,8 @@ pub enum DiscretizeError {
         detail: String,
         /// The virtual edges of the offending segments (refine these).
         vedges: Vec<u32>,
+        /// The end points of the offending segments (where to refine), when known.
+        at: Vec<PointRef>,
     },
     /// Two loops of the face cross or overlap in UV.
     #[error("face {face}: loops {a} and {b} cross or overlap in UV: {detail}; refine the size field near them or recut the face")]
@@ -282,6 +284,8 @@ pub enum DiscretizeError {
         detail: String,
         /// The virtual edges of the two segments (refine these).
         vedges: Vec<u32>,
+        /// The end points of the two segments.
+        at: Vec<PointRef>,
     },
     /// An interior constraint edge or hard point crosses or touches a loop, another constraint or
     /// another hard point.
@@ -297,6 +301,8 @@ pub enum DiscretizeError {
         detail: String,
         /// The virtual edges of the segments (refine these; none for two hard points).
         vedges: Vec<u32>,
+        /// The end points of the offending segments.
+        at: Vec<PointRef>,
     },
 }
 
@@ -1159,6 +1165,7 @@ fn check_boundary(
             loop_id: lid,
             detail,
             vedges: all.clone(),
+            at: Vec::new(),
         };
         if ring.len() < MIN_LOOP_SEGMENTS as usize {
             return Err(bad(format!(
@@ -1202,12 +1209,17 @@ fn check_boundary(
                 "points {} and {} have the same UV {:?}",
                 s[0], s[1], pts[s[0] as usize]
             );
+            let at: Vec<PointRef> = s
+                .iter()
+                .filter_map(|&k| b.refs.get(k as usize).copied())
+                .collect();
             return Err(match o {
                 Owner::Loop(l) => DiscretizeError::LoopNotSimple {
                     face,
                     loop_id: *l,
                     detail,
                     vedges: list(*ve, *ve),
+                    at,
                 },
                 _ => DiscretizeError::ConstraintCrosses {
                     face,
@@ -1215,6 +1227,7 @@ fn check_boundary(
                     other: name(*o),
                     detail,
                     vedges: list(*ve, *ve),
+                    at,
                 },
             });
         }
@@ -1263,12 +1276,18 @@ fn check_boundary(
                 s[0], s[1], a, bb, t[0], t[1], p, q
             );
             let vedges = list(vs, vt);
+            let at: Vec<PointRef> = s
+                .iter()
+                .chain(&t)
+                .filter_map(|&k| b.refs.get(k as usize).copied())
+                .collect();
             return Err(match (os, ot) {
                 (Owner::Loop(x), Owner::Loop(y)) if x == y => DiscretizeError::LoopNotSimple {
                     face,
                     loop_id: x,
                     detail,
                     vedges,
+                    at,
                 },
                 (Owner::Loop(x), Owner::Loop(y)) => DiscretizeError::LoopsCross {
                     face,
@@ -1276,6 +1295,7 @@ fn check_boundary(
                     b: x.max(y),
                     detail,
                     vedges,
+                    at,
                 },
                 (Owner::Loop(_), other) => DiscretizeError::ConstraintCrosses {
                     face,
@@ -1283,6 +1303,7 @@ fn check_boundary(
                     other: name(os),
                     detail,
                     vedges,
+                    at,
                 },
                 (other, with) => DiscretizeError::ConstraintCrosses {
                     face,
@@ -1290,6 +1311,7 @@ fn check_boundary(
                     other: name(with),
                     detail,
                     vedges,
+                    at,
                 },
             });
         }

@@ -35,6 +35,11 @@
 //! than their largest spacing (a one-element flange between a frozen edge and a free one meshes
 //! best with the free side at the frozen spacing, not finer).
 //!
+//! **Refined boundaries.** Where the discretizer had to refine a virtual edge (coarse chords of
+//! two loops crossed in UV, so the edge got 2, 4... times its segments, or kept its nodes), that
+//! edge's nodes become fine sources at its new spacing and the field is built again, so the
+//! faces along it grade from the fine boundary instead of meeting it with slivers.
+//!
 //! `d` is the shortest path along the patch's mesh edges (a geodesic distance, so a frozen edge
 //! on the other side of a thin wall does not shrink the mesh here). Both terms are multi-source
 //! Dijkstra runs over the facet mesh: linear-logarithmic in the patch, deterministic (the values
@@ -166,6 +171,18 @@ impl SizeField {
     /// Build the field of a patch: sources are the nodes of `input.frozen_edges`, and the nodes
     /// of faces narrower than the target (see the module docs).
     pub fn build(input: &PartitionInput, p: &Partitioned, target: f64, transition: f64) -> Self {
+        Self::build_with(input, p, target, transition, &[])
+    }
+
+    /// [`SizeField::build`] with extra fine sources: node and size (a boundary the discretizer
+    /// had to refine, whose spacing the face interior must grade from).
+    pub fn build_with(
+        input: &PartitionInput,
+        p: &Partitioned,
+        target: f64,
+        transition: f64,
+        extra: &[(NodeIdx, f64)],
+    ) -> Self {
         let mesh = &p.mesh;
         let pos = &input.view.positions;
         let n = pos.len();
@@ -245,6 +262,13 @@ impl SizeField {
             })
         };
         // fine sources: s = min(h_b + g d), capped at the target
+        for &(v, h) in extra {
+            if let Some(c) = cap.get_mut(v.idx()) {
+                if h.is_finite() && h > 0.0 {
+                    *c = c.min(h);
+                }
+            }
+        }
         let mut fine = vec![f64::INFINITY; n];
         let mut heap = BinaryHeap::new();
         for v in 0..n {
@@ -893,6 +917,25 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         &|x| size.at_point(x),
         &o.discretize,
     );
+    // virtual edges the discretizer had to refine (coarse chords crossed in UV) or keep as they
+    // were: their spacing is finer than the field, so the faces must grade from it
+    let mut refined = Vec::new();
+    for (ve, &rf) in discretized.refine.iter().enumerate() {
+        if rf <= 1 {
+            continue;
+        }
+        let (Some(v), Some(e)) = (p.partition.vedges.get(ve), discretized.edges.get(ve)) else {
+            continue;
+        };
+        let segs = e.segments(v.closed).max(1);
+        let h = v.length / segs as f64;
+        refined.extend(v.nodes.iter().map(|&n| (n, h)));
+    }
+    let size = if refined.is_empty() {
+        size
+    } else {
+        SizeField::build_with(input, p, o.size, o.transition, &refined)
+    };
     stages.push(StageTime {
         name: "discretize".into(),
         seconds: t.elapsed().as_secs_f64(),
