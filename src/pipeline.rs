@@ -10,10 +10,12 @@
 //! **Failure is per patch.** The selection is one patch, or one patch per part with `by_part`
 //! (part boundaries are then frozen, so each part is remeshed on its own). A patch with any face
 //! that could not be meshed is left exactly as it was (its elements and nodes untouched) and
-//! reported with the faces' reasons; the other patches are remeshed. The stitch is
-//! transactional: if it refuses the new mesh (a conformity check fails), the deck is left exactly
-//! as it was read and the error says why. The only thing the run adds to an unchanged deck is the
-//! partition entities (feature edges, faces... : never written).
+//! reported with the faces' reasons; the other patches are remeshed. Each patch is stitched on its
+//! own, transactionally: if the stitch refuses a patch's new mesh (a conformity check fails), that
+//! patch is left exactly as it was and its status says why, and the other patches are still
+//! stitched (patches share only frozen nodes, which every patch keeps). The only thing a run adds
+//! to a deck it leaves unchanged is the partition entities (feature edges, faces...: never
+//! written).
 //!
 //! **Guarantees checked after the stitch** (and reported as `frozen_nodes` / `hard_nodes`): every
 //! frozen and hard node of a remeshed patch still exists with its label and its coordinates bit
@@ -35,6 +37,7 @@ use crate::systems::remesh::{
     assemble, remesh_faces, FaceOutcome, MeshNode, RemeshOptions, StageTime,
 };
 use crate::systems::stitch::{self, NewElem, NewMesh, NewNode, StitchOptions, StitchReport};
+
 use crate::systems::topology::EdgeTable;
 use crate::view::SurfaceView;
 
@@ -56,9 +59,6 @@ pub enum RemeshError {
     /// The patch has no element edges to measure a size from.
     #[error("the patch has no element edges, so no size can be derived from it; give --size")]
     NoSize,
-    /// The stitch refused the new mesh; the deck is unchanged.
-    #[error("the new mesh was not stitched, the deck is unchanged: {0}")]
-    Stitch(#[from] stitch::StitchError),
 }
 
 /// Kept-node check.
@@ -124,6 +124,48 @@ pub struct Counts {
     pub new_quads: usize,
 }
 
+/// The stitch of one patch.
+#[derive(Clone, Debug, Serialize)]
+pub struct PatchStitch {
+    /// The patch (see [`PatchOutcome::name`]).
+    pub patch: String,
+    /// What the stitch did.
+    pub report: StitchReport,
+}
+
+/// The part of `new` whose elements belong to patch `name` (`elem_group` per element), with its
+/// nodes renumbered in first-use order.
+fn sub_mesh(new: &NewMesh, elem_group: &[String], name: &str) -> NewMesh {
+    let mut map = vec![u32::MAX; new.nodes.len()];
+    let mut out = NewMesh::default();
+    for (e, g) in new.elems.iter().zip(elem_group) {
+        if g != name {
+            continue;
+        }
+        let corners = e
+            .corners
+            .iter()
+            .map(|&k| {
+                let k = k as usize;
+                if map[k] == u32::MAX {
+                    map[k] = out.nodes.len() as u32;
+                    out.nodes.push(new.nodes[k]);
+                    out.may_coincide
+                        .push(new.may_coincide.get(k).copied().unwrap_or(false));
+                    out.on_non_manifold_line
+                        .push(new.on_non_manifold_line.get(k).copied().unwrap_or(false));
+                }
+                map[k]
+            })
+            .collect();
+        out.elems.push(NewElem {
+            corners,
+            template: e.template,
+        });
+    }
+    out
+}
+
 /// The report of a remesh run (schema [`SCHEMA`]).
 #[derive(Clone, Debug, Serialize)]
 pub struct RemeshReport {
@@ -150,8 +192,8 @@ pub struct RemeshReport {
     pub hard_nodes: KeptNodes,
     pub patches: Vec<PatchOutcome>,
     pub faces: Vec<FaceOutcomeReport>,
-    /// The stitch's counts (absent when nothing was stitched).
-    pub stitch: Option<StitchReport>,
+    /// The stitch's counts, one per patch stitched.
+    pub stitch: Vec<PatchStitch>,
     /// Per stage: name, seconds, items.
     pub stages: Vec<StageTime>,
 }
@@ -239,10 +281,6 @@ pub fn remesh(
     let mut pm = assemble(&p, &r.discretized.edges, &r.faces, |f| {
         ok(&group(p.partition.faces[f].part))
     });
-    let old_patch: Vec<hecs::Entity> = (0..view.elems.len())
-        .filter(|&e| ok(&group(view.parts[e])))
-        .filter_map(|e| view.elem_entities.get(e).copied())
-        .collect();
     // doubled faces: every element of the face lies on another element (the same corner
     // positions: two elements on the same nodes, or on coincident copies of them); their remeshes
     // coincide too, and the stitch is told so
@@ -387,44 +425,61 @@ pub fn remesh(
         seconds: t.elapsed().as_secs_f64(),
         items: new.elems.len(),
     });
-    // frozen / hard nodes of the remeshed patches, before
-    let remeshed_node = {
-        let mut m = vec![false; view.positions.len()];
+    // one transactional stitch per patch, so a patch the stitch refuses is left as it was and
+    // the others are still remeshed (patches share only frozen, kept nodes)
+    let elem_group: Vec<String> = pm
+        .face
+        .iter()
+        .map(|&f| group(p.partition.faces[f as usize].part))
+        .collect();
+    let shells_before = deck.shell_count();
+    let t = Instant::now();
+    let mut stitch_failed: BTreeMap<String, String> = BTreeMap::new();
+    let mut stitched: Vec<PatchStitch> = Vec::new();
+    // frozen / hard nodes of each remeshed patch, before: (patch, entity, label, position)
+    let mut watch_frozen: Vec<(String, hecs::Entity, u64, DVec3)> = Vec::new();
+    let mut watch_hard: Vec<(String, hecs::Entity, u64, DVec3)> = Vec::new();
+    for (name, g) in &groups {
+        if g.1 > 0 {
+            continue;
+        }
+        let sub = sub_mesh(&new, &elem_group, name);
+        if sub.elems.is_empty() {
+            continue;
+        }
+        let old: Vec<hecs::Entity> = (0..view.elems.len())
+            .filter(|&e| group(view.parts[e]) == *name)
+            .filter_map(|e| view.elem_entities.get(e).copied())
+            .collect();
+        let mut in_group = vec![false; view.positions.len()];
         for (e, f) in view.elems.iter().enumerate() {
-            if ok(&group(view.parts[e])) {
+            if group(view.parts[e]) == *name {
                 for c in f.corners() {
-                    m[c.idx()] = true;
+                    in_group[c.idx()] = true;
                 }
             }
         }
-        m
-    };
-    let watch = |flag: NodeFlags| -> Vec<(hecs::Entity, u64, DVec3)> {
-        run.patch
-            .node_flags
-            .iter()
-            .enumerate()
-            .filter(|(i, f)| f.contains(flag) && remeshed_node[*i])
-            .map(|(i, _)| {
-                (
-                    view.node_entities[i],
-                    view.node_labels[i],
-                    view.positions[i],
-                )
-            })
-            .collect()
-    };
-    let watch_frozen = watch(NodeFlags::FROZEN);
-    let watch_hard = watch(NodeFlags::HARD);
-    let shells_before = deck.shell_count();
-    let t = Instant::now();
-    let stitched = if new.elems.is_empty() {
-        None
-    } else {
-        Some(stitch::stitch(
+        let watch = |flag: NodeFlags| -> Vec<(String, hecs::Entity, u64, DVec3)> {
+            run.patch
+                .node_flags
+                .iter()
+                .enumerate()
+                .filter(|(i, f)| f.contains(flag) && in_group[*i])
+                .map(|(i, _)| {
+                    (
+                        name.clone(),
+                        view.node_entities[i],
+                        view.node_labels[i],
+                        view.positions[i],
+                    )
+                })
+                .collect()
+        };
+        let (wf, wh) = (watch(NodeFlags::FROZEN), watch(NodeFlags::HARD));
+        match stitch::stitch(
             deck,
-            &old_patch,
-            &new,
+            &old,
+            &sub,
             &StitchOptions {
                 node_label_start: defs.node_label_start,
                 elem_label_start: defs.element_label_start,
@@ -434,18 +489,31 @@ pub fn remesh(
                 reject_flipped: false,
                 ..Default::default()
             },
-        )?)
-    };
+        ) {
+            Ok(rep) => {
+                stitched.push(PatchStitch {
+                    patch: name.clone(),
+                    report: rep,
+                });
+                watch_frozen.extend(wf);
+                watch_hard.extend(wh);
+            }
+            Err(e) => {
+                stitch_failed.insert(name.clone(), e.to_string());
+            }
+        }
+    }
     stages.push(StageTime {
         name: "stitch".into(),
         seconds: t.elapsed().as_secs_f64(),
         items: new.elems.len(),
     });
-    let still = |w: &[(hecs::Entity, u64, DVec3)]| KeptNodes {
+    let done = |name: &str| ok(name) && !stitch_failed.contains_key(name);
+    let still = |w: &[(String, hecs::Entity, u64, DVec3)]| KeptNodes {
         total: w.len(),
         kept: w
             .iter()
-            .filter(|(e, l, x)| {
+            .filter(|(_, e, l, x)| {
                 deck.world.get::<&NodeLabel>(*e).is_ok_and(|n| n.0 == *l)
                     && deck.world.get::<&Position>(*e).is_ok_and(|p| {
                         p.0.x.to_bits() == x.x.to_bits()
@@ -461,18 +529,14 @@ pub fn remesh(
     // quality after: the new elements and the patches left as they were
     let t = Instant::now();
     let kept_old: rustc_hash::FxHashSet<hecs::Entity> = (0..view.elems.len())
-        .filter(|&e| !ok(&group(view.parts[e])))
+        .filter(|&e| !done(&group(view.parts[e])))
         .filter_map(|e| view.elem_entities.get(e).copied())
         .collect();
     let new_set: rustc_hash::FxHashSet<hecs::Entity> = stitched
-        .as_ref()
-        .and_then(|s| s.elem_labels.as_ref())
-        .map(|r| {
-            (r.first..=r.last)
-                .filter_map(|l| deck.model.elements.get(&l).copied())
-                .collect()
-        })
-        .unwrap_or_default();
+        .iter()
+        .filter_map(|s| s.report.elem_labels.as_ref())
+        .flat_map(|r| (r.first..=r.last).filter_map(|l| deck.model.elements.get(&l).copied()))
+        .collect();
     let after_view = SurfaceView::build(deck, |e| new_set.contains(&e) || kept_old.contains(&e));
     let after = quality::evaluate(&after_view, Some(o.size));
     stages.push(StageTime {
@@ -490,16 +554,23 @@ pub fn remesh(
             let g = group(vf.part);
             let (status, tris, sj) = match &r.faces[f] {
                 FaceOutcome::Failed(e) => (e.clone(), 0, None),
-                FaceOutcome::Meshed(m) if ok(&g) => (
+                FaceOutcome::Meshed(m) if done(&g) => (
                     "ok".to_string(),
                     m.tris.len(),
                     Some((m.report.scaled_jacobian.min, m.report.scaled_jacobian.mean)),
                 ),
-                FaceOutcome::Meshed(_) => (
-                    "meshed, but left as it was: another face of its patch failed".to_string(),
-                    0,
-                    None,
-                ),
+                FaceOutcome::Meshed(_) => match stitch_failed.get(&g) {
+                    Some(e) => (
+                        format!("meshed, but the stitch refused its patch: {e}"),
+                        0,
+                        None,
+                    ),
+                    None => (
+                        "meshed, but left as it was: another face of its patch failed".to_string(),
+                        0,
+                        None,
+                    ),
+                },
             };
             FaceOutcomeReport {
                 id: f,
@@ -523,22 +594,24 @@ pub fn remesh(
         .iter()
         .map(|(name, &(nf, failed, elems))| PatchOutcome {
             name: name.clone(),
-            status: if failed == 0 {
-                "remeshed".into()
-            } else {
+            status: if failed > 0 {
                 format!("left as it was: {failed} of {nf} faces failed")
+            } else if let Some(e) = stitch_failed.get(name) {
+                format!("left as it was: the stitch refused it: {e}")
+            } else {
+                "remeshed".into()
             },
             faces: nf,
             failed_faces: failed,
             elements_before: elems,
-            elements_after: if failed == 0 {
+            elements_after: if done(name) {
                 new_per_group.get(name).copied().unwrap_or(0)
             } else {
                 elems
             },
         })
         .collect();
-    let n_ok = patches.iter().filter(|p| p.failed_faces == 0).count();
+    let n_ok = patches.iter().filter(|p| p.status == "remeshed").count();
     let result = if n_ok == patches.len() {
         "remeshed"
     } else if n_ok == 0 {
@@ -550,9 +623,9 @@ pub fn remesh(
         deck_shells_before: shells_before,
         deck_shells_after: deck.shell_count(),
         patch_elements: view.elems.len(),
-        replaced_elements: old_patch.len(),
-        new_triangles: pm.elems.iter().filter(|c| c.len() == 3).count(),
-        new_quads: pm.elems.iter().filter(|c| c.len() == 4).count(),
+        replaced_elements: stitched.iter().map(|s| s.report.old_elements_deleted).sum(),
+        new_triangles: stitched.iter().map(|s| s.report.new_elements.tria).sum(),
+        new_quads: stitched.iter().map(|s| s.report.new_elements.quad).sum(),
     };
     Ok(RemeshReport {
         schema: SCHEMA,

@@ -1159,3 +1159,65 @@ fn an_edge_between_two_free_boundaries_is_a_crack_not_a_boundary() {
     assert_eq!(r.checks.new_free_edges, 3);
     assert_eq!(r.checks.frozen_edges, 2);
 }
+
+#[test]
+fn coincident_new_nodes_both_flagged_on_a_doubled_surface_are_accepted() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut deck = nastran_deck(dir.path());
+    let old = patch_entities(&deck);
+    let mut mesh = new_mesh(&deck);
+    // the duplicate of the test above, but both nodes flagged as lying on a doubled surface
+    let dup = mesh.nodes.len() as u32;
+    mesh.nodes.push(NewNode::New(interior_pos(2, 2)));
+    let first_interior = 5u32;
+    let el = mesh
+        .elems
+        .iter_mut()
+        .find(|e| e.corners.contains(&first_interior))
+        .unwrap();
+    for c in el.corners.iter_mut() {
+        if *c == first_interior {
+            *c = dup;
+        }
+    }
+    // only one flagged: still refused
+    let mut one = mesh.clone();
+    one.may_coincide = vec![false; one.nodes.len()];
+    one.may_coincide[dup as usize] = true;
+    let e = stitch(&mut deck, &old, &one, &StitchOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("duplicate nodes"), "{e}");
+    assert!(deck.is_unchanged());
+    // both flagged: the duplicate check lets them be (the free-edge check still sees the split
+    // node's crack, so only the duplicate error must be gone)
+    mesh.may_coincide = vec![false; mesh.nodes.len()];
+    mesh.may_coincide[dup as usize] = true;
+    mesh.may_coincide[first_interior as usize] = true;
+    let e = stitch(&mut deck, &old, &mesh, &StitchOptions::default());
+    assert!(
+        !matches!(e, Err(StitchError::DuplicateNode { .. })),
+        "{:?}",
+        e.err()
+    );
+}
+
+#[test]
+fn an_edge_of_four_elements_along_a_flagged_non_manifold_line_is_accepted() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut deck = nastran_deck(dir.path());
+    let old = patch_entities(&deck);
+    let mut mesh = new_mesh(&deck);
+    let copy = mesh.elems[8].clone();
+    mesh.elems.push(copy.clone());
+    mesh.elems.push(copy.clone());
+    // flag the corners of the copied triangle: its edges lie on a non-manifold feature line
+    mesh.on_non_manifold_line = vec![false; mesh.nodes.len()];
+    for &c in &copy.corners {
+        mesh.on_non_manifold_line[c as usize] = true;
+    }
+    let e = stitch(&mut deck, &old, &mesh, &StitchOptions::default());
+    assert!(
+        !matches!(e, Err(StitchError::NonManifoldEdge { .. })),
+        "{:?}",
+        e.err()
+    );
+}
