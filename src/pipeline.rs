@@ -523,6 +523,11 @@ pub fn remesh(
             })
             .count(),
     };
+    // a node on the boundary of two patches is watched by both: count it once
+    for w in [&mut watch_frozen, &mut watch_hard] {
+        w.sort_by_key(|x| x.2);
+        w.dedup_by_key(|x| x.2);
+    }
     let frozen_nodes = still(&watch_frozen);
     let hard_nodes = still(&watch_hard);
 
