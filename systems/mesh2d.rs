@@ -57,7 +57,7 @@ use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
 use glam::{DVec2, DVec3};
-use robust::{orient2d, Coord};
+use robust::{incircle, orient2d, Coord};
 use serde::Serialize;
 use spade::handles::{FixedFaceHandle, FixedVertexHandle, InnerTag};
 use spade::{ConstrainedDelaunayTriangulation, Point2, PositionInTriangulation, Triangulation};
@@ -76,6 +76,10 @@ pub const DEFAULT_MIN_DISTANCE: f64 = 0.6;
 pub const DEFAULT_MAX_NEW_POINTS: usize = 10_000_000;
 /// Default [`Mesh2dOptions::smoothing_passes`] (passes).
 pub const DEFAULT_SMOOTHING_PASSES: usize = 6;
+/// Default [`Mesh2dOptions::improve_below`] (scaled Jacobian).
+pub const DEFAULT_IMPROVE_BELOW: f64 = 0.7;
+/// Default [`Mesh2dOptions::improve_rounds`] (rounds).
+pub const DEFAULT_IMPROVE_ROUNDS: usize = 4;
 /// Circumcentre sweeps after the front has emptied (each sweep visits every unaccepted triangle).
 pub const MAX_SWEEPS: usize = 4;
 
@@ -99,6 +103,13 @@ pub struct Mesh2dOptions {
     /// Smoothing + re-Delaunay passes over the new points. Passes; default
     /// [`DEFAULT_SMOOTHING_PASSES`]; 0 turns improvement off.
     pub smoothing_passes: usize,
+    /// Triangles whose scaled Jacobian is below this get worst-first improvement after the
+    /// smoothing (quality edge flips, then moves of their new corners that raise their star's
+    /// worst value). Scaled Jacobian, in [0, 1]; default [`DEFAULT_IMPROVE_BELOW`]; 0 turns it off.
+    pub improve_below: f64,
+    /// Rounds of that improvement (each re-collects the bad triangles). Rounds; default
+    /// [`DEFAULT_IMPROVE_ROUNDS`]; 0 turns it off.
+    pub improve_rounds: usize,
 }
 
 impl Default for Mesh2dOptions {
@@ -109,6 +120,8 @@ impl Default for Mesh2dOptions {
             min_distance: DEFAULT_MIN_DISTANCE,
             max_new_points: DEFAULT_MAX_NEW_POINTS,
             smoothing_passes: DEFAULT_SMOOTHING_PASSES,
+            improve_below: DEFAULT_IMPROVE_BELOW,
+            improve_rounds: DEFAULT_IMPROVE_ROUNDS,
         }
     }
 }
@@ -411,9 +424,17 @@ fn angles_deg(t: [DVec2; 3]) -> f64 {
     m
 }
 
+/// Scaled Jacobian of a planar triangle: the value of [`tri_scaled_jacobian`] on z = 0 (up to
+/// rounding) with one square root, for the smoothing decisions.
 #[inline]
 fn sj(t: [DVec2; 3]) -> f64 {
-    tri_scaled_jacobian([t[0].extend(0.0), t[1].extend(0.0), t[2].extend(0.0)])
+    let (a, b, c) = (t[1] - t[0], t[2] - t[1], t[0] - t[2]);
+    let (la, lb, lc) = (a.length_squared(), b.length_squared(), c.length_squared());
+    let mx = (la * lb).max(lb * lc).max(lc * la);
+    if !(mx > 0.0 && mx.is_finite()) {
+        return 0.0;
+    }
+    (2.0 / 3f64.sqrt()) * a.perp_dot(-c).abs() / mx.sqrt()
 }
 
 fn circumcircle(t: [DVec2; 3]) -> Option<(DVec2, f64)> {
@@ -613,6 +634,9 @@ fn check_options(o: &Mesh2dOptions) -> Result<(), Mesh2dError> {
     if !(o.min_distance > 0.0 && o.min_distance <= 1.0) {
         return bad("min_distance", o.min_distance, "(0, 1]");
     }
+    if !(0.0..=1.0).contains(&o.improve_below) {
+        return bad("improve_below", o.improve_below, "[0, 1]");
+    }
     Ok(())
 }
 
@@ -745,6 +769,11 @@ fn canon(v: [u32; 3]) -> [u32; 3] {
 
 struct Mesher<'a> {
     size: &'a dyn Fn(DVec2) -> f64,
+    /// `sin(angle_limit_deg)`.
+    sin_limit: f64,
+    /// The vertex triple last pushed for each face index and not popped since (a face already in
+    /// the heap with the same triangle, hence the same key, is not pushed again).
+    queued: Vec<[u32; 3]>,
     o: &'a Mesh2dOptions,
     cdt: Cdt,
     added: usize,
@@ -775,9 +804,20 @@ impl Mesher<'_> {
         let t = self.pos(f);
         let g = (t[0] + t[1] + t[2]) / 3.0;
         let h = self.h(g)?;
-        let r = circumcircle(t).map(|c| c.1).unwrap_or(f64::INFINITY);
-        let rho = r * 3f64.sqrt() / h;
-        let ok = rho <= self.o.accept_ratio && angles_deg(t) >= self.o.angle_limit_deg;
+        // no trigonometry: R = abc / (4 area) and sin(smallest angle) = 2 area / (product of
+        // the two longest sides); the smallest angle is below 60 degrees, where sin is monotone
+        let (a2, b2, c2) = (
+            t[0].distance_squared(t[1]),
+            t[1].distance_squared(t[2]),
+            t[2].distance_squared(t[0]),
+        );
+        let area2 = (t[1] - t[0]).perp_dot(t[2] - t[0]);
+        if !(area2 > 0.0 && area2.is_finite()) {
+            return Ok((f64::INFINITY, false));
+        }
+        let rho = (a2 * b2 * c2).sqrt() / (2.0 * area2) * 3f64.sqrt() / h;
+        let sin_min = area2 / (a2 * b2).max(b2 * c2).max(c2 * a2).sqrt();
+        let ok = rho <= self.o.accept_ratio && sin_min >= self.sin_limit;
         Ok((rho, ok))
     }
 
@@ -788,53 +828,52 @@ impl Mesher<'_> {
         (e.opposite_vertex()?.fix().index() == tri[2] as usize).then(|| f.fix())
     }
 
-    fn item(&self, f: FixedFaceHandle<InnerTag>) -> Result<Item, Mesh2dError> {
-        let (bad, _) = self.badness(f)?;
-        let vs = self.cdt.face(f).vertices().map(|v| v.fix().index() as u32);
-        Ok(Item {
-            bad,
-            tri: canon(vs),
-        })
-    }
-
     /// Whether point `x`, proposed from face `from`, may be inserted.
     fn admissible(&self, from: FixedFaceHandle<InnerTag>, x: DVec2) -> Result<bool, Mesh2dError> {
         if !x.is_finite() {
             return Ok(false);
         }
+        let fh = self.cdt.face(from);
         let t = self.pos(from);
-        let g = (t[0] + t[1] + t[2]) / 3.0;
-        if x != g && self.cdt.intersects_constraint(sp(g), sp(x)) {
-            return Ok(false);
+        // strictly inside `from` (exact): reachable and located without a walk
+        let in_from = orient(t[0], t[1], x) > 0.0
+            && orient(t[1], t[2], x) > 0.0
+            && orient(t[2], t[0], x) > 0.0;
+        let mut faces = [None, None];
+        if in_from {
+            faces[0] = Some(from);
+        } else {
+            let g = (t[0] + t[1] + t[2]) / 3.0;
+            if x != g && self.cdt.intersects_constraint(sp(g), sp(x)) {
+                return Ok(false);
+            }
+            let hint = fh.vertices()[0].fix();
+            match self.cdt.locate_with_hint(sp(x), hint) {
+                PositionInTriangulation::OnFace(f) => faces[0] = Some(f),
+                PositionInTriangulation::OnEdge(e) => {
+                    let e = self.cdt.directed_edge(e);
+                    if e.is_constraint_edge() {
+                        return Ok(false);
+                    }
+                    faces = [e.face(), e.rev().face()].map(|f| f.as_inner().map(|f| f.fix()));
+                }
+                _ => return Ok(false),
+            }
         }
-        let faces: Vec<FixedFaceHandle<InnerTag>> = match self.cdt.locate(sp(x)) {
-            PositionInTriangulation::OnFace(f) => vec![f],
-            PositionInTriangulation::OnEdge(e) => {
-                let e = self.cdt.directed_edge(e);
-                if e.is_constraint_edge() {
-                    return Ok(false);
-                }
-                [e.face(), e.rev().face()]
-                    .iter()
-                    .filter_map(|f| f.as_inner())
-                    .map(|f| f.fix())
-                    .collect()
-            }
-            _ => return Ok(false),
-        };
         let hx = self.h(x)?;
-        let dmin = self.o.min_distance * hx;
-        for f in faces {
+        let dmin2 = (self.o.min_distance * hx).powi(2);
+        for f in faces.into_iter().flatten() {
             let fh = self.cdt.face(f);
-            let mut near = vec![fh];
-            for e in fh.adjacent_edges() {
-                if let Some(n) = e.rev().face().as_inner() {
-                    near.push(n);
-                }
-            }
-            for nf in near {
+            let [e0, e1, e2] = fh.adjacent_edges();
+            let near = [
+                Some(fh),
+                e0.rev().face().as_inner(),
+                e1.rev().face().as_inner(),
+                e2.rev().face().as_inner(),
+            ];
+            for nf in near.into_iter().flatten() {
                 for v in nf.vertices() {
-                    if dv(v.position()).distance(x) < dmin {
+                    if dv(v.position()).distance_squared(x) < dmin2 {
                         return Ok(false);
                     }
                 }
@@ -912,23 +951,50 @@ impl Mesher<'_> {
     }
 
     fn push_star(
-        &self,
+        &mut self,
         v: FixedVertexHandle,
         heap: &mut BinaryHeap<Item>,
     ) -> Result<(), Mesh2dError> {
-        let vh = self.cdt.vertex(v);
-        for e in vh.out_edges() {
+        let mut faces: smallvec::SmallVec<[FixedFaceHandle<InnerTag>; 16]> = Default::default();
+        for e in self.cdt.vertex(v).out_edges() {
             if let Some(f) = e.face().as_inner() {
-                heap.push(self.item(f.fix())?);
+                faces.push(f.fix());
                 // the star's other faces are pushed by their own out-edge; only the face across
                 // the side opposite `v` can have changed its front status
                 let opp = e.next();
                 if !opp.is_constraint_edge() {
                     if let Some(n) = opp.rev().face().as_inner() {
-                        heap.push(self.item(n.fix())?);
+                        faces.push(n.fix());
                     }
                 }
             }
+        }
+        for f in faces {
+            self.push_unaccepted(f, heap)?;
+        }
+        Ok(())
+    }
+
+    /// Push `f` unless it is accepted (acceptance depends on the face alone, so an accepted face
+    /// never needs a visit).
+    fn push_unaccepted(
+        &mut self,
+        f: FixedFaceHandle<InnerTag>,
+        heap: &mut BinaryHeap<Item>,
+    ) -> Result<(), Mesh2dError> {
+        let tri = canon(self.cdt.face(f).vertices().map(|v| v.fix().index() as u32));
+        let k = f.index();
+        if k >= self.queued.len() {
+            self.queued
+                .resize(self.cdt.num_all_faces().max(k + 1), [NONE; 3]);
+        }
+        if self.queued[k] == tri {
+            return Ok(());
+        }
+        let (bad, ok) = self.badness(f)?;
+        if !ok {
+            self.queued[k] = tri;
+            heap.push(Item { bad, tri });
         }
         Ok(())
     }
@@ -938,6 +1004,9 @@ impl Mesher<'_> {
         let mut inserted = 0;
         while let Some(it) = heap.pop() {
             let Some(f) = self.find(it.tri) else { continue };
+            if let Some(q) = self.queued.get_mut(f.index()) {
+                *q = [NONE; 3];
+            }
             let (_, ok) = self.badness(f)?;
             if ok {
                 continue;
@@ -954,8 +1023,11 @@ impl Mesher<'_> {
                         return Ok(inserted);
                     }
                     let before = self.cdt.num_vertices();
-                    let v = self.cdt.insert(sp(x)).map_err(|e| Mesh2dError::Internal {
-                        what: format!("spade insert: {e:?}"),
+                    let hint = self.cdt.face(f).vertices()[0].fix();
+                    let v = self.cdt.insert_with_hint(sp(x), hint).map_err(|e| {
+                        Mesh2dError::Internal {
+                            what: format!("spade insert: {e:?}"),
+                        }
                     })?;
                     if v.index() < before {
                         continue; // landed on an existing vertex: nothing added
@@ -975,27 +1047,392 @@ impl Mesher<'_> {
     }
 }
 
-/// Star rings (counter-clockwise neighbours) of the new vertices `n0..`.
-fn rings(cdt: &Cdt, n0: usize) -> Vec<Vec<u32>> {
-    (n0..cdt.num_vertices())
-        .map(|i| {
-            let v = cdt.vertex(FixedVertexHandle::from_index(i));
-            v.out_edges().map(|e| e.to().fix().index() as u32).collect()
-        })
-        .collect()
+// ---------------------------------------------------------------------------------------------
+// improvement: the inside triangles with adjacency, edge flips and point moves
+
+/// No neighbour: the side is a segment (loop side or constraint), never flipped.
+const NONE: u32 = u32::MAX;
+
+/// Index of a triangle in [`TriMesh`] (hot arrays are indexed by `u32`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct TriId(u32);
+
+impl TriId {
+    #[inline]
+    fn ix(self) -> usize {
+        self.0 as usize
+    }
 }
 
-fn star_ok(pts: &[DVec2], ring: &[u32], x: DVec2) -> Option<f64> {
-    let mut q = f64::INFINITY;
-    for k in 0..ring.len() {
-        let a = pts[ring[k] as usize];
-        let b = pts[ring[(k + 1) % ring.len()] as usize];
-        if orient(x, a, b) <= 0.0 {
+/// The inside triangles of the CDT with their neighbours, for the improvement phase (spade has no
+/// vertex move: the points move here and local flips keep the mesh Delaunay, instead of a CDT
+/// rebuild per smoothing pass).
+struct TriMesh {
+    /// Counter-clockwise triangles (point indices).
+    tris: Vec<[u32; 3]>,
+    /// `nbr[t][k]`: the triangle across side `k` (`tris[t][k]` → `tris[t][k + 1]`), or [`NONE`]
+    /// for a segment.
+    nbr: Vec<[u32; 3]>,
+    /// Star of every point: `star[star_off[i]..star_off[i + 1]]` are the triangles around `i`.
+    star_off: Vec<u32>,
+    /// See `star_off`.
+    star: Vec<TriId>,
+}
+
+impl TriMesh {
+    fn from_cdt(cdt: &Cdt, inside: &[bool]) -> TriMesh {
+        let mut id = vec![NONE; cdt.num_all_faces()];
+        let mut tris = Vec::with_capacity(cdt.num_inner_faces());
+        for f in cdt.inner_faces() {
+            if inside[f.fix().index()] {
+                id[f.fix().index()] = tris.len() as u32;
+                tris.push(f.vertices().map(|v| v.fix().index() as u32));
+            }
+        }
+        let mut nbr = vec![[NONE; 3]; tris.len()];
+        for f in cdt.inner_faces() {
+            let t = id[f.fix().index()];
+            if t == NONE {
+                continue;
+            }
+            for (k, e) in f.adjacent_edges().iter().enumerate() {
+                if e.is_constraint_edge() {
+                    continue;
+                }
+                if let Some(n) = e.rev().face().as_inner() {
+                    nbr[t as usize][k] = id[n.fix().index()];
+                }
+            }
+        }
+        let mut m = TriMesh {
+            tris,
+            nbr,
+            star_off: Vec::new(),
+            star: Vec::new(),
+        };
+        m.stars(cdt.num_vertices());
+        m
+    }
+
+    /// Rebuild the point stars (counting sort by point, triangles in index order).
+    fn stars(&mut self, np: usize) {
+        let mut off = vec![0u32; np + 1];
+        for t in &self.tris {
+            for &i in t {
+                off[i as usize + 1] += 1;
+            }
+        }
+        for i in 0..np {
+            off[i + 1] += off[i];
+        }
+        let mut fill = off.clone();
+        let mut star = vec![TriId(0); off[np] as usize];
+        for (t, tri) in self.tris.iter().enumerate() {
+            for &i in tri {
+                star[fill[i as usize] as usize] = TriId(t as u32);
+                fill[i as usize] += 1;
+            }
+        }
+        self.star_off = off;
+        self.star = star;
+    }
+
+    fn star_of(&self, i: usize) -> &[TriId] {
+        &self.star[self.star_off[i] as usize..self.star_off[i + 1] as usize]
+    }
+
+    /// The two other corners `(b, c)` of triangle `t` seen from its corner `i` (counter-clockwise
+    /// `i, b, c`).
+    #[inline]
+    fn opposite(&self, t: TriId, i: u32) -> (u32, u32) {
+        let v = self.tris[t.ix()];
+        if v[0] == i {
+            (v[1], v[2])
+        } else if v[1] == i {
+            (v[2], v[0])
+        } else {
+            (v[0], v[1])
+        }
+    }
+
+    /// Worst scaled Jacobian of the star of `i` with `i` at `x`, or `None` when a triangle of the
+    /// star would not be strictly counter-clockwise (exact).
+    fn star_quality(&self, pts: &[DVec2], i: u32, x: DVec2) -> Option<f64> {
+        self.star_min_sum(pts, i, x).map(|q| q.0)
+    }
+
+    /// Worst and summed scaled Jacobian of the star of `i` with `i` at `x` (`None` as in
+    /// [`TriMesh::star_quality`]).
+    fn star_min_sum(&self, pts: &[DVec2], i: u32, x: DVec2) -> Option<(f64, f64)> {
+        let (mut q, mut sum) = (f64::INFINITY, 0.0);
+        for &t in self.star_of(i as usize) {
+            let (b, c) = self.opposite(t, i);
+            let (pb, pc) = (pts[b as usize], pts[c as usize]);
+            if orient(x, pb, pc) <= 0.0 {
+                return None;
+            }
+            let s = sj([x, pb, pc]);
+            q = q.min(s);
+            sum += s;
+        }
+        Some((q, sum))
+    }
+
+    /// Side of `u` facing `t`.
+    #[inline]
+    fn side_to(&self, u: u32, t: u32) -> Option<usize> {
+        (0..3).find(|&j| self.nbr[u as usize][j] == t)
+    }
+
+    /// The flip of side `k` of `t`: `(a, b, c, d, u, j)` with `t = (a, b, c)`, `u = (b, a, d)`
+    /// and `j` the side of `u` facing `t`; `None` for a segment.
+    #[inline]
+    fn quad(&self, t: u32, k: usize) -> Option<(u32, u32, u32, u32, u32, usize)> {
+        let u = self.nbr[t as usize][k];
+        if u == NONE {
             return None;
         }
-        q = q.min(sj([x, a, b]));
+        let j = self.side_to(u, t)?;
+        let tv = self.tris[t as usize];
+        let d = self.tris[u as usize][(j + 2) % 3];
+        Some((tv[k], tv[(k + 1) % 3], tv[(k + 2) % 3], d, u, j))
     }
-    Some(q)
+
+    /// Flip side `k` of `t` (not a segment) when both new triangles are strictly
+    /// counter-clockwise (exact); the stars are stale afterwards. Returns whether it flipped.
+    fn flip(&mut self, pts: &[DVec2], t: u32, k: usize) -> bool {
+        let Some((a, b, c, d, u, j)) = self.quad(t, k) else {
+            return false;
+        };
+        let p = |i: u32| pts[i as usize];
+        if orient(p(c), p(a), p(d)) <= 0.0 || orient(p(d), p(b), p(c)) <= 0.0 {
+            return false;
+        }
+        let (ti, ui) = (t as usize, u as usize);
+        let nb_bc = self.nbr[ti][(k + 1) % 3];
+        let nb_ca = self.nbr[ti][(k + 2) % 3];
+        let nb_ad = self.nbr[ui][(j + 1) % 3];
+        let nb_db = self.nbr[ui][(j + 2) % 3];
+        let s_bc = if nb_bc == NONE {
+            None
+        } else {
+            self.side_to(nb_bc, t)
+        };
+        let s_ad = if nb_ad == NONE {
+            None
+        } else {
+            self.side_to(nb_ad, u)
+        };
+        self.tris[ti] = [c, a, d];
+        self.nbr[ti] = [nb_ca, nb_ad, u];
+        self.tris[ui] = [d, b, c];
+        self.nbr[ui] = [nb_db, nb_bc, t];
+        if let Some(s) = s_bc {
+            self.nbr[nb_bc as usize][s] = u;
+        }
+        if let Some(s) = s_ad {
+            self.nbr[nb_ad as usize][s] = t;
+        }
+        true
+    }
+
+    /// Lawson flips from the sides in `stack` until every non-segment side is locally Delaunay
+    /// (exact `incircle`): the constrained Delaunay triangulation of the moved points, as a CDT
+    /// rebuild would give (up to cocircular ties). Returns the number of flips.
+    fn delaunay(&mut self, pts: &[DVec2], stack: &mut Vec<(u32, u8)>) -> usize {
+        let mut flips = 0;
+        // Lawson flips terminate; the cap only guards against a kernel bug
+        let cap = 20 * self.tris.len() + 1000;
+        while let Some((t, k)) = stack.pop() {
+            let Some((a, b, c, d, u, _)) = self.quad(t, k as usize) else {
+                continue;
+            };
+            let p = |i: u32| c2(pts[i as usize]);
+            if incircle(p(a), p(b), p(c), p(d)) <= 0.0 {
+                continue;
+            }
+            if self.flip(pts, t, k as usize) {
+                flips += 1;
+                if flips > cap {
+                    break;
+                }
+                stack.extend([(t, 0), (t, 1), (u, 0), (u, 1)]);
+            }
+        }
+        flips
+    }
+
+    /// Every side of the stars of the points in `moved` (for [`TriMesh::delaunay`]).
+    /// Each side once (the side between two touched triangles from the lower index).
+    fn sides_around(&self, moved: &[u32], stack: &mut Vec<(u32, u8)>) {
+        let mut touched = vec![false; self.tris.len()];
+        for &i in moved {
+            for &t in self.star_of(i as usize) {
+                touched[t.ix()] = true;
+            }
+        }
+        for (t, &on) in touched.iter().enumerate() {
+            if !on {
+                continue;
+            }
+            for k in 0..3u8 {
+                let u = self.nbr[t][k as usize];
+                if u != NONE && (!touched[u as usize] || (t as u32) < u) {
+                    stack.push((t as u32, k));
+                }
+            }
+        }
+    }
+}
+
+#[inline]
+fn c2(p: DVec2) -> Coord<f64> {
+    c(p)
+}
+
+/// One Gauss–Seidel pass of Laplacian smoothing over the new points (index order): a move (full
+/// step, then halved twice) is taken only when the star stays strictly counter-clockwise and its
+/// worst scaled Jacobian does not decrease. Returns the moved points.
+fn laplace_pass(m: &TriMesh, pts: &mut [DVec2], n0: usize) -> Vec<u32> {
+    let mut moved = Vec::new();
+    for i in n0..pts.len() {
+        let iu = i as u32;
+        let p = pts[i];
+        let Some(q0) = m.star_quality(pts, iu, p) else {
+            continue;
+        };
+        let st = m.star_of(i);
+        if st.is_empty() {
+            continue;
+        }
+        let mut target = DVec2::ZERO;
+        for &t in st {
+            target += pts[m.opposite(t, iu).0 as usize];
+        }
+        target /= st.len() as f64;
+        for step in [1.0, 0.5, 0.25] {
+            let x = p + (target - p) * step;
+            if x == p {
+                break;
+            }
+            if let Some(q) = m.star_quality(pts, iu, x) {
+                if q >= q0 {
+                    pts[i] = x;
+                    moved.push(iu);
+                    break;
+                }
+            }
+        }
+    }
+    moved
+}
+
+/// Move the new point `i` to raise the worst scaled Jacobian of its star: repeatedly step towards
+/// the apex of the equilateral triangle on the side opposite `i` in the star's worst triangle
+/// (full step, halved down to 1/8), keeping the first step that raises the star's worst value.
+/// Returns whether it moved.
+fn optimise_point(m: &TriMesh, pts: &mut [DVec2], i: u32, iters: usize) -> bool {
+    let mut moved = false;
+    let Some((mut q0, mut sum0)) = m.star_min_sum(pts, i, pts[i as usize]) else {
+        return false;
+    };
+    for _ in 0..iters {
+        let x0 = pts[i as usize];
+        // worst triangle of the star (first in star order on ties)
+        let mut worst = (f64::INFINITY, DVec2::ZERO);
+        for &t in m.star_of(i as usize) {
+            let (b, c) = m.opposite(t, i);
+            let (pb, pc) = (pts[b as usize], pts[c as usize]);
+            let s = sj([x0, pb, pc]);
+            if s < worst.0 {
+                let mid = (pb + pc) * 0.5;
+                // (x, b, c) counter-clockwise: x is on the left of b → c
+                worst = (s, mid + (pc - pb).perp() * (3f64.sqrt() * 0.5));
+            }
+        }
+        let ideal = worst.1;
+        let mut improved = false;
+        for step in [1.0, 0.5, 0.25, 0.125] {
+            let x = x0 + (ideal - x0) * step;
+            if x == x0 {
+                break;
+            }
+            if let Some((q, sum)) = m.star_min_sum(pts, i, x) {
+                if q > q0 + 1e-12 && sum >= sum0 {
+                    pts[i as usize] = x;
+                    (q0, sum0) = (q, sum);
+                    improved = true;
+                    moved = true;
+                    break;
+                }
+            }
+        }
+        if !improved {
+            break;
+        }
+    }
+    moved
+}
+
+/// Flip side `k` of `t` when that raises the worse scaled Jacobian of the two triangles on it.
+fn quality_flip(m: &mut TriMesh, pts: &[DVec2], t: u32, k: usize) -> bool {
+    let Some((a, b, c, d, _, _)) = m.quad(t, k) else {
+        return false;
+    };
+    let p = |i: u32| pts[i as usize];
+    let (s0, s1) = (sj([p(a), p(b), p(c)]), sj([p(b), p(a), p(d)]));
+    let (s2, s3) = (sj([p(c), p(a), p(d)]), sj([p(d), p(b), p(c)]));
+    s2.min(s3) > s0.min(s1) + 1e-12 && s2 + s3 >= s0 + s1 && m.flip(pts, t, k)
+}
+
+/// Worst-first improvement of the triangles whose scaled Jacobian is below `below`: quality
+/// flips of their sides, then [`optimise_point`] on their new corners, `rounds` times (each round
+/// re-collects the bad triangles). Returns the point moves made.
+fn improve_worst(
+    m: &mut TriMesh,
+    pts: &mut [DVec2],
+    n0: usize,
+    below: f64,
+    rounds: usize,
+) -> usize {
+    let mut moves = 0;
+    for _ in 0..rounds {
+        let mut bad: Vec<(f64, u32)> = m
+            .tris
+            .iter()
+            .enumerate()
+            .filter_map(|(t, v)| {
+                let s = sj(v.map(|i| pts[i as usize]));
+                (s < below).then_some((s, t as u32))
+            })
+            .collect();
+        if bad.is_empty() {
+            break;
+        }
+        bad.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+        let mut changed = false;
+        for &(_, t) in &bad {
+            for k in 0..3 {
+                if quality_flip(m, pts, t, k) {
+                    changed = true;
+                    break;
+                }
+            }
+        }
+        m.stars(pts.len());
+        for &(_, t) in &bad {
+            for i in m.tris[t as usize] {
+                if i as usize >= n0 && optimise_point(m, pts, i, 8) {
+                    moves += 1;
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    moves
 }
 
 /// Mesh the domain `d` with triangles of edge length about `size(p)` (UV units) at `p`.
@@ -1012,13 +1449,84 @@ pub fn triangulate(
     size: &dyn Fn(DVec2) -> f64,
     o: &Mesh2dOptions,
 ) -> Result<Mesh2d, Mesh2dError> {
+    triangulate_profiled(d, size, o).0
+}
+
+/// Wall-clock seconds spent in each phase of one [`triangulate_profiled`] call. Kept out of
+/// [`Mesh2d`] so that the mesh and its report are the same bytes every run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Mesh2dProfile {
+    /// Option checks and input validation (seconds).
+    pub validate: f64,
+    /// Initial CDT of the input points and segments (seconds).
+    pub build: f64,
+    /// Frontal point insertion (seconds).
+    pub front: f64,
+    /// Circumcentre sweeps after the front (seconds).
+    pub sweeps: f64,
+    /// Smoothing and local improvement (seconds).
+    pub smooth: f64,
+    /// Re-Delaunay: edge flips or CDT rebuilds (seconds).
+    pub redelaunay: f64,
+    /// Output triangles and final checks (seconds).
+    pub output: f64,
+    /// Quality report (seconds).
+    pub report: f64,
+}
+
+impl Mesh2dProfile {
+    /// The phases as (name, seconds), in pipeline order.
+    pub fn phases(&self) -> [(&'static str, f64); 8] {
+        [
+            ("validate", self.validate),
+            ("build", self.build),
+            ("front", self.front),
+            ("sweeps", self.sweeps),
+            ("smooth", self.smooth),
+            ("redelaunay", self.redelaunay),
+            ("output", self.output),
+            ("report", self.report),
+        ]
+    }
+}
+
+/// [`triangulate`], also timing its phases (the timing is returned even when meshing fails, up
+/// to the failing phase).
+pub fn triangulate_profiled(
+    d: &Domain2d,
+    size: &dyn Fn(DVec2) -> f64,
+    o: &Mesh2dOptions,
+) -> (Result<Mesh2d, Mesh2dError>, Mesh2dProfile) {
+    let mut prof = Mesh2dProfile::default();
+    let r = mesh_impl(d, size, o, &mut prof);
+    (r, prof)
+}
+
+fn lap(t: &mut std::time::Instant) -> f64 {
+    let now = std::time::Instant::now();
+    let s = (now - *t).as_secs_f64();
+    *t = now;
+    s
+}
+
+fn mesh_impl(
+    d: &Domain2d,
+    size: &dyn Fn(DVec2) -> f64,
+    o: &Mesh2dOptions,
+    prof: &mut Mesh2dProfile,
+) -> Result<Mesh2d, Mesh2dError> {
+    let mut clock = std::time::Instant::now();
     check_options(o)?;
     let segs = segments(d)?;
     validate(d, &segs)?;
+    prof.validate = lap(&mut clock);
     let n0 = d.points.len();
     let cdt = build(&d.points, &segs)?;
+    prof.build = lap(&mut clock);
     let mut m = Mesher {
         size,
+        sin_limit: o.angle_limit_deg.to_radians().sin(),
+        queued: Vec::new(),
         o,
         cdt,
         added: 0,
@@ -1029,87 +1537,64 @@ pub fn triangulate(
     // frontal insertion
     let inside_f = classify(&m.cdt, d);
     let mut heap = BinaryHeap::new();
-    for f in m.cdt.inner_faces() {
-        if inside_f[f.fix().index()] {
-            heap.push(m.item(f.fix())?);
+    let faces: Vec<_> = m.cdt.fixed_inner_faces().collect();
+    for f in faces {
+        if inside_f[f.index()] {
+            m.push_unaccepted(f, &mut heap)?;
         }
     }
     m.run(&mut heap, false)?;
+    prof.front = lap(&mut clock);
     for _ in 0..MAX_SWEEPS {
         if m.budget_hit {
             break;
         }
         let inside_f = classify(&m.cdt, d);
         let mut heap = BinaryHeap::new();
-        for f in m.cdt.inner_faces() {
-            if inside_f[f.fix().index()] && !m.badness(f.fix())?.1 {
-                heap.push(m.item(f.fix())?);
+        m.queued.clear();
+        let faces: Vec<_> = m.cdt.fixed_inner_faces().collect();
+        for f in faces {
+            if inside_f[f.index()] {
+                m.push_unaccepted(f, &mut heap)?;
             }
         }
         if heap.is_empty() || m.run(&mut heap, true)? == 0 {
             break;
         }
     }
+    prof.sweeps = lap(&mut clock);
     let (refused, budget_hit) = (m.refused, m.budget_hit);
-    let mut cdt = m.cdt;
+    let cdt = m.cdt;
     let mut pts: Vec<DVec2> = cdt.vertices().map(|v| dv(v.position())).collect();
+    let inside_f = classify(&cdt, d);
+    let mut tm = TriMesh::from_cdt(&cdt, &inside_f);
+    drop(cdt);
+    prof.output += lap(&mut clock);
 
-    // smoothing + re-Delaunay
+    // smoothing + local re-Delaunay (flips), then worst-first improvement
     let mut moves = 0usize;
+    let mut stack = Vec::new();
     for _ in 0..o.smoothing_passes {
         if pts.len() == n0 {
             break;
         }
-        let rs = rings(&cdt, n0);
-        let mut moved = 0usize;
-        for (k, ring) in rs.iter().enumerate() {
-            let i = n0 + k;
-            let p = pts[i];
-            let Some(q0) = star_ok(&pts, ring, p) else {
-                continue;
-            };
-            let mut target = DVec2::ZERO;
-            for &j in ring {
-                target += pts[j as usize];
-            }
-            target /= ring.len().max(1) as f64;
-            for step in [1.0, 0.5, 0.25] {
-                let x = p + (target - p) * step;
-                if let Some(q) = star_ok(&pts, ring, x) {
-                    if q >= q0 && x != p {
-                        pts[i] = x;
-                        moved += 1;
-                        break;
-                    }
-                }
-            }
-        }
-        moves += moved;
-        cdt = build(&pts, &segs)?;
-        if moved == 0 {
+        let moved = laplace_pass(&tm, &mut pts, n0);
+        moves += moved.len();
+        prof.smooth += lap(&mut clock);
+        tm.sides_around(&moved, &mut stack);
+        tm.delaunay(&pts, &mut stack);
+        tm.stars(pts.len());
+        prof.redelaunay += lap(&mut clock);
+        if moved.is_empty() {
             break;
         }
     }
+    moves += improve_worst(&mut tm, &mut pts, n0, o.improve_below, o.improve_rounds);
+    prof.smooth += lap(&mut clock);
+    let tris = tm.tris;
 
-    // output and checks
-    let inside_f = classify(&cdt, d);
-    let mut tris = Vec::new();
-    for f in cdt.inner_faces() {
-        if inside_f[f.fix().index()] {
-            tris.push(f.vertices().map(|v| v.fix().index() as u32));
-        }
-    }
-    for s in &segs {
-        let (a, b) = (
-            FixedVertexHandle::from_index(s[0] as usize),
-            FixedVertexHandle::from_index(s[1] as usize),
-        );
-        if !cdt.exists_constraint(a, b) {
-            return Err(Mesh2dError::Internal {
-                what: format!("segment {}-{} is not an edge", s[0], s[1]),
-            });
-        }
-    }
+    // checks
+    let mut edges: Vec<(u32, u32)> = Vec::with_capacity(3 * tris.len());
     let mut used = vec![false; pts.len()];
     for t in &tris {
         let [a, b, cc] = t.map(|i| pts[i as usize]);
@@ -1118,8 +1603,21 @@ pub fn triangulate(
                 what: format!("triangle {t:?} is not counter-clockwise"),
             });
         }
-        for &i in t {
+        for k in 0..3 {
+            let (i, j) = (t[k], t[(k + 1) % 3]);
+            edges.push((i.min(j), i.max(j)));
             used[i as usize] = true;
+        }
+    }
+    edges.sort_unstable();
+    for s in &segs {
+        if edges
+            .binary_search(&(s[0].min(s[1]), s[0].max(s[1])))
+            .is_err()
+        {
+            return Err(Mesh2dError::Internal {
+                what: format!("segment {}-{} is not an edge", s[0], s[1]),
+            });
         }
     }
     if let Some(i) = used.iter().position(|u| !u) {
@@ -1128,6 +1626,7 @@ pub fn triangulate(
         });
     }
 
+    prof.output += lap(&mut clock);
     let mut notes = Vec::new();
     if budget_hit {
         notes.push(format!(
@@ -1141,6 +1640,7 @@ pub fn triangulate(
         ));
     }
     let report = report(&pts, &tris, n0, size, o, moves, !budget_hit, notes)?;
+    prof.report = lap(&mut clock);
     Ok(Mesh2d {
         points: pts,
         tris,

@@ -8,7 +8,9 @@ mod common;
 use std::f64::consts::TAU;
 
 use glam::DVec2;
-use orphan_remesh::systems::mesh2d::{triangulate, Domain2d, Mesh2d, Mesh2dError, Mesh2dOptions};
+use orphan_remesh::systems::mesh2d::{
+    triangulate, triangulate_profiled, Domain2d, Mesh2d, Mesh2dError, Mesh2dOptions,
+};
 
 // ---------------------------------------------------------------------------------------------
 // Domain builders
@@ -556,11 +558,13 @@ fn a_domain_of_about_100k_triangles_meshes_validly_and_reports_its_debug_time() 
     let mut d = Domain2d::default();
     poly(&mut d, &rect(0.0, 0.0, 208.0, 208.0), &|_| 1.0);
     let t0 = std::time::Instant::now();
-    let m = triangulate(&d, &|_| 1.0, &Mesh2dOptions::default()).expect("large mesh");
+    let (m, prof) = triangulate_profiled(&d, &|_| 1.0, &Mesh2dOptions::default());
+    let m = m.expect("large mesh");
     let s = t0.elapsed().as_secs_f64();
     eprintln!(
-        "100k: {} triangles in {s:.2} s (debug build, deps opt-level 2)",
-        m.tris.len()
+        "100k: {} triangles in {s:.2} s (debug build, deps opt-level 2); phases {:?}",
+        m.tris.len(),
+        prof.phases()
     );
     assert!(
         m.tris.len() > 90_000 && m.tris.len() < 110_000,
