@@ -7,7 +7,7 @@ use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use glam::DVec2;
-use orphan_remesh::systems::mesh2d::{triangulate, Domain2d, Mesh2dOptions};
+use orphan_remesh::systems::mesh2d::{triangulate, triangulate_profiled, Domain2d, Mesh2dOptions};
 
 fn square(side: f64) -> Domain2d {
     let n = side as usize;
@@ -35,7 +35,10 @@ fn square(side: f64) -> Domain2d {
 fn bench_mesh2d(c: &mut Criterion) {
     let d = square(208.0);
     let o = Mesh2dOptions::default();
-    let m = triangulate(&d, &|_| 1.0, &o).expect("mesh");
+    // one profiled run first: the phase split (seconds) goes to stderr
+    let (m, prof) = triangulate_profiled(&d, &|_| 1.0, &o);
+    let m = m.expect("mesh");
+    eprintln!("mesh2d phases (s): {:?}", prof.phases());
     let mut g = c.benchmark_group("mesh2d");
     g.sample_size(10);
     g.throughput(Throughput::Elements(m.tris.len() as u64));

@@ -767,6 +767,21 @@ fn canon(v: [u32; 3]) -> [u32; 3] {
     [v[k], v[(k + 1) % 3], v[(k + 2) % 3]]
 }
 
+/// Candidate points of one face (at most three front points and the circumcentre).
+type Cands = smallvec::SmallVec<[DVec2; 4]>;
+
+/// Where a straight walk ends ([`Mesher::walk`]).
+enum Walk {
+    /// Strictly inside this face.
+    Face(FixedFaceHandle<InnerTag>),
+    /// On this edge (not at an end).
+    Edge(spade::handles::FixedDirectedEdgeHandle),
+    /// The walk crosses a segment or leaves the triangulation.
+    Blocked,
+    /// A degenerate case: decide otherwise.
+    Unsure,
+}
+
 struct Mesher<'a> {
     size: &'a dyn Fn(DVec2) -> f64,
     /// `sin(angle_limit_deg)`.
@@ -801,7 +816,11 @@ impl Mesher<'_> {
 
     /// Ratio of circumradius to the target one (`h/√3`), and whether the face is accepted.
     fn badness(&self, f: FixedFaceHandle<InnerTag>) -> Result<(f64, bool), Mesh2dError> {
-        let t = self.pos(f);
+        self.badness_of(self.pos(f))
+    }
+
+    /// [`Mesher::badness`] of the triangle `t` (counter-clockwise positions).
+    fn badness_of(&self, t: [DVec2; 3]) -> Result<(f64, bool), Mesh2dError> {
         let g = (t[0] + t[1] + t[2]) / 3.0;
         let h = self.h(g)?;
         // no trigonometry: R = abc / (4 area) and sin(smallest angle) = 2 area / (product of
@@ -828,6 +847,63 @@ impl Mesher<'_> {
         (e.opposite_vertex()?.fix().index() == tri[2] as usize).then(|| f.fix())
     }
 
+    /// Straight walk (exact `orient2d`) from `g`, strictly inside face `from`, to `x`: the face or
+    /// edge holding `x`, or [`Walk::Blocked`] when the segment crosses a segment (constraint) or
+    /// leaves the triangulation. Local (a few faces), unlike spade's line iterator, which first
+    /// locates `g` from the last used vertex. Degenerate cases (the segment through a vertex, `x`
+    /// on a vertex, `g` not strictly inside) give [`Walk::Unsure`].
+    fn walk(&self, from: FixedFaceHandle<InnerTag>, g: DVec2, x: DVec2) -> Walk {
+        let t = self.pos(from);
+        if !(orient(t[0], t[1], g) > 0.0
+            && orient(t[1], t[2], g) > 0.0
+            && orient(t[2], t[0], g) > 0.0)
+        {
+            return Walk::Unsure;
+        }
+        let mut f = self.cdt.face(from);
+        for _ in 0..100_000 {
+            let es = f.adjacent_edges();
+            let ps = f.positions().map(dv);
+            let o = [0, 1, 2].map(|k| orient(ps[k], ps[(k + 1) % 3], x));
+            if o.iter().all(|&v| v >= 0.0) {
+                let zeros = o.iter().filter(|&&v| v == 0.0).count();
+                return match zeros {
+                    0 => Walk::Face(f.fix()),
+                    1 => {
+                        let k = o.iter().position(|&v| v == 0.0).unwrap_or(0);
+                        Walk::Edge(es[k].fix())
+                    }
+                    _ => Walk::Unsure,
+                };
+            }
+            let mut exit = None;
+            for k in 0..3 {
+                if o[k] < 0.0 {
+                    let sa = orient(g, x, ps[k]);
+                    let sb = orient(g, x, ps[(k + 1) % 3]);
+                    if sa == 0.0 || sb == 0.0 {
+                        return Walk::Unsure;
+                    }
+                    if (sa > 0.0) != (sb > 0.0) {
+                        exit = Some(k);
+                        break;
+                    }
+                }
+            }
+            let Some(k) = exit else {
+                return Walk::Unsure;
+            };
+            if es[k].is_constraint_edge() {
+                return Walk::Blocked;
+            }
+            match es[k].rev().face().as_inner() {
+                Some(n) => f = n,
+                None => return Walk::Blocked,
+            }
+        }
+        Walk::Unsure
+    }
+
     /// Whether point `x`, proposed from face `from`, may be inserted.
     fn admissible(&self, from: FixedFaceHandle<InnerTag>, x: DVec2) -> Result<bool, Mesh2dError> {
         if !x.is_finite() {
@@ -844,20 +920,35 @@ impl Mesher<'_> {
             faces[0] = Some(from);
         } else {
             let g = (t[0] + t[1] + t[2]) / 3.0;
-            if x != g && self.cdt.intersects_constraint(sp(g), sp(x)) {
-                return Ok(false);
-            }
-            let hint = fh.vertices()[0].fix();
-            match self.cdt.locate_with_hint(sp(x), hint) {
-                PositionInTriangulation::OnFace(f) => faces[0] = Some(f),
-                PositionInTriangulation::OnEdge(e) => {
+            match self.walk(from, g, x) {
+                Walk::Blocked => return Ok(false),
+                Walk::Face(f) => faces[0] = Some(f),
+                Walk::Edge(e) => {
                     let e = self.cdt.directed_edge(e);
                     if e.is_constraint_edge() {
                         return Ok(false);
                     }
                     faces = [e.face(), e.rev().face()].map(|f| f.as_inner().map(|f| f.fix()));
                 }
-                _ => return Ok(false),
+                Walk::Unsure => {
+                    // a degenerate walk (through a vertex): spade's line iterator and locate
+                    if x != g && self.cdt.intersects_constraint(sp(g), sp(x)) {
+                        return Ok(false);
+                    }
+                    let hint = fh.vertices()[0].fix();
+                    match self.cdt.locate_with_hint(sp(x), hint) {
+                        PositionInTriangulation::OnFace(f) => faces[0] = Some(f),
+                        PositionInTriangulation::OnEdge(e) => {
+                            let e = self.cdt.directed_edge(e);
+                            if e.is_constraint_edge() {
+                                return Ok(false);
+                            }
+                            faces =
+                                [e.face(), e.rev().face()].map(|f| f.as_inner().map(|f| f.fix()));
+                        }
+                        _ => return Ok(false),
+                    }
+                }
             }
         }
         let hx = self.h(x)?;
@@ -898,13 +989,13 @@ impl Mesher<'_> {
         &self,
         f: FixedFaceHandle<InnerTag>,
         forced: bool,
-    ) -> Result<(bool, Vec<DVec2>), Mesh2dError> {
+    ) -> Result<(bool, Cands), Mesh2dError> {
         let fh = self.cdt.face(f);
         let t = self.pos(f);
         let Some((cc, r)) = circumcircle(t) else {
-            return Ok((false, Vec::new()));
+            return Ok((false, Cands::new()));
         };
-        let mut fronts: Vec<(f64, DVec2, DVec2, DVec2)> = Vec::new();
+        let mut fronts: smallvec::SmallVec<[(f64, DVec2, DVec2); 3]> = Default::default();
         for e in fh.adjacent_edges() {
             let front = if e.is_constraint_edge() {
                 true
@@ -916,13 +1007,12 @@ impl Mesher<'_> {
             };
             if front {
                 let [a, b] = e.positions().map(dv);
-                let apex = dv(e.opposite_vertex().map(|v| v.position()).unwrap_or(sp(cc)));
-                fronts.push(((b - a).length(), a, b, apex));
+                fronts.push(((b - a).length(), a, b));
             }
         }
         fronts.sort_by(|x, y| x.0.total_cmp(&y.0));
-        let mut out = Vec::new();
-        for &(l, a, b, _apex) in &fronts {
+        let mut out = Cands::new();
+        for &(l, a, b) in &fronts {
             let m = (a + b) * 0.5;
             // inward normal: the face is on the left of a→b (counter-clockwise)
             let n = (b - a).perp() / l;
@@ -950,53 +1040,64 @@ impl Mesher<'_> {
         Ok((true, out))
     }
 
+    /// Push the unaccepted faces of the star of the new vertex `v`, and the faces across its
+    /// outer sides that may have gained a front (the star face on that side is accepted; in
+    /// `forced` sweeps, all of them).
     fn push_star(
         &mut self,
         v: FixedVertexHandle,
         heap: &mut BinaryHeap<Item>,
+        forced: bool,
     ) -> Result<(), Mesh2dError> {
-        let mut faces: smallvec::SmallVec<[FixedFaceHandle<InnerTag>; 16]> = Default::default();
+        type Pair = (FixedFaceHandle<InnerTag>, Option<FixedFaceHandle<InnerTag>>);
+        let mut faces: smallvec::SmallVec<[Pair; 12]> = Default::default();
         for e in self.cdt.vertex(v).out_edges() {
             if let Some(f) = e.face().as_inner() {
-                faces.push(f.fix());
                 // the star's other faces are pushed by their own out-edge; only the face across
                 // the side opposite `v` can have changed its front status
                 let opp = e.next();
-                if !opp.is_constraint_edge() {
-                    if let Some(n) = opp.rev().face().as_inner() {
-                        faces.push(n.fix());
-                    }
-                }
+                let n = if opp.is_constraint_edge() {
+                    None
+                } else {
+                    opp.rev().face().as_inner().map(|n| n.fix())
+                };
+                faces.push((f.fix(), n));
             }
         }
-        for f in faces {
-            self.push_unaccepted(f, heap)?;
+        for (f, n) in faces {
+            let accepted = self.push_unaccepted(f, heap)?;
+            if let Some(n) = n {
+                if accepted || forced {
+                    self.push_unaccepted(n, heap)?;
+                }
+            }
         }
         Ok(())
     }
 
     /// Push `f` unless it is accepted (acceptance depends on the face alone, so an accepted face
-    /// never needs a visit).
+    /// never needs a visit). Returns whether it is accepted.
     fn push_unaccepted(
         &mut self,
         f: FixedFaceHandle<InnerTag>,
         heap: &mut BinaryHeap<Item>,
-    ) -> Result<(), Mesh2dError> {
-        let tri = canon(self.cdt.face(f).vertices().map(|v| v.fix().index() as u32));
+    ) -> Result<bool, Mesh2dError> {
+        let vs = self.cdt.face(f).vertices();
+        let tri = canon(vs.map(|v| v.fix().index() as u32));
         let k = f.index();
         if k >= self.queued.len() {
             self.queued
                 .resize(self.cdt.num_all_faces().max(k + 1), [NONE; 3]);
         }
         if self.queued[k] == tri {
-            return Ok(());
+            return Ok(false);
         }
-        let (bad, ok) = self.badness(f)?;
+        let (bad, ok) = self.badness_of(vs.map(|v| dv(v.position())))?;
         if !ok {
             self.queued[k] = tri;
             heap.push(Item { bad, tri });
         }
-        Ok(())
+        Ok(ok)
     }
 
     /// Process the heap; `forced` lets faces without a front use their circumcentre.
@@ -1007,10 +1108,7 @@ impl Mesher<'_> {
             if let Some(q) = self.queued.get_mut(f.index()) {
                 *q = [NONE; 3];
             }
-            let (_, ok) = self.badness(f)?;
-            if ok {
-                continue;
-            }
+            // the same triangle as when pushed, so still unaccepted
             let (has_front, cands) = self.candidates(f, forced)?;
             if !has_front && !forced {
                 continue;
@@ -1034,7 +1132,7 @@ impl Mesher<'_> {
                     }
                     self.added += 1;
                     inserted += 1;
-                    self.push_star(v, heap)?;
+                    self.push_star(v, heap, forced)?;
                     done = true;
                     break;
                 }
@@ -1545,6 +1643,8 @@ fn mesh_impl(
     }
     m.run(&mut heap, false)?;
     prof.front = lap(&mut clock);
+    // the classification of the current CDT, when no point was inserted since
+    let mut current: Option<Vec<bool>> = None;
     for _ in 0..MAX_SWEEPS {
         if m.budget_hit {
             break;
@@ -1559,6 +1659,7 @@ fn mesh_impl(
             }
         }
         if heap.is_empty() || m.run(&mut heap, true)? == 0 {
+            current = Some(inside_f);
             break;
         }
     }
@@ -1566,7 +1667,7 @@ fn mesh_impl(
     let (refused, budget_hit) = (m.refused, m.budget_hit);
     let cdt = m.cdt;
     let mut pts: Vec<DVec2> = cdt.vertices().map(|v| dv(v.position())).collect();
-    let inside_f = classify(&cdt, d);
+    let inside_f = current.unwrap_or_else(|| classify(&cdt, d));
     let mut tm = TriMesh::from_cdt(&cdt, &inside_f);
     drop(cdt);
     prof.output += lap(&mut clock);
@@ -1591,12 +1692,12 @@ fn mesh_impl(
     }
     moves += improve_worst(&mut tm, &mut pts, n0, o.improve_below, o.improve_rounds);
     prof.smooth += lap(&mut clock);
-    let tris = tm.tris;
-
-    // checks
-    let mut edges: Vec<(u32, u32)> = Vec::with_capacity(3 * tris.len());
+    // checks; the unique edges (each shared side once, from its lower triangle; segment sides
+    // sorted and deduplicated, an interior constraint having a triangle on both sides)
+    let mut edges: Vec<[u32; 2]> = Vec::with_capacity(3 * tm.tris.len() / 2 + 16);
+    let mut seg_sides: Vec<(u32, u32)> = Vec::new();
     let mut used = vec![false; pts.len()];
-    for t in &tris {
+    for (ti, t) in tm.tris.iter().enumerate() {
         let [a, b, cc] = t.map(|i| pts[i as usize]);
         if orient(a, b, cc) <= 0.0 {
             return Err(Mesh2dError::Internal {
@@ -1605,13 +1706,19 @@ fn mesh_impl(
         }
         for k in 0..3 {
             let (i, j) = (t[k], t[(k + 1) % 3]);
-            edges.push((i.min(j), i.max(j)));
             used[i as usize] = true;
+            let u = tm.nbr[ti][k];
+            if u == NONE {
+                seg_sides.push((i.min(j), i.max(j)));
+            } else if (ti as u32) < u {
+                edges.push([i.min(j), i.max(j)]);
+            }
         }
     }
-    edges.sort_unstable();
+    seg_sides.sort_unstable();
+    seg_sides.dedup();
     for s in &segs {
-        if edges
+        if seg_sides
             .binary_search(&(s[0].min(s[1]), s[0].max(s[1])))
             .is_err()
         {
@@ -1620,6 +1727,8 @@ fn mesh_impl(
             });
         }
     }
+    edges.extend(seg_sides.iter().map(|&(i, j)| [i, j]));
+    let tris = tm.tris;
     if let Some(i) = used.iter().position(|u| !u) {
         return Err(Mesh2dError::Internal {
             what: format!("point {i} is in no triangle"),
@@ -1639,7 +1748,7 @@ fn mesh_impl(
             "{refused} unaccepted triangle visit(s) found no admissible point (next to unsplittable segments)"
         ));
     }
-    let report = report(&pts, &tris, n0, size, o, moves, !budget_hit, notes)?;
+    let report = report(&pts, &tris, &edges, n0, size, o, moves, !budget_hit, notes)?;
     prof.report = lap(&mut clock);
     Ok(Mesh2d {
         points: pts,
@@ -1652,6 +1761,7 @@ fn mesh_impl(
 fn report(
     pts: &[DVec2],
     tris: &[[u32; 3]],
+    edges: &[[u32; 2]],
     n0: usize,
     size: &dyn Fn(DVec2) -> f64,
     o: &Mesh2dOptions,
@@ -1673,15 +1783,9 @@ fn report(
         let p = tp(t);
         tri_scaled_jacobian(p.map(|q| DVec3::new(q.x, q.y, 0.0)))
     }));
-    let mut edges: Vec<[u32; 2]> = tris
-        .iter()
-        .flat_map(|t| (0..3).map(move |k| [t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3])]))
-        .collect();
-    edges.sort_unstable();
-    edges.dedup();
     let mut ratios = Vec::with_capacity(edges.len());
     let mut inner = Vec::new();
-    for e in &edges {
+    for e in edges {
         let (a, b) = (pts[e[0] as usize], pts[e[1] as usize]);
         let m = (a + b) * 0.5;
         let h = size(m);
