@@ -6,7 +6,7 @@
 //! Domain2d ──validate──▶ CDT of the fixed points + segments (spade) ──▶ frontal point insertion
 //!   (exact predicates)        │ classify faces (flood fill + winding)      │ (size field, Rebay)
 //!                             ▼                                            ▼
-//!                 Mesh2d + report ◀── re-Delaunay (rebuild CDT) ◀── smooth the new points
+//!   Mesh2d + report ◀── worst-first improvement ◀── smooth + re-Delaunay (local flips, own arrays)
 //! ```
 //!
 //! 1. **Validation** (exact `robust::orient2d`): finite coordinates, distinct points, indices in
@@ -29,8 +29,12 @@
 //!    the front (a segment or an accepted triangle) gets a new point on the perpendicular bisector
 //!    of its front edge, at the distance that makes the new triangle on that edge have the target
 //!    circumradius (never beyond the old triangle's circumcircle). The worst such triangle goes
-//!    first (a binary heap keyed by the ratio, ties by vertex index: deterministic). A point is
-//!    refused when it is not reachable from its triangle without crossing a segment, lies on a
+//!    first (a binary heap keyed by the ratio, ties by vertex index: deterministic); only
+//!    unaccepted faces enter the heap (acceptance depends on the triangle alone), each at most once
+//!    while queued. A point is
+//!    refused when it is not reachable from its triangle without crossing a segment (an exact
+//!    straight walk from the triangle's centroid, local; spade's line iterator only for degenerate
+//!    walks through a vertex), lies on a
 //!    segment, falls inside the diametral circle of a nearby segment (it would need a split), or is
 //!    closer than [`Mesh2dOptions::min_distance`]` · size` to a nearby vertex. Triangles left
 //!    unaccepted after the front has swept the domain get their circumcentre (same refusals), a few
@@ -38,16 +42,34 @@
 //! 5. **Improvement.** [`Mesh2dOptions::smoothing_passes`] passes of Laplacian smoothing of the new
 //!    points only (Gauss–Seidel in index order). A move (full step, then halved twice) is taken
 //!    only when every triangle of the point's star stays counter-clockwise (exact `orient2d`) and the
-//!    star's worst scaled Jacobian does not decrease. Each pass is followed by a rebuild of the CDT
-//!    from all points (re-Delaunay), the input points keeping their indices.
+//!    star's worst scaled Jacobian does not decrease. The points move in the mesher's own triangle
+//!    arrays (`TriMesh`: triangles + neighbours + point stars; spade has no vertex move), and
+//!    each pass is followed by Lawson flips (exact `incircle`) of the sides around the moved
+//!    points until every non-segment side is locally Delaunay: the same constrained Delaunay
+//!    triangulation a CDT rebuild gives (up to cocircular ties), at a fraction of the cost.
+//!    Then **worst-first improvement** of the triangles whose scaled Jacobian is below
+//!    [`Mesh2dOptions::improve_below`], [`Mesh2dOptions::improve_rounds`] rounds: flip a side of
+//!    such a triangle when that raises the worse of the two triangles on it (and not their sum's
+//!    loss), then move each of its new corners towards the apex of the equilateral triangle on
+//!    the opposite side of its star's worst triangle, keeping a step only when the star's worst
+//!    value rises and its sum does not fall. Input points never move.
 //! 6. **Checks** on the result: every segment is an edge, every triangle is strictly
 //!    counter-clockwise (exact), every point is a vertex; a failure is an error, never a bad mesh.
 //!
 //! **Partial success** is data: [`Mesh2dReport::complete`] is false (with a note) when the point
 //! budget [`Mesh2dOptions::max_new_points`] ran out; the mesh is still valid.
 //!
-//! **Cost.** Every insertion is local (spade's walk + a star update); the heap holds each face at
-//! most a few times. Validation is a sweep over x-sorted bounding boxes. Everything is sequential
+//! **Limits.** Segments are never split, so a triangle whose three corners are input points (a
+//! strip narrower than the size between two boundary runs whose points face each other) or that
+//! sits in an acute input corner keeps the quality the boundary gives it: the constrained Delaunay
+//! triangulation already maximises the smallest angle over the fixed points, and a new point
+//! there would be closer than `min_distance · size`. The fix for those is upstream (grade the
+//! size to the strip width, stagger the points of the two runs); see `tests/mesh2d_quality.rs`.
+//!
+//! **Cost** (release, 2-core VM, 100k triangles of `benches/mesh2d.rs`: about 0.27 s, of which
+//! front 55 %, smoothing 20 %, flips 11 %; [`triangulate_profiled`] gives the split). Every
+//! insertion is local (a short exact walk, spade's hinted insert, a star update); no CDT is
+//! rebuilt. Validation is a sweep over x-sorted bounding boxes. Everything is sequential
 //! and ordered by index, so the result is the same bytes whatever the thread count.
 
 // Numeric code indexes several parallel arrays by the same id.
@@ -823,8 +845,8 @@ impl Mesher<'_> {
     fn badness_of(&self, t: [DVec2; 3]) -> Result<(f64, bool), Mesh2dError> {
         let g = (t[0] + t[1] + t[2]) / 3.0;
         let h = self.h(g)?;
-        // no trigonometry: R = abc / (4 area) and sin(smallest angle) = 2 area / (product of
-        // the two longest sides); the smallest angle is below 60 degrees, where sin is monotone
+        // no trigonometry: sin(smallest angle) = 2 area / (product of the two longest sides);
+        // the smallest angle is below 60 degrees, where sin is monotone
         let (a2, b2, c2) = (
             t[0].distance_squared(t[1]),
             t[1].distance_squared(t[2]),
@@ -834,10 +856,19 @@ impl Mesher<'_> {
         if !(area2 > 0.0 && area2.is_finite()) {
             return Ok((f64::INFINITY, false));
         }
-        let rho = (a2 * b2 * c2).sqrt() / (2.0 * area2) * 3f64.sqrt() / h;
+        // the circumradius from the circumcentre (as the candidates use it): congruent
+        // triangles of regular layouts get the same heap key bit for bit
+        let rho = circumcircle(t).map(|c| c.1).unwrap_or(f64::INFINITY) * 3f64.sqrt() / h;
         let sin_min = area2 / (a2 * b2).max(b2 * c2).max(c2 * a2).sqrt();
-        let ok = rho <= self.o.accept_ratio && sin_min >= self.sin_limit;
-        Ok((rho, ok))
+        // within rounding of the limit (regular layouts sit exactly on 30 degrees), decide with
+        // the arc-cosine as the report does
+        const TIE: f64 = 1e-9;
+        let angle_ok = if (sin_min - self.sin_limit).abs() <= TIE {
+            angles_deg(t) >= self.o.angle_limit_deg
+        } else {
+            sin_min >= self.sin_limit
+        };
+        Ok((rho, rho <= self.o.accept_ratio && angle_ok))
     }
 
     fn find(&self, tri: [u32; 3]) -> Option<FixedFaceHandle<InnerTag>> {
@@ -1425,19 +1456,38 @@ fn laplace_pass(m: &TriMesh, pts: &mut [DVec2], n0: usize) -> Vec<u32> {
     moved
 }
 
-/// Move the new point `i` to raise the worst scaled Jacobian of its star: repeatedly step towards
-/// the apex of the equilateral triangle on the side opposite `i` in the star's worst triangle
-/// (full step, halved down to 1/8), keeping the first step that raises the star's worst value.
-/// Returns whether it moved.
+/// Move the new point `i` to raise the worst scaled Jacobian of its star (a derivative-free
+/// max-min search): each iteration tries steps towards the apex of the equilateral triangle on
+/// the side opposite `i` in the star's worst triangle (full, 1/2, 1/4, 1/8) and 8 compass steps of
+/// a tenth of the star's mean edge length (halved when nothing is found), and takes the best one
+/// that raises the star's worst value without lowering its sum. Returns whether it moved.
 fn optimise_point(m: &TriMesh, pts: &mut [DVec2], i: u32, iters: usize) -> bool {
     let mut moved = false;
     let Some((mut q0, mut sum0)) = m.star_min_sum(pts, i, pts[i as usize]) else {
         return false;
     };
+    let x0 = pts[i as usize];
+    let st = m.star_of(i as usize);
+    let mean_edge = st
+        .iter()
+        .map(|&t| pts[m.opposite(t, i).0 as usize].distance(x0))
+        .sum::<f64>()
+        / st.len().max(1) as f64;
+    let mut delta = 0.1 * mean_edge;
+    const DIRS: [(f64, f64); 8] = [
+        (1.0, 0.0),
+        (0.7071067811865476, 0.7071067811865476),
+        (0.0, 1.0),
+        (-0.7071067811865476, 0.7071067811865476),
+        (-1.0, 0.0),
+        (-0.7071067811865476, -0.7071067811865476),
+        (0.0, -1.0),
+        (0.7071067811865476, -0.7071067811865476),
+    ];
     for _ in 0..iters {
         let x0 = pts[i as usize];
         // worst triangle of the star (first in star order on ties)
-        let mut worst = (f64::INFINITY, DVec2::ZERO);
+        let mut worst = (f64::INFINITY, x0);
         for &t in m.star_of(i as usize) {
             let (b, c) = m.opposite(t, i);
             let (pb, pc) = (pts[b as usize], pts[c as usize]);
@@ -1449,24 +1499,33 @@ fn optimise_point(m: &TriMesh, pts: &mut [DVec2], i: u32, iters: usize) -> bool 
             }
         }
         let ideal = worst.1;
-        let mut improved = false;
-        for step in [1.0, 0.5, 0.25, 0.125] {
-            let x = x0 + (ideal - x0) * step;
+        let mut best: Option<(f64, f64, DVec2)> = None;
+        let tries = [1.0, 0.5, 0.25, 0.125]
+            .map(|step| x0 + (ideal - x0) * step)
+            .into_iter()
+            .chain(DIRS.iter().map(|&(dx, dy)| x0 + DVec2::new(dx, dy) * delta));
+        for x in tries {
             if x == x0 {
-                break;
+                continue;
             }
             if let Some((q, sum)) = m.star_min_sum(pts, i, x) {
-                if q > q0 + 1e-12 && sum >= sum0 {
-                    pts[i as usize] = x;
-                    (q0, sum0) = (q, sum);
-                    improved = true;
-                    moved = true;
-                    break;
+                if q > q0 + 1e-12 && sum >= sum0 && best.is_none_or(|b| q > b.0) {
+                    best = Some((q, sum, x));
                 }
             }
         }
-        if !improved {
-            break;
+        match best {
+            Some((q, sum, x)) => {
+                pts[i as usize] = x;
+                (q0, sum0) = (q, sum);
+                moved = true;
+            }
+            None => {
+                delta *= 0.5;
+                if delta < 1e-3 * mean_edge {
+                    break;
+                }
+            }
         }
     }
     moved
@@ -1520,7 +1579,7 @@ fn improve_worst(
         m.stars(pts.len());
         for &(_, t) in &bad {
             for i in m.tris[t as usize] {
-                if i as usize >= n0 && optimise_point(m, pts, i, 8) {
+                if i as usize >= n0 && optimise_point(m, pts, i, 12) {
                     moves += 1;
                     changed = true;
                 }
@@ -1823,6 +1882,172 @@ mod tests {
 
     fn v(x: f64, y: f64) -> DVec2 {
         DVec2::new(x, y)
+    }
+
+    /// A 10 × 10 square with 4 points a side on the loop and `n` pseudo-random interior points.
+    fn square_cloud(n: usize, seed: u64) -> (Domain2d, Vec<[u32; 2]>) {
+        let mut d = Domain2d::default();
+        for k in 0..16 {
+            let (side, t) = (k / 4, (k % 4) as f64 * 2.5);
+            d.points.push(match side {
+                0 => v(t, 0.0),
+                1 => v(10.0, t),
+                2 => v(10.0 - t, 10.0),
+                _ => v(0.0, 10.0 - t),
+            });
+        }
+        d.loops.push((0..16).collect());
+        let mut r = seed;
+        let mut next = || {
+            r = r
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            0.5 + 9.0 * ((r >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        for _ in 0..n {
+            let p = v(next(), next());
+            d.points.push(p);
+        }
+        let segs = segments(&d).expect("segments");
+        (d, segs)
+    }
+
+    fn tri_set(tris: &[[u32; 3]]) -> Vec<[u32; 3]> {
+        let mut t: Vec<[u32; 3]> = tris.iter().map(|&t| canon(t)).collect();
+        t.sort_unstable();
+        t
+    }
+
+    #[test]
+    fn lawson_flips_after_moving_points_give_the_cdt_a_rebuild_gives() {
+        let (d, segs) = square_cloud(300, 7);
+        let cdt = build(&d.points, &segs).expect("cdt");
+        let mut tm = TriMesh::from_cdt(&cdt, &classify(&cdt, &d));
+        let mut pts = d.points.clone();
+        // move every interior point a little wherever its star stays valid (Gauss–Seidel)
+        let mut moved = Vec::new();
+        for i in 16..pts.len() {
+            let x = pts[i]
+                + v(
+                    0.17 * ((i * 7) % 5) as f64 - 0.3,
+                    0.13 * ((i * 3) % 7) as f64 - 0.4,
+                );
+            if tm.star_quality(&pts, i as u32, x).is_some() {
+                pts[i] = x;
+                moved.push(i as u32);
+            }
+        }
+        assert!(moved.len() > 100, "only {} moves", moved.len());
+        let mut stack = Vec::new();
+        tm.sides_around(&moved, &mut stack);
+        let flips = tm.delaunay(&pts, &mut stack);
+        assert!(
+            flips > 0,
+            "the moves should break the Delaunay property somewhere"
+        );
+        let rebuilt = build(&pts, &segs).expect("rebuild");
+        let inside = classify(&rebuilt, &d);
+        let want: Vec<[u32; 3]> = rebuilt
+            .inner_faces()
+            .filter(|f| inside[f.fix().index()])
+            .map(|f| f.vertices().map(|v| v.fix().index() as u32))
+            .collect();
+        assert_eq!(tri_set(&tm.tris), tri_set(&want));
+        // and the adjacency is consistent: every neighbour points back
+        for (t, n) in tm.nbr.iter().enumerate() {
+            for &u in n {
+                if u != NONE {
+                    assert!(tm.side_to(u, t as u32).is_some(), "{t} -> {u} is one-way");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn worst_first_improvement_raises_the_worst_triangle_and_keeps_every_triangle_ccw() {
+        let (d, segs) = square_cloud(40, 3);
+        let cdt = build(&d.points, &segs).expect("cdt");
+        let mut tm = TriMesh::from_cdt(&cdt, &classify(&cdt, &d));
+        let mut pts = d.points.clone();
+        let worst = |tm: &TriMesh, pts: &[DVec2]| {
+            tm.tris
+                .iter()
+                .map(|t| sj(t.map(|i| pts[i as usize])))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let before = worst(&tm, &pts);
+        let moves = improve_worst(&mut tm, &mut pts, 16, 0.7, 4);
+        let after = worst(&tm, &pts);
+        assert!(
+            moves > 0 && after > before,
+            "worst {before} -> {after}, {moves} moves"
+        );
+        assert_eq!(&pts[..16], &d.points[..16], "input points moved");
+        for t in &tm.tris {
+            let [a, b, c] = t.map(|i| pts[i as usize]);
+            assert!(orient(a, b, c) > 0.0, "{t:?} not counter-clockwise");
+        }
+    }
+
+    #[test]
+    fn the_straight_walk_stops_at_a_segment_and_crosses_ordinary_edges() {
+        // a square split by an interior constraint x = 5 (points 4, 5), one point each side
+        let d = Domain2d {
+            points: vec![
+                v(0.0, 0.0),
+                v(10.0, 0.0),
+                v(10.0, 10.0),
+                v(0.0, 10.0),
+                v(5.0, 0.5),
+                v(5.0, 9.5),
+                v(2.0, 5.0),
+                v(8.0, 5.0),
+            ],
+            loops: vec![vec![0, 1, 2, 3]],
+            constraints: vec![[4, 5]],
+            hard_points: vec![6, 7],
+        };
+        let segs = segments(&d).expect("segments");
+        let o = Mesh2dOptions::default();
+        let m = Mesher {
+            size: &|_| 1.0,
+            sin_limit: 0.5,
+            queued: Vec::new(),
+            o: &o,
+            cdt: build(&d.points, &segs).expect("cdt"),
+            added: 0,
+            refused: 0,
+            budget_hit: false,
+        };
+        // a face left of the constraint with vertex 6
+        let f = m
+            .cdt
+            .fixed_inner_faces()
+            .find(|&f| {
+                let p = m.pos(f);
+                m.cdt
+                    .face(f)
+                    .vertices()
+                    .iter()
+                    .any(|v| v.fix().index() == 6)
+                    && p.iter().all(|q| q.x <= 5.0)
+            })
+            .expect("a face left of the crease");
+        let t = m.pos(f);
+        let g = (t[0] + t[1] + t[2]) / 3.0;
+        assert!(matches!(m.walk(f, g, v(7.0, 5.0)), Walk::Blocked));
+        assert!(matches!(m.walk(f, g, v(12.0, 5.0)), Walk::Blocked));
+        match m.walk(f, g, v(1.0, 1.0)) {
+            Walk::Face(h) => {
+                let p = m.pos(h);
+                assert!(
+                    orient(p[0], p[1], v(1.0, 1.0)) > 0.0
+                        && orient(p[1], p[2], v(1.0, 1.0)) > 0.0
+                        && orient(p[2], p[0], v(1.0, 1.0)) > 0.0
+                );
+            }
+            _ => panic!("(1, 1) is reachable from the left of the crease"),
+        }
     }
 
     #[test]

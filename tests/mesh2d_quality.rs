@@ -3,7 +3,9 @@
 //! h = 8 and the ground-truth shapes at h = 4. Every triangle with a 2D scaled Jacobian below 0.5
 //! is put in one cause class (acute input corner, three input points, boundary segment much
 //! shorter or longer than the size, next to the boundary, interior); the table is printed
-//! (`cargo test --test mesh2d_quality -- --nocapture`) and the avoidable classes are bounded.
+//! (`cargo test --test mesh2d_quality -- --nocapture`, with the debug phase timings;
+//! `MESH2D_DEBUG=1` lists every bad triangle) and snapshotted, and the avoidable classes must be
+//! empty.
 
 mod common;
 
@@ -21,7 +23,7 @@ use orphan_remesh::view::SurfaceView;
 const CAUSES: [&str; 6] = [
     "corner < 25.7 deg (unavoidable)",
     "corner 25.7-51.3 deg",
-    "three input points",
+    "three input points (strip narrower than the size)",
     "segment length off size",
     "next to the boundary",
     "interior",
@@ -202,31 +204,47 @@ fn line(name: &str, t: &Tally) -> String {
     for (k, c) in CAUSES.iter().enumerate() {
         s += &format!(" {c} {},", t.bad2d[k]);
     }
-    s += &format!(
-        "\n  mesher {:.3} s (debug), {:.2} us/tri;",
+    s + "\n"
+}
+
+fn timing(name: &str, t: &Tally) -> String {
+    let mut s = format!(
+        "{name}: mesher {:.3} s (debug), {:.2} us/tri;",
         t.seconds,
-        1e6 * t.seconds / n
+        1e6 * t.seconds / t.tris.max(1) as f64
     );
     for (p, x) in &t.phases {
-        s += &format!(" {p} {:.3}", x);
+        s += &format!(" {p} {x:.3}");
     }
     s + "\n"
 }
 
 #[test]
-fn on_real_faces_only_acute_input_corners_leave_triangles_below_half_scaled_jacobian() {
+fn on_real_faces_only_acute_corners_and_narrow_strips_leave_triangles_below_half_scaled_jacobian() {
     let verbose = std::env::var_os("MESH2D_DEBUG").is_some();
-    let mut out = String::new();
+    let (mut out, mut times) = (String::new(), String::new());
     let mut avoidable = 0;
+    let mut shapes_min = f64::INFINITY;
     for s in orphan_remesh::shapes::all() {
         let t = run(&s.view, 4.0, verbose);
-        out += &line(&format!("{} h=4", s.name), &t);
-        avoidable += t.bad2d[2..].iter().sum::<usize>();
+        let name = format!("{} h=4", s.name);
+        out += &line(&name, &t);
+        times += &timing(&name, &t);
+        avoidable += t.bad2d[3..].iter().sum::<usize>();
+        shapes_min = shapes_min.min(t.sj2_min);
     }
     let deck = orphan_remesh::io::read(&common::fixture("real/W1000BOstat.dat")).unwrap();
     let t = run(&SurfaceView::of_deck(&deck), 8.0, verbose);
     out += &line("W1000BOstat h=8", &t);
-    avoidable += t.bad2d[2..].iter().sum::<usize>();
-    eprintln!("{out}");
-    let _ = avoidable;
+    times += &timing("W1000BOstat h=8", &t);
+    avoidable += t.bad2d[3..].iter().sum::<usize>();
+    eprintln!("{out}{times}");
+    // the mesher can move and flip only around new points: every triangle below 0.5 must be one
+    // the boundary fixes (acute input corner, or three input points across a narrow strip)
+    assert_eq!(avoidable, 0, "avoidable bad triangles:\n{out}");
+    assert!(
+        shapes_min >= 0.6,
+        "ground-truth shapes 2D SJ min {shapes_min}:\n{out}"
+    );
+    common::snapshot_settings().bind(|| insta::assert_snapshot!("mesh2d_quality", out));
 }
