@@ -77,6 +77,7 @@
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
+use std::f64::consts::FRAC_1_SQRT_2;
 
 use glam::{DVec2, DVec3};
 use robust::{incircle, orient2d, Coord};
@@ -1476,13 +1477,13 @@ fn optimise_point(m: &TriMesh, pts: &mut [DVec2], i: u32, iters: usize) -> bool 
     let mut delta = 0.1 * mean_edge;
     const DIRS: [(f64, f64); 8] = [
         (1.0, 0.0),
-        (0.7071067811865476, 0.7071067811865476),
+        (FRAC_1_SQRT_2, FRAC_1_SQRT_2),
         (0.0, 1.0),
-        (-0.7071067811865476, 0.7071067811865476),
+        (-FRAC_1_SQRT_2, FRAC_1_SQRT_2),
         (-1.0, 0.0),
-        (-0.7071067811865476, -0.7071067811865476),
+        (-FRAC_1_SQRT_2, -FRAC_1_SQRT_2),
         (0.0, -1.0),
-        (0.7071067811865476, -0.7071067811865476),
+        (FRAC_1_SQRT_2, -FRAC_1_SQRT_2),
     ];
     for _ in 0..iters {
         let x0 = pts[i as usize];
