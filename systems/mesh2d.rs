@@ -812,6 +812,10 @@ struct Mesher<'a> {
     /// The vertex triple last pushed for each face index and not popped since (a face already in
     /// the heap with the same triangle, hence the same key, is not pushed again).
     queued: Vec<[u32; 3]>,
+    /// Faces popped and left unaccepted (no front yet, or no admissible point): with the faces
+    /// never popped being accepted ones, the unaccepted faces a sweep revisits are those of them
+    /// that still exist.
+    skipped: Vec<[u32; 3]>,
     o: &'a Mesh2dOptions,
     cdt: Cdt,
     added: usize,
@@ -1143,6 +1147,7 @@ impl Mesher<'_> {
             // the same triangle as when pushed, so still unaccepted
             let (has_front, cands) = self.candidates(f, forced)?;
             if !has_front && !forced {
+                self.skipped.push(it.tri);
                 continue;
             }
             let mut done = false;
@@ -1171,6 +1176,7 @@ impl Mesher<'_> {
             }
             if !done {
                 self.refused += 1;
+                self.skipped.push(it.tri);
             }
         }
         Ok(inserted)
@@ -1685,6 +1691,7 @@ fn mesh_impl(
         size,
         sin_limit: o.angle_limit_deg.to_radians().sin(),
         queued: Vec::new(),
+        skipped: Vec::new(),
         o,
         cdt,
         added: 0,
@@ -1703,23 +1710,21 @@ fn mesh_impl(
     }
     m.run(&mut heap, false)?;
     prof.front = lap(&mut clock);
-    // the classification of the current CDT, when no point was inserted since
-    let mut current: Option<Vec<bool>> = None;
     for _ in 0..MAX_SWEEPS {
         if m.budget_hit {
             break;
         }
-        let inside_f = classify(&m.cdt, d);
+        // every unaccepted inside face: every face entered the heap when made (inside faces
+        // only, unaccepted ones only), so the unaccepted faces left are the skipped ones that
+        // still exist
         let mut heap = BinaryHeap::new();
         m.queued.clear();
-        let faces: Vec<_> = m.cdt.fixed_inner_faces().collect();
-        for f in faces {
-            if inside_f[f.index()] {
+        for tri in std::mem::take(&mut m.skipped) {
+            if let Some(f) = m.find(tri) {
                 m.push_unaccepted(f, &mut heap)?;
             }
         }
         if heap.is_empty() || m.run(&mut heap, true)? == 0 {
-            current = Some(inside_f);
             break;
         }
     }
@@ -1727,7 +1732,7 @@ fn mesh_impl(
     let (refused, budget_hit) = (m.refused, m.budget_hit);
     let cdt = m.cdt;
     let mut pts: Vec<DVec2> = cdt.vertices().map(|v| dv(v.position())).collect();
-    let inside_f = current.unwrap_or_else(|| classify(&cdt, d));
+    let inside_f = classify(&cdt, d);
     let mut tm = TriMesh::from_cdt(&cdt, &inside_f);
     drop(cdt);
     prof.output += lap(&mut clock);
@@ -2014,6 +2019,7 @@ mod tests {
             size: &|_| 1.0,
             sin_limit: 0.5,
             queued: Vec::new(),
+            skipped: Vec::new(),
             o: &o,
             cdt: build(&d.points, &segs).expect("cdt"),
             added: 0,
