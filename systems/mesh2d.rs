@@ -1434,9 +1434,6 @@ fn laplace_pass(m: &TriMesh, pts: &mut [DVec2], n0: usize) -> Vec<u32> {
     for i in n0..pts.len() {
         let iu = i as u32;
         let p = pts[i];
-        let Some(q0) = m.star_quality(pts, iu, p) else {
-            continue;
-        };
         let st = m.star_of(i);
         if st.is_empty() {
             continue;
@@ -1446,7 +1443,31 @@ fn laplace_pass(m: &TriMesh, pts: &mut [DVec2], n0: usize) -> Vec<u32> {
             target += pts[m.opposite(t, iu).0 as usize];
         }
         target /= st.len() as f64;
-        for step in [1.0, 0.5, 0.25] {
+        let full = p + (target - p);
+        // the star at `p` and at the full step in one sweep over it
+        let (mut q0, mut q1) = (f64::INFINITY, Some(f64::INFINITY));
+        let mut valid = true;
+        for &t in st {
+            let (b, c) = m.opposite(t, iu);
+            let (pb, pc) = (pts[b as usize], pts[c as usize]);
+            if orient(p, pb, pc) <= 0.0 {
+                valid = false;
+                break;
+            }
+            q0 = q0.min(sj([p, pb, pc]));
+            if let Some(q) = q1 {
+                q1 = (orient(full, pb, pc) > 0.0).then(|| q.min(sj([full, pb, pc])));
+            }
+        }
+        if !valid || full == p {
+            continue;
+        }
+        if q1.is_some_and(|q| q >= q0) {
+            pts[i] = full;
+            moved.push(iu);
+            continue;
+        }
+        for step in [0.5, 0.25] {
             let x = p + (target - p) * step;
             if x == p {
                 break;

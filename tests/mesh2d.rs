@@ -390,6 +390,39 @@ fn coarse_boundary_four_times_the_size_still_gives_a_valid_mesh() {
 }
 
 #[test]
+fn worst_first_improvement_raises_the_worst_triangle_of_a_coarse_boundary_and_keeps_validity() {
+    let mut d = Domain2d::default();
+    poly(&mut d, &rect(0.0, 0.0, 10.0, 10.0), &|_| 4.0 * H);
+    circle(&mut d, v(5.0, 5.0), 2.0, 4.0 * H);
+    let off = Mesh2dOptions {
+        improve_rounds: 0,
+        ..Mesh2dOptions::default()
+    };
+    let a = triangulate(&d, &|_| H, &off).expect("without improvement");
+    let b = triangulate(&d, &|_| H, &Mesh2dOptions::default()).expect("with improvement");
+    assert_valid(&d, &b);
+    let (sa, sb) = (a.report.scaled_jacobian, b.report.scaled_jacobian);
+    eprintln!(
+        "improvement: sj min {:.3} -> {:.3}, mean {:.3} -> {:.3}",
+        sa.min, sb.min, sa.mean, sb.mean
+    );
+    assert!(sb.min > sa.min, "worst triangle {} -> {}", sa.min, sb.min);
+    assert!(sb.mean >= sa.mean, "mean {} -> {}", sa.mean, sb.mean);
+    assert_eq!(a.points.len(), b.points.len(), "improvement adds no point");
+    let bad = Mesh2dOptions {
+        improve_below: 1.5,
+        ..Mesh2dOptions::default()
+    };
+    assert!(matches!(
+        triangulate(&d, &|_| H, &bad),
+        Err(Mesh2dError::BadOption {
+            name: "improve_below",
+            ..
+        })
+    ));
+}
+
+#[test]
 fn the_same_domain_gives_the_same_bytes_every_run_and_any_thread_count() {
     let d = square_two_holes();
     let a = mesh(&d);
