@@ -66,8 +66,9 @@
 //! there would be closer than `min_distance · size`. The fix for those is upstream (grade the
 //! size to the strip width, stagger the points of the two runs); see `tests/mesh2d_quality.rs`.
 //!
-//! **Cost** (release, 2-core VM, 100k triangles of `benches/mesh2d.rs`: about 0.27 s, of which
-//! front 55 %, smoothing 20 %, flips 11 %; [`triangulate_profiled`] gives the split). Every
+//! **Cost** (release, shared 2-core VM, the 100k triangles of `benches/mesh2d.rs`: 0.26–0.31 s,
+//! of which frontal insertion about 60 %, smoothing 20 %, flips 10 %, checks and report 9 %;
+//! [`triangulate_profiled`] gives the split, the bench prints it). Every
 //! insertion is local (a short exact walk, spade's hinted insert, a star update); no CDT is
 //! rebuilt. Validation is a sweep over x-sorted bounding boxes. Everything is sequential
 //! and ordered by index, so the result is the same bytes whatever the thread count.
