@@ -49,10 +49,11 @@
 //!    triangulation a CDT rebuild gives (up to cocircular ties), at a fraction of the cost.
 //!    Then **worst-first improvement** of the triangles whose scaled Jacobian is below
 //!    [`Mesh2dOptions::improve_below`], [`Mesh2dOptions::improve_rounds`] rounds: flip a side of
-//!    such a triangle when that raises the worse of the two triangles on it (and not their sum's
-//!    loss), then move each of its new corners towards the apex of the equilateral triangle on
-//!    the opposite side of its star's worst triangle, keeping a step only when the star's worst
-//!    value rises and its sum does not fall. Input points never move.
+//!    such a triangle when that raises the worse of the two triangles on it without lowering
+//!    their sum, then move each of its new corners towards the apex of the equilateral triangle on
+//!    the opposite side of its star's worst triangle or by small compass steps, keeping the best
+//!    step that raises the star's worst value by more than it lowers the star's sum. Input points
+//!    never move.
 //! 6. **Checks** on the result: every segment is an edge, every triangle is strictly
 //!    counter-clockwise (exact), every point is a vertex; a failure is an error, never a bad mesh.
 //!
@@ -1489,7 +1490,8 @@ fn laplace_pass(m: &TriMesh, pts: &mut [DVec2], n0: usize) -> Vec<u32> {
 /// max-min search): each iteration tries steps towards the apex of the equilateral triangle on
 /// the side opposite `i` in the star's worst triangle (full, 1/2, 1/4, 1/8) and 8 compass steps of
 /// a tenth of the star's mean edge length (halved when nothing is found), and takes the best one
-/// that raises the star's worst value without lowering its sum. Returns whether it moved.
+/// that raises the star's worst value by more than it lowers the star's sum (so the mean pays
+/// at most what the worst gains). Returns whether it moved.
 fn optimise_point(m: &TriMesh, pts: &mut [DVec2], i: u32, iters: usize) -> bool {
     let mut moved = false;
     let Some((mut q0, mut sum0)) = m.star_min_sum(pts, i, pts[i as usize]) else {
@@ -1538,7 +1540,7 @@ fn optimise_point(m: &TriMesh, pts: &mut [DVec2], i: u32, iters: usize) -> bool 
                 continue;
             }
             if let Some((q, sum)) = m.star_min_sum(pts, i, x) {
-                if q > q0 + 1e-12 && sum >= sum0 && best.is_none_or(|b| q > b.0) {
+                if q > q0 + 1e-12 && sum >= sum0 - (q - q0) && best.is_none_or(|b| q > b.0) {
                     best = Some((q, sum, x));
                 }
             }
