@@ -6,7 +6,7 @@
 //! Domain2d ──validate──▶ CDT of the fixed points + segments (spade) ──▶ frontal point insertion
 //!   (exact predicates)        │ classify faces (flood fill + winding)      │ (size field, Rebay)
 //!                             ▼                                            ▼
-//!                 Mesh2d + report ◀── re-Delaunay (rebuild CDT) ◀── smooth the new points
+//!   Mesh2d + report ◀── worst-first improvement ◀── smooth + re-Delaunay (local flips, own arrays)
 //! ```
 //!
 //! 1. **Validation** (exact `robust::orient2d`): finite coordinates, distinct points, indices in
@@ -29,8 +29,12 @@
 //!    the front (a segment or an accepted triangle) gets a new point on the perpendicular bisector
 //!    of its front edge, at the distance that makes the new triangle on that edge have the target
 //!    circumradius (never beyond the old triangle's circumcircle). The worst such triangle goes
-//!    first (a binary heap keyed by the ratio, ties by vertex index: deterministic). A point is
-//!    refused when it is not reachable from its triangle without crossing a segment, lies on a
+//!    first (a binary heap keyed by the ratio, ties by vertex index: deterministic); only
+//!    unaccepted faces enter the heap (acceptance depends on the triangle alone), each at most once
+//!    while queued. A point is
+//!    refused when it is not reachable from its triangle without crossing a segment (an exact
+//!    straight walk from the triangle's centroid, local; spade's line iterator only for degenerate
+//!    walks through a vertex), lies on a
 //!    segment, falls inside the diametral circle of a nearby segment (it would need a split), or is
 //!    closer than [`Mesh2dOptions::min_distance`]` · size` to a nearby vertex. Triangles left
 //!    unaccepted after the front has swept the domain get their circumcentre (same refusals), a few
@@ -38,16 +42,36 @@
 //! 5. **Improvement.** [`Mesh2dOptions::smoothing_passes`] passes of Laplacian smoothing of the new
 //!    points only (Gauss–Seidel in index order). A move (full step, then halved twice) is taken
 //!    only when every triangle of the point's star stays counter-clockwise (exact `orient2d`) and the
-//!    star's worst scaled Jacobian does not decrease. Each pass is followed by a rebuild of the CDT
-//!    from all points (re-Delaunay), the input points keeping their indices.
+//!    star's worst scaled Jacobian does not decrease. The points move in the mesher's own triangle
+//!    arrays (`TriMesh`: triangles + neighbours + point stars; spade has no vertex move), and
+//!    each pass is followed by Lawson flips (exact `incircle`) of the sides around the moved
+//!    points until every non-segment side is locally Delaunay: the same constrained Delaunay
+//!    triangulation a CDT rebuild gives (up to cocircular ties), at a fraction of the cost.
+//!    Then **worst-first improvement** of the triangles whose scaled Jacobian is below
+//!    [`Mesh2dOptions::improve_below`], [`Mesh2dOptions::improve_rounds`] rounds: flip a side of
+//!    such a triangle when that raises the worse of the two triangles on it without lowering
+//!    their sum, then move each of its new corners towards the apex of the equilateral triangle on
+//!    the opposite side of its star's worst triangle or by small compass steps, keeping the best
+//!    step that raises the star's worst value by more than it lowers the star's sum. Input points
+//!    never move.
 //! 6. **Checks** on the result: every segment is an edge, every triangle is strictly
 //!    counter-clockwise (exact), every point is a vertex; a failure is an error, never a bad mesh.
 //!
 //! **Partial success** is data: [`Mesh2dReport::complete`] is false (with a note) when the point
 //! budget [`Mesh2dOptions::max_new_points`] ran out; the mesh is still valid.
 //!
-//! **Cost.** Every insertion is local (spade's walk + a star update); the heap holds each face at
-//! most a few times. Validation is a sweep over x-sorted bounding boxes. Everything is sequential
+//! **Limits.** Segments are never split, so a triangle whose three corners are input points (a
+//! strip narrower than the size between two boundary runs whose points face each other) or that
+//! sits in an acute input corner keeps the quality the boundary gives it: the constrained Delaunay
+//! triangulation already maximises the smallest angle over the fixed points, and a new point
+//! there would be closer than `min_distance · size`. The fix for those is upstream (grade the
+//! size to the strip width, stagger the points of the two runs); see `tests/mesh2d_quality.rs`.
+//!
+//! **Cost** (release, shared 2-core VM, the 100k triangles of `benches/mesh2d.rs`: 0.26–0.31 s,
+//! of which frontal insertion about 60 %, smoothing 20 %, flips 10 %, checks and report 9 %;
+//! [`triangulate_profiled`] gives the split, the bench prints it). Every
+//! insertion is local (a short exact walk, spade's hinted insert, a star update); no CDT is
+//! rebuilt. Validation is a sweep over x-sorted bounding boxes. Everything is sequential
 //! and ordered by index, so the result is the same bytes whatever the thread count.
 
 // Numeric code indexes several parallel arrays by the same id.
@@ -55,9 +79,10 @@
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
+use std::f64::consts::FRAC_1_SQRT_2;
 
 use glam::{DVec2, DVec3};
-use robust::{orient2d, Coord};
+use robust::{incircle, orient2d, Coord};
 use serde::Serialize;
 use spade::handles::{FixedFaceHandle, FixedVertexHandle, InnerTag};
 use spade::{ConstrainedDelaunayTriangulation, Point2, PositionInTriangulation, Triangulation};
@@ -76,6 +101,10 @@ pub const DEFAULT_MIN_DISTANCE: f64 = 0.6;
 pub const DEFAULT_MAX_NEW_POINTS: usize = 10_000_000;
 /// Default [`Mesh2dOptions::smoothing_passes`] (passes).
 pub const DEFAULT_SMOOTHING_PASSES: usize = 6;
+/// Default [`Mesh2dOptions::improve_below`] (scaled Jacobian).
+pub const DEFAULT_IMPROVE_BELOW: f64 = 0.7;
+/// Default [`Mesh2dOptions::improve_rounds`] (rounds).
+pub const DEFAULT_IMPROVE_ROUNDS: usize = 4;
 /// Circumcentre sweeps after the front has emptied (each sweep visits every unaccepted triangle).
 pub const MAX_SWEEPS: usize = 4;
 
@@ -99,6 +128,13 @@ pub struct Mesh2dOptions {
     /// Smoothing + re-Delaunay passes over the new points. Passes; default
     /// [`DEFAULT_SMOOTHING_PASSES`]; 0 turns improvement off.
     pub smoothing_passes: usize,
+    /// Triangles whose scaled Jacobian is below this get worst-first improvement after the
+    /// smoothing (quality edge flips, then moves of their new corners that raise their star's
+    /// worst value). Scaled Jacobian, in [0, 1]; default [`DEFAULT_IMPROVE_BELOW`]; 0 turns it off.
+    pub improve_below: f64,
+    /// Rounds of that improvement (each re-collects the bad triangles). Rounds; default
+    /// [`DEFAULT_IMPROVE_ROUNDS`]; 0 turns it off.
+    pub improve_rounds: usize,
 }
 
 impl Default for Mesh2dOptions {
@@ -109,6 +145,8 @@ impl Default for Mesh2dOptions {
             min_distance: DEFAULT_MIN_DISTANCE,
             max_new_points: DEFAULT_MAX_NEW_POINTS,
             smoothing_passes: DEFAULT_SMOOTHING_PASSES,
+            improve_below: DEFAULT_IMPROVE_BELOW,
+            improve_rounds: DEFAULT_IMPROVE_ROUNDS,
         }
     }
 }
@@ -411,9 +449,17 @@ fn angles_deg(t: [DVec2; 3]) -> f64 {
     m
 }
 
+/// Scaled Jacobian of a planar triangle: the value of [`tri_scaled_jacobian`] on z = 0 (up to
+/// rounding) with one square root, for the smoothing decisions.
 #[inline]
 fn sj(t: [DVec2; 3]) -> f64 {
-    tri_scaled_jacobian([t[0].extend(0.0), t[1].extend(0.0), t[2].extend(0.0)])
+    let (a, b, c) = (t[1] - t[0], t[2] - t[1], t[0] - t[2]);
+    let (la, lb, lc) = (a.length_squared(), b.length_squared(), c.length_squared());
+    let mx = (la * lb).max(lb * lc).max(lc * la);
+    if !(mx > 0.0 && mx.is_finite()) {
+        return 0.0;
+    }
+    (2.0 / 3f64.sqrt()) * a.perp_dot(-c).abs() / mx.sqrt()
 }
 
 fn circumcircle(t: [DVec2; 3]) -> Option<(DVec2, f64)> {
@@ -613,6 +659,9 @@ fn check_options(o: &Mesh2dOptions) -> Result<(), Mesh2dError> {
     if !(o.min_distance > 0.0 && o.min_distance <= 1.0) {
         return bad("min_distance", o.min_distance, "(0, 1]");
     }
+    if !(0.0..=1.0).contains(&o.improve_below) {
+        return bad("improve_below", o.improve_below, "[0, 1]");
+    }
     Ok(())
 }
 
@@ -743,8 +792,32 @@ fn canon(v: [u32; 3]) -> [u32; 3] {
     [v[k], v[(k + 1) % 3], v[(k + 2) % 3]]
 }
 
+/// Candidate points of one face (at most three front points and the circumcentre).
+type Cands = smallvec::SmallVec<[DVec2; 4]>;
+
+/// Where a straight walk ends ([`Mesher::walk`]).
+enum Walk {
+    /// Strictly inside this face.
+    Face(FixedFaceHandle<InnerTag>),
+    /// On this edge (not at an end).
+    Edge(spade::handles::FixedDirectedEdgeHandle),
+    /// The walk crosses a segment or leaves the triangulation.
+    Blocked,
+    /// A degenerate case: decide otherwise.
+    Unsure,
+}
+
 struct Mesher<'a> {
     size: &'a dyn Fn(DVec2) -> f64,
+    /// `sin(angle_limit_deg)`.
+    sin_limit: f64,
+    /// The vertex triple last pushed for each face index and not popped since (a face already in
+    /// the heap with the same triangle, hence the same key, is not pushed again).
+    queued: Vec<[u32; 3]>,
+    /// Faces popped and left unaccepted (no front yet, or no admissible point): with the faces
+    /// never popped being accepted ones, the unaccepted faces a sweep revisits are those of them
+    /// that still exist.
+    skipped: Vec<[u32; 3]>,
     o: &'a Mesh2dOptions,
     cdt: Cdt,
     added: usize,
@@ -772,13 +845,37 @@ impl Mesher<'_> {
 
     /// Ratio of circumradius to the target one (`h/√3`), and whether the face is accepted.
     fn badness(&self, f: FixedFaceHandle<InnerTag>) -> Result<(f64, bool), Mesh2dError> {
-        let t = self.pos(f);
+        self.badness_of(self.pos(f))
+    }
+
+    /// [`Mesher::badness`] of the triangle `t` (counter-clockwise positions).
+    fn badness_of(&self, t: [DVec2; 3]) -> Result<(f64, bool), Mesh2dError> {
         let g = (t[0] + t[1] + t[2]) / 3.0;
         let h = self.h(g)?;
-        let r = circumcircle(t).map(|c| c.1).unwrap_or(f64::INFINITY);
-        let rho = r * 3f64.sqrt() / h;
-        let ok = rho <= self.o.accept_ratio && angles_deg(t) >= self.o.angle_limit_deg;
-        Ok((rho, ok))
+        // no trigonometry: sin(smallest angle) = 2 area / (product of the two longest sides);
+        // the smallest angle is below 60 degrees, where sin is monotone
+        let (a2, b2, c2) = (
+            t[0].distance_squared(t[1]),
+            t[1].distance_squared(t[2]),
+            t[2].distance_squared(t[0]),
+        );
+        let area2 = (t[1] - t[0]).perp_dot(t[2] - t[0]);
+        if !(area2 > 0.0 && area2.is_finite()) {
+            return Ok((f64::INFINITY, false));
+        }
+        // the circumradius from the circumcentre (as the candidates use it): congruent
+        // triangles of regular layouts get the same heap key bit for bit
+        let rho = circumcircle(t).map(|c| c.1).unwrap_or(f64::INFINITY) * 3f64.sqrt() / h;
+        let sin_min = area2 / (a2 * b2).max(b2 * c2).max(c2 * a2).sqrt();
+        // within rounding of the limit (regular layouts sit exactly on 30 degrees), decide with
+        // the arc-cosine as the report does
+        const TIE: f64 = 1e-9;
+        let angle_ok = if (sin_min - self.sin_limit).abs() <= TIE {
+            angles_deg(t) >= self.o.angle_limit_deg
+        } else {
+            sin_min >= self.sin_limit
+        };
+        Ok((rho, rho <= self.o.accept_ratio && angle_ok))
     }
 
     fn find(&self, tri: [u32; 3]) -> Option<FixedFaceHandle<InnerTag>> {
@@ -788,13 +885,61 @@ impl Mesher<'_> {
         (e.opposite_vertex()?.fix().index() == tri[2] as usize).then(|| f.fix())
     }
 
-    fn item(&self, f: FixedFaceHandle<InnerTag>) -> Result<Item, Mesh2dError> {
-        let (bad, _) = self.badness(f)?;
-        let vs = self.cdt.face(f).vertices().map(|v| v.fix().index() as u32);
-        Ok(Item {
-            bad,
-            tri: canon(vs),
-        })
+    /// Straight walk (exact `orient2d`) from `g`, strictly inside face `from`, to `x`: the face or
+    /// edge holding `x`, or [`Walk::Blocked`] when the segment crosses a segment (constraint) or
+    /// leaves the triangulation. Local (a few faces), unlike spade's line iterator, which first
+    /// locates `g` from the last used vertex. Degenerate cases (the segment through a vertex, `x`
+    /// on a vertex, `g` not strictly inside) give [`Walk::Unsure`].
+    fn walk(&self, from: FixedFaceHandle<InnerTag>, g: DVec2, x: DVec2) -> Walk {
+        let t = self.pos(from);
+        if !(orient(t[0], t[1], g) > 0.0
+            && orient(t[1], t[2], g) > 0.0
+            && orient(t[2], t[0], g) > 0.0)
+        {
+            return Walk::Unsure;
+        }
+        let mut f = self.cdt.face(from);
+        for _ in 0..100_000 {
+            let es = f.adjacent_edges();
+            let ps = f.positions().map(dv);
+            let o = [0, 1, 2].map(|k| orient(ps[k], ps[(k + 1) % 3], x));
+            if o.iter().all(|&v| v >= 0.0) {
+                let zeros = o.iter().filter(|&&v| v == 0.0).count();
+                return match zeros {
+                    0 => Walk::Face(f.fix()),
+                    1 => {
+                        let k = o.iter().position(|&v| v == 0.0).unwrap_or(0);
+                        Walk::Edge(es[k].fix())
+                    }
+                    _ => Walk::Unsure,
+                };
+            }
+            let mut exit = None;
+            for k in 0..3 {
+                if o[k] < 0.0 {
+                    let sa = orient(g, x, ps[k]);
+                    let sb = orient(g, x, ps[(k + 1) % 3]);
+                    if sa == 0.0 || sb == 0.0 {
+                        return Walk::Unsure;
+                    }
+                    if (sa > 0.0) != (sb > 0.0) {
+                        exit = Some(k);
+                        break;
+                    }
+                }
+            }
+            let Some(k) = exit else {
+                return Walk::Unsure;
+            };
+            if es[k].is_constraint_edge() {
+                return Walk::Blocked;
+            }
+            match es[k].rev().face().as_inner() {
+                Some(n) => f = n,
+                None => return Walk::Blocked,
+            }
+        }
+        Walk::Unsure
     }
 
     /// Whether point `x`, proposed from face `from`, may be inserted.
@@ -802,39 +947,62 @@ impl Mesher<'_> {
         if !x.is_finite() {
             return Ok(false);
         }
+        let fh = self.cdt.face(from);
         let t = self.pos(from);
-        let g = (t[0] + t[1] + t[2]) / 3.0;
-        if x != g && self.cdt.intersects_constraint(sp(g), sp(x)) {
-            return Ok(false);
+        // strictly inside `from` (exact): reachable and located without a walk
+        let in_from = orient(t[0], t[1], x) > 0.0
+            && orient(t[1], t[2], x) > 0.0
+            && orient(t[2], t[0], x) > 0.0;
+        let mut faces = [None, None];
+        if in_from {
+            faces[0] = Some(from);
+        } else {
+            let g = (t[0] + t[1] + t[2]) / 3.0;
+            match self.walk(from, g, x) {
+                Walk::Blocked => return Ok(false),
+                Walk::Face(f) => faces[0] = Some(f),
+                Walk::Edge(e) => {
+                    let e = self.cdt.directed_edge(e);
+                    if e.is_constraint_edge() {
+                        return Ok(false);
+                    }
+                    faces = [e.face(), e.rev().face()].map(|f| f.as_inner().map(|f| f.fix()));
+                }
+                Walk::Unsure => {
+                    // a degenerate walk (through a vertex): spade's line iterator and locate
+                    if x != g && self.cdt.intersects_constraint(sp(g), sp(x)) {
+                        return Ok(false);
+                    }
+                    let hint = fh.vertices()[0].fix();
+                    match self.cdt.locate_with_hint(sp(x), hint) {
+                        PositionInTriangulation::OnFace(f) => faces[0] = Some(f),
+                        PositionInTriangulation::OnEdge(e) => {
+                            let e = self.cdt.directed_edge(e);
+                            if e.is_constraint_edge() {
+                                return Ok(false);
+                            }
+                            faces =
+                                [e.face(), e.rev().face()].map(|f| f.as_inner().map(|f| f.fix()));
+                        }
+                        _ => return Ok(false),
+                    }
+                }
+            }
         }
-        let faces: Vec<FixedFaceHandle<InnerTag>> = match self.cdt.locate(sp(x)) {
-            PositionInTriangulation::OnFace(f) => vec![f],
-            PositionInTriangulation::OnEdge(e) => {
-                let e = self.cdt.directed_edge(e);
-                if e.is_constraint_edge() {
-                    return Ok(false);
-                }
-                [e.face(), e.rev().face()]
-                    .iter()
-                    .filter_map(|f| f.as_inner())
-                    .map(|f| f.fix())
-                    .collect()
-            }
-            _ => return Ok(false),
-        };
         let hx = self.h(x)?;
-        let dmin = self.o.min_distance * hx;
-        for f in faces {
+        let dmin2 = (self.o.min_distance * hx).powi(2);
+        for f in faces.into_iter().flatten() {
             let fh = self.cdt.face(f);
-            let mut near = vec![fh];
-            for e in fh.adjacent_edges() {
-                if let Some(n) = e.rev().face().as_inner() {
-                    near.push(n);
-                }
-            }
-            for nf in near {
+            let [e0, e1, e2] = fh.adjacent_edges();
+            let near = [
+                Some(fh),
+                e0.rev().face().as_inner(),
+                e1.rev().face().as_inner(),
+                e2.rev().face().as_inner(),
+            ];
+            for nf in near.into_iter().flatten() {
                 for v in nf.vertices() {
-                    if dv(v.position()).distance(x) < dmin {
+                    if dv(v.position()).distance_squared(x) < dmin2 {
                         return Ok(false);
                     }
                 }
@@ -859,13 +1027,13 @@ impl Mesher<'_> {
         &self,
         f: FixedFaceHandle<InnerTag>,
         forced: bool,
-    ) -> Result<(bool, Vec<DVec2>), Mesh2dError> {
+    ) -> Result<(bool, Cands), Mesh2dError> {
         let fh = self.cdt.face(f);
         let t = self.pos(f);
         let Some((cc, r)) = circumcircle(t) else {
-            return Ok((false, Vec::new()));
+            return Ok((false, Cands::new()));
         };
-        let mut fronts: Vec<(f64, DVec2, DVec2, DVec2)> = Vec::new();
+        let mut fronts: smallvec::SmallVec<[(f64, DVec2, DVec2); 3]> = Default::default();
         for e in fh.adjacent_edges() {
             let front = if e.is_constraint_edge() {
                 true
@@ -877,13 +1045,12 @@ impl Mesher<'_> {
             };
             if front {
                 let [a, b] = e.positions().map(dv);
-                let apex = dv(e.opposite_vertex().map(|v| v.position()).unwrap_or(sp(cc)));
-                fronts.push(((b - a).length(), a, b, apex));
+                fronts.push(((b - a).length(), a, b));
             }
         }
         fronts.sort_by(|x, y| x.0.total_cmp(&y.0));
-        let mut out = Vec::new();
-        for &(l, a, b, _apex) in &fronts {
+        let mut out = Cands::new();
+        for &(l, a, b) in &fronts {
             let m = (a + b) * 0.5;
             // inward normal: the face is on the left of a→b (counter-clockwise)
             let n = (b - a).perp() / l;
@@ -911,26 +1078,64 @@ impl Mesher<'_> {
         Ok((true, out))
     }
 
+    /// Push the unaccepted faces of the star of the new vertex `v`, and the faces across its
+    /// outer sides that may have gained a front (the star face on that side is accepted; in
+    /// `forced` sweeps, all of them).
     fn push_star(
-        &self,
+        &mut self,
         v: FixedVertexHandle,
         heap: &mut BinaryHeap<Item>,
+        forced: bool,
     ) -> Result<(), Mesh2dError> {
-        let vh = self.cdt.vertex(v);
-        for e in vh.out_edges() {
+        type Pair = (FixedFaceHandle<InnerTag>, Option<FixedFaceHandle<InnerTag>>);
+        let mut faces: smallvec::SmallVec<[Pair; 12]> = Default::default();
+        for e in self.cdt.vertex(v).out_edges() {
             if let Some(f) = e.face().as_inner() {
-                heap.push(self.item(f.fix())?);
                 // the star's other faces are pushed by their own out-edge; only the face across
                 // the side opposite `v` can have changed its front status
                 let opp = e.next();
-                if !opp.is_constraint_edge() {
-                    if let Some(n) = opp.rev().face().as_inner() {
-                        heap.push(self.item(n.fix())?);
-                    }
+                let n = if opp.is_constraint_edge() {
+                    None
+                } else {
+                    opp.rev().face().as_inner().map(|n| n.fix())
+                };
+                faces.push((f.fix(), n));
+            }
+        }
+        for (f, n) in faces {
+            let accepted = self.push_unaccepted(f, heap)?;
+            if let Some(n) = n {
+                if accepted || forced {
+                    self.push_unaccepted(n, heap)?;
                 }
             }
         }
         Ok(())
+    }
+
+    /// Push `f` unless it is accepted (acceptance depends on the face alone, so an accepted face
+    /// never needs a visit). Returns whether it is accepted.
+    fn push_unaccepted(
+        &mut self,
+        f: FixedFaceHandle<InnerTag>,
+        heap: &mut BinaryHeap<Item>,
+    ) -> Result<bool, Mesh2dError> {
+        let vs = self.cdt.face(f).vertices();
+        let tri = canon(vs.map(|v| v.fix().index() as u32));
+        let k = f.index();
+        if k >= self.queued.len() {
+            self.queued
+                .resize(self.cdt.num_all_faces().max(k + 1), [NONE; 3]);
+        }
+        if self.queued[k] == tri {
+            return Ok(false);
+        }
+        let (bad, ok) = self.badness_of(vs.map(|v| dv(v.position())))?;
+        if !ok {
+            self.queued[k] = tri;
+            heap.push(Item { bad, tri });
+        }
+        Ok(ok)
     }
 
     /// Process the heap; `forced` lets faces without a front use their circumcentre.
@@ -938,12 +1143,13 @@ impl Mesher<'_> {
         let mut inserted = 0;
         while let Some(it) = heap.pop() {
             let Some(f) = self.find(it.tri) else { continue };
-            let (_, ok) = self.badness(f)?;
-            if ok {
-                continue;
+            if let Some(q) = self.queued.get_mut(f.index()) {
+                *q = [NONE; 3];
             }
+            // the same triangle as when pushed, so still unaccepted
             let (has_front, cands) = self.candidates(f, forced)?;
             if !has_front && !forced {
+                self.skipped.push(it.tri);
                 continue;
             }
             let mut done = false;
@@ -954,48 +1160,467 @@ impl Mesher<'_> {
                         return Ok(inserted);
                     }
                     let before = self.cdt.num_vertices();
-                    let v = self.cdt.insert(sp(x)).map_err(|e| Mesh2dError::Internal {
-                        what: format!("spade insert: {e:?}"),
+                    let hint = self.cdt.face(f).vertices()[0].fix();
+                    let v = self.cdt.insert_with_hint(sp(x), hint).map_err(|e| {
+                        Mesh2dError::Internal {
+                            what: format!("spade insert: {e:?}"),
+                        }
                     })?;
                     if v.index() < before {
                         continue; // landed on an existing vertex: nothing added
                     }
                     self.added += 1;
                     inserted += 1;
-                    self.push_star(v, heap)?;
+                    self.push_star(v, heap, forced)?;
                     done = true;
                     break;
                 }
             }
             if !done {
                 self.refused += 1;
+                self.skipped.push(it.tri);
             }
         }
         Ok(inserted)
     }
 }
 
-/// Star rings (counter-clockwise neighbours) of the new vertices `n0..`.
-fn rings(cdt: &Cdt, n0: usize) -> Vec<Vec<u32>> {
-    (n0..cdt.num_vertices())
-        .map(|i| {
-            let v = cdt.vertex(FixedVertexHandle::from_index(i));
-            v.out_edges().map(|e| e.to().fix().index() as u32).collect()
-        })
-        .collect()
+// ---------------------------------------------------------------------------------------------
+// improvement: the inside triangles with adjacency, edge flips and point moves
+
+/// No neighbour: the side is a segment (loop side or constraint), never flipped.
+const NONE: u32 = u32::MAX;
+
+/// Index of a triangle in [`TriMesh`] (hot arrays are indexed by `u32`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct TriId(u32);
+
+impl TriId {
+    #[inline]
+    fn ix(self) -> usize {
+        self.0 as usize
+    }
 }
 
-fn star_ok(pts: &[DVec2], ring: &[u32], x: DVec2) -> Option<f64> {
-    let mut q = f64::INFINITY;
-    for k in 0..ring.len() {
-        let a = pts[ring[k] as usize];
-        let b = pts[ring[(k + 1) % ring.len()] as usize];
-        if orient(x, a, b) <= 0.0 {
+/// The inside triangles of the CDT with their neighbours, for the improvement phase (spade has no
+/// vertex move: the points move here and local flips keep the mesh Delaunay, instead of a CDT
+/// rebuild per smoothing pass).
+struct TriMesh {
+    /// Counter-clockwise triangles (point indices).
+    tris: Vec<[u32; 3]>,
+    /// `nbr[t][k]`: the triangle across side `k` (`tris[t][k]` → `tris[t][k + 1]`), or [`NONE`]
+    /// for a segment.
+    nbr: Vec<[u32; 3]>,
+    /// Star of every point: `star[star_off[i]..star_off[i + 1]]` are the triangles around `i`.
+    star_off: Vec<u32>,
+    /// See `star_off`.
+    star: Vec<TriId>,
+}
+
+impl TriMesh {
+    fn from_cdt(cdt: &Cdt, inside: &[bool]) -> TriMesh {
+        let mut id = vec![NONE; cdt.num_all_faces()];
+        let mut tris = Vec::with_capacity(cdt.num_inner_faces());
+        for f in cdt.inner_faces() {
+            if inside[f.fix().index()] {
+                id[f.fix().index()] = tris.len() as u32;
+                tris.push(f.vertices().map(|v| v.fix().index() as u32));
+            }
+        }
+        let mut nbr = vec![[NONE; 3]; tris.len()];
+        for f in cdt.inner_faces() {
+            let t = id[f.fix().index()];
+            if t == NONE {
+                continue;
+            }
+            for (k, e) in f.adjacent_edges().iter().enumerate() {
+                if e.is_constraint_edge() {
+                    continue;
+                }
+                if let Some(n) = e.rev().face().as_inner() {
+                    nbr[t as usize][k] = id[n.fix().index()];
+                }
+            }
+        }
+        let mut m = TriMesh {
+            tris,
+            nbr,
+            star_off: Vec::new(),
+            star: Vec::new(),
+        };
+        m.stars(cdt.num_vertices());
+        m
+    }
+
+    /// Rebuild the point stars (counting sort by point, triangles in index order).
+    fn stars(&mut self, np: usize) {
+        let mut off = vec![0u32; np + 1];
+        for t in &self.tris {
+            for &i in t {
+                off[i as usize + 1] += 1;
+            }
+        }
+        for i in 0..np {
+            off[i + 1] += off[i];
+        }
+        let mut fill = off.clone();
+        let mut star = vec![TriId(0); off[np] as usize];
+        for (t, tri) in self.tris.iter().enumerate() {
+            for &i in tri {
+                star[fill[i as usize] as usize] = TriId(t as u32);
+                fill[i as usize] += 1;
+            }
+        }
+        self.star_off = off;
+        self.star = star;
+    }
+
+    fn star_of(&self, i: usize) -> &[TriId] {
+        &self.star[self.star_off[i] as usize..self.star_off[i + 1] as usize]
+    }
+
+    /// The two other corners `(b, c)` of triangle `t` seen from its corner `i` (counter-clockwise
+    /// `i, b, c`).
+    #[inline]
+    fn opposite(&self, t: TriId, i: u32) -> (u32, u32) {
+        let v = self.tris[t.ix()];
+        if v[0] == i {
+            (v[1], v[2])
+        } else if v[1] == i {
+            (v[2], v[0])
+        } else {
+            (v[0], v[1])
+        }
+    }
+
+    /// Worst scaled Jacobian of the star of `i` with `i` at `x`, or `None` when a triangle of the
+    /// star would not be strictly counter-clockwise (exact).
+    fn star_quality(&self, pts: &[DVec2], i: u32, x: DVec2) -> Option<f64> {
+        self.star_min_sum(pts, i, x).map(|q| q.0)
+    }
+
+    /// Worst and summed scaled Jacobian of the star of `i` with `i` at `x` (`None` as in
+    /// [`TriMesh::star_quality`]).
+    fn star_min_sum(&self, pts: &[DVec2], i: u32, x: DVec2) -> Option<(f64, f64)> {
+        let (mut q, mut sum) = (f64::INFINITY, 0.0);
+        for &t in self.star_of(i as usize) {
+            let (b, c) = self.opposite(t, i);
+            let (pb, pc) = (pts[b as usize], pts[c as usize]);
+            if orient(x, pb, pc) <= 0.0 {
+                return None;
+            }
+            let s = sj([x, pb, pc]);
+            q = q.min(s);
+            sum += s;
+        }
+        Some((q, sum))
+    }
+
+    /// Side of `u` facing `t`.
+    #[inline]
+    fn side_to(&self, u: u32, t: u32) -> Option<usize> {
+        (0..3).find(|&j| self.nbr[u as usize][j] == t)
+    }
+
+    /// The flip of side `k` of `t`: `(a, b, c, d, u, j)` with `t = (a, b, c)`, `u = (b, a, d)`
+    /// and `j` the side of `u` facing `t`; `None` for a segment.
+    #[inline]
+    fn quad(&self, t: u32, k: usize) -> Option<(u32, u32, u32, u32, u32, usize)> {
+        let u = self.nbr[t as usize][k];
+        if u == NONE {
             return None;
         }
-        q = q.min(sj([x, a, b]));
+        let j = self.side_to(u, t)?;
+        let tv = self.tris[t as usize];
+        let d = self.tris[u as usize][(j + 2) % 3];
+        Some((tv[k], tv[(k + 1) % 3], tv[(k + 2) % 3], d, u, j))
     }
-    Some(q)
+
+    /// Flip side `k` of `t` (not a segment) when both new triangles are strictly
+    /// counter-clockwise (exact); the stars are stale afterwards. Returns whether it flipped.
+    fn flip(&mut self, pts: &[DVec2], t: u32, k: usize) -> bool {
+        let Some((a, b, c, d, u, j)) = self.quad(t, k) else {
+            return false;
+        };
+        let p = |i: u32| pts[i as usize];
+        if orient(p(c), p(a), p(d)) <= 0.0 || orient(p(d), p(b), p(c)) <= 0.0 {
+            return false;
+        }
+        let (ti, ui) = (t as usize, u as usize);
+        let nb_bc = self.nbr[ti][(k + 1) % 3];
+        let nb_ca = self.nbr[ti][(k + 2) % 3];
+        let nb_ad = self.nbr[ui][(j + 1) % 3];
+        let nb_db = self.nbr[ui][(j + 2) % 3];
+        let s_bc = if nb_bc == NONE {
+            None
+        } else {
+            self.side_to(nb_bc, t)
+        };
+        let s_ad = if nb_ad == NONE {
+            None
+        } else {
+            self.side_to(nb_ad, u)
+        };
+        self.tris[ti] = [c, a, d];
+        self.nbr[ti] = [nb_ca, nb_ad, u];
+        self.tris[ui] = [d, b, c];
+        self.nbr[ui] = [nb_db, nb_bc, t];
+        if let Some(s) = s_bc {
+            self.nbr[nb_bc as usize][s] = u;
+        }
+        if let Some(s) = s_ad {
+            self.nbr[nb_ad as usize][s] = t;
+        }
+        true
+    }
+
+    /// Lawson flips from the sides in `stack` until every non-segment side is locally Delaunay
+    /// (exact `incircle`): the constrained Delaunay triangulation of the moved points, as a CDT
+    /// rebuild would give (up to cocircular ties). Returns the number of flips.
+    fn delaunay(&mut self, pts: &[DVec2], stack: &mut Vec<(u32, u8)>) -> usize {
+        let mut flips = 0;
+        // Lawson flips terminate; the cap only guards against a kernel bug
+        let cap = 20 * self.tris.len() + 1000;
+        while let Some((t, k)) = stack.pop() {
+            let Some((a, b, c, d, u, _)) = self.quad(t, k as usize) else {
+                continue;
+            };
+            let p = |i: u32| c2(pts[i as usize]);
+            if incircle(p(a), p(b), p(c), p(d)) <= 0.0 {
+                continue;
+            }
+            if self.flip(pts, t, k as usize) {
+                flips += 1;
+                if flips > cap {
+                    break;
+                }
+                stack.extend([(t, 0), (t, 1), (u, 0), (u, 1)]);
+            }
+        }
+        flips
+    }
+
+    /// Every side of the stars of the points in `moved` (for [`TriMesh::delaunay`]).
+    /// Each side once (the side between two touched triangles from the lower index).
+    fn sides_around(&self, moved: &[u32], stack: &mut Vec<(u32, u8)>) {
+        let mut touched = vec![false; self.tris.len()];
+        for &i in moved {
+            for &t in self.star_of(i as usize) {
+                touched[t.ix()] = true;
+            }
+        }
+        for (t, &on) in touched.iter().enumerate() {
+            if !on {
+                continue;
+            }
+            for k in 0..3u8 {
+                let u = self.nbr[t][k as usize];
+                if u != NONE && (!touched[u as usize] || (t as u32) < u) {
+                    stack.push((t as u32, k));
+                }
+            }
+        }
+    }
+}
+
+#[inline]
+fn c2(p: DVec2) -> Coord<f64> {
+    c(p)
+}
+
+/// One Gauss–Seidel pass of Laplacian smoothing over the new points (index order): a move (full
+/// step, then halved twice) is taken only when the star stays strictly counter-clockwise and its
+/// worst scaled Jacobian does not decrease. Returns the moved points.
+fn laplace_pass(m: &TriMesh, pts: &mut [DVec2], n0: usize) -> Vec<u32> {
+    let mut moved = Vec::new();
+    for i in n0..pts.len() {
+        let iu = i as u32;
+        let p = pts[i];
+        let st = m.star_of(i);
+        if st.is_empty() {
+            continue;
+        }
+        let mut target = DVec2::ZERO;
+        for &t in st {
+            target += pts[m.opposite(t, iu).0 as usize];
+        }
+        target /= st.len() as f64;
+        let full = p + (target - p);
+        // the star at `p` and at the full step in one sweep over it
+        let (mut q0, mut q1) = (f64::INFINITY, Some(f64::INFINITY));
+        let mut valid = true;
+        for &t in st {
+            let (b, c) = m.opposite(t, iu);
+            let (pb, pc) = (pts[b as usize], pts[c as usize]);
+            if orient(p, pb, pc) <= 0.0 {
+                valid = false;
+                break;
+            }
+            q0 = q0.min(sj([p, pb, pc]));
+            if let Some(q) = q1 {
+                q1 = (orient(full, pb, pc) > 0.0).then(|| q.min(sj([full, pb, pc])));
+            }
+        }
+        if !valid || full == p {
+            continue;
+        }
+        if q1.is_some_and(|q| q >= q0) {
+            pts[i] = full;
+            moved.push(iu);
+            continue;
+        }
+        for step in [0.5, 0.25] {
+            let x = p + (target - p) * step;
+            if x == p {
+                break;
+            }
+            if let Some(q) = m.star_quality(pts, iu, x) {
+                if q >= q0 {
+                    pts[i] = x;
+                    moved.push(iu);
+                    break;
+                }
+            }
+        }
+    }
+    moved
+}
+
+/// Move the new point `i` to raise the worst scaled Jacobian of its star (a derivative-free
+/// max-min search): each iteration tries steps towards the apex of the equilateral triangle on
+/// the side opposite `i` in the star's worst triangle (full, 1/2, 1/4, 1/8) and 8 compass steps of
+/// a tenth of the star's mean edge length (halved when nothing is found), and takes the best one
+/// that raises the star's worst value by more than it lowers the star's sum (so the mean pays
+/// at most what the worst gains). Returns whether it moved.
+fn optimise_point(m: &TriMesh, pts: &mut [DVec2], i: u32, iters: usize) -> bool {
+    let mut moved = false;
+    let Some((mut q0, mut sum0)) = m.star_min_sum(pts, i, pts[i as usize]) else {
+        return false;
+    };
+    let x0 = pts[i as usize];
+    let st = m.star_of(i as usize);
+    let mean_edge = st
+        .iter()
+        .map(|&t| pts[m.opposite(t, i).0 as usize].distance(x0))
+        .sum::<f64>()
+        / st.len().max(1) as f64;
+    let mut delta = 0.1 * mean_edge;
+    const DIRS: [(f64, f64); 8] = [
+        (1.0, 0.0),
+        (FRAC_1_SQRT_2, FRAC_1_SQRT_2),
+        (0.0, 1.0),
+        (-FRAC_1_SQRT_2, FRAC_1_SQRT_2),
+        (-1.0, 0.0),
+        (-FRAC_1_SQRT_2, -FRAC_1_SQRT_2),
+        (0.0, -1.0),
+        (FRAC_1_SQRT_2, -FRAC_1_SQRT_2),
+    ];
+    for _ in 0..iters {
+        let x0 = pts[i as usize];
+        // worst triangle of the star (first in star order on ties)
+        let mut worst = (f64::INFINITY, x0);
+        for &t in m.star_of(i as usize) {
+            let (b, c) = m.opposite(t, i);
+            let (pb, pc) = (pts[b as usize], pts[c as usize]);
+            let s = sj([x0, pb, pc]);
+            if s < worst.0 {
+                let mid = (pb + pc) * 0.5;
+                // (x, b, c) counter-clockwise: x is on the left of b → c
+                worst = (s, mid + (pc - pb).perp() * (3f64.sqrt() * 0.5));
+            }
+        }
+        let ideal = worst.1;
+        let mut best: Option<(f64, f64, DVec2)> = None;
+        let tries = [1.0, 0.5, 0.25, 0.125]
+            .map(|step| x0 + (ideal - x0) * step)
+            .into_iter()
+            .chain(DIRS.iter().map(|&(dx, dy)| x0 + DVec2::new(dx, dy) * delta));
+        for x in tries {
+            if x == x0 {
+                continue;
+            }
+            if let Some((q, sum)) = m.star_min_sum(pts, i, x) {
+                if q > q0 + 1e-12 && sum >= sum0 - (q - q0) && best.is_none_or(|b| q > b.0) {
+                    best = Some((q, sum, x));
+                }
+            }
+        }
+        match best {
+            Some((q, sum, x)) => {
+                pts[i as usize] = x;
+                (q0, sum0) = (q, sum);
+                moved = true;
+            }
+            None => {
+                delta *= 0.5;
+                if delta < 1e-3 * mean_edge {
+                    break;
+                }
+            }
+        }
+    }
+    moved
+}
+
+/// Flip side `k` of `t` when that raises the worse scaled Jacobian of the two triangles on it.
+fn quality_flip(m: &mut TriMesh, pts: &[DVec2], t: u32, k: usize) -> bool {
+    let Some((a, b, c, d, _, _)) = m.quad(t, k) else {
+        return false;
+    };
+    let p = |i: u32| pts[i as usize];
+    let (s0, s1) = (sj([p(a), p(b), p(c)]), sj([p(b), p(a), p(d)]));
+    let (s2, s3) = (sj([p(c), p(a), p(d)]), sj([p(d), p(b), p(c)]));
+    s2.min(s3) > s0.min(s1) + 1e-12 && s2 + s3 >= s0 + s1 && m.flip(pts, t, k)
+}
+
+/// Worst-first improvement of the triangles whose scaled Jacobian is below `below`: quality
+/// flips of their sides, then [`optimise_point`] on their new corners, `rounds` times (each round
+/// re-collects the bad triangles). Returns the point moves made.
+fn improve_worst(
+    m: &mut TriMesh,
+    pts: &mut [DVec2],
+    n0: usize,
+    below: f64,
+    rounds: usize,
+) -> usize {
+    let mut moves = 0;
+    for _ in 0..rounds {
+        let mut bad: Vec<(f64, u32)> = m
+            .tris
+            .iter()
+            .enumerate()
+            .filter_map(|(t, v)| {
+                let s = sj(v.map(|i| pts[i as usize]));
+                (s < below).then_some((s, t as u32))
+            })
+            .collect();
+        if bad.is_empty() {
+            break;
+        }
+        bad.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+        let mut changed = false;
+        for &(_, t) in &bad {
+            for k in 0..3 {
+                if quality_flip(m, pts, t, k) {
+                    changed = true;
+                    break;
+                }
+            }
+        }
+        m.stars(pts.len());
+        for &(_, t) in &bad {
+            for i in m.tris[t as usize] {
+                if i as usize >= n0 && optimise_point(m, pts, i, 12) {
+                    moves += 1;
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    moves
 }
 
 /// Mesh the domain `d` with triangles of edge length about `size(p)` (UV units) at `p`.
@@ -1012,13 +1637,85 @@ pub fn triangulate(
     size: &dyn Fn(DVec2) -> f64,
     o: &Mesh2dOptions,
 ) -> Result<Mesh2d, Mesh2dError> {
+    triangulate_profiled(d, size, o).0
+}
+
+/// Wall-clock seconds spent in each phase of one [`triangulate_profiled`] call. Kept out of
+/// [`Mesh2d`] so that the mesh and its report are the same bytes every run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Mesh2dProfile {
+    /// Option checks and input validation (seconds).
+    pub validate: f64,
+    /// Initial CDT of the input points and segments (seconds).
+    pub build: f64,
+    /// Frontal point insertion (seconds).
+    pub front: f64,
+    /// Circumcentre sweeps after the front (seconds).
+    pub sweeps: f64,
+    /// Smoothing and local improvement (seconds).
+    pub smooth: f64,
+    /// Re-Delaunay: edge flips or CDT rebuilds (seconds).
+    pub redelaunay: f64,
+    /// Output triangles and final checks (seconds).
+    pub output: f64,
+    /// Quality report (seconds).
+    pub report: f64,
+}
+
+impl Mesh2dProfile {
+    /// The phases as (name, seconds), in pipeline order.
+    pub fn phases(&self) -> [(&'static str, f64); 8] {
+        [
+            ("validate", self.validate),
+            ("build", self.build),
+            ("front", self.front),
+            ("sweeps", self.sweeps),
+            ("smooth", self.smooth),
+            ("redelaunay", self.redelaunay),
+            ("output", self.output),
+            ("report", self.report),
+        ]
+    }
+}
+
+/// [`triangulate`], also timing its phases (the timing is returned even when meshing fails, up
+/// to the failing phase).
+pub fn triangulate_profiled(
+    d: &Domain2d,
+    size: &dyn Fn(DVec2) -> f64,
+    o: &Mesh2dOptions,
+) -> (Result<Mesh2d, Mesh2dError>, Mesh2dProfile) {
+    let mut prof = Mesh2dProfile::default();
+    let r = mesh_impl(d, size, o, &mut prof);
+    (r, prof)
+}
+
+fn lap(t: &mut std::time::Instant) -> f64 {
+    let now = std::time::Instant::now();
+    let s = (now - *t).as_secs_f64();
+    *t = now;
+    s
+}
+
+fn mesh_impl(
+    d: &Domain2d,
+    size: &dyn Fn(DVec2) -> f64,
+    o: &Mesh2dOptions,
+    prof: &mut Mesh2dProfile,
+) -> Result<Mesh2d, Mesh2dError> {
+    let mut clock = std::time::Instant::now();
     check_options(o)?;
     let segs = segments(d)?;
     validate(d, &segs)?;
+    prof.validate = lap(&mut clock);
     let n0 = d.points.len();
     let cdt = build(&d.points, &segs)?;
+    prof.build = lap(&mut clock);
     let mut m = Mesher {
         size,
+        sin_limit: o.angle_limit_deg.to_radians().sin(),
+        queued: Vec::new(),
+        skipped: Vec::new(),
         o,
         cdt,
         added: 0,
@@ -1029,105 +1726,105 @@ pub fn triangulate(
     // frontal insertion
     let inside_f = classify(&m.cdt, d);
     let mut heap = BinaryHeap::new();
-    for f in m.cdt.inner_faces() {
-        if inside_f[f.fix().index()] {
-            heap.push(m.item(f.fix())?);
+    let faces: Vec<_> = m.cdt.fixed_inner_faces().collect();
+    for f in faces {
+        if inside_f[f.index()] {
+            m.push_unaccepted(f, &mut heap)?;
         }
     }
     m.run(&mut heap, false)?;
+    prof.front = lap(&mut clock);
     for _ in 0..MAX_SWEEPS {
         if m.budget_hit {
             break;
         }
-        let inside_f = classify(&m.cdt, d);
+        // every unaccepted inside face: every face entered the heap when made (inside faces
+        // only, unaccepted ones only), so the unaccepted faces left are the skipped ones that
+        // still exist
         let mut heap = BinaryHeap::new();
-        for f in m.cdt.inner_faces() {
-            if inside_f[f.fix().index()] && !m.badness(f.fix())?.1 {
-                heap.push(m.item(f.fix())?);
+        m.queued.clear();
+        for tri in std::mem::take(&mut m.skipped) {
+            if let Some(f) = m.find(tri) {
+                m.push_unaccepted(f, &mut heap)?;
             }
         }
         if heap.is_empty() || m.run(&mut heap, true)? == 0 {
             break;
         }
     }
+    prof.sweeps = lap(&mut clock);
     let (refused, budget_hit) = (m.refused, m.budget_hit);
-    let mut cdt = m.cdt;
+    let cdt = m.cdt;
     let mut pts: Vec<DVec2> = cdt.vertices().map(|v| dv(v.position())).collect();
+    let inside_f = classify(&cdt, d);
+    let mut tm = TriMesh::from_cdt(&cdt, &inside_f);
+    drop(cdt);
+    prof.output += lap(&mut clock);
 
-    // smoothing + re-Delaunay
+    // smoothing + local re-Delaunay (flips), then worst-first improvement
     let mut moves = 0usize;
+    let mut stack = Vec::new();
     for _ in 0..o.smoothing_passes {
         if pts.len() == n0 {
             break;
         }
-        let rs = rings(&cdt, n0);
-        let mut moved = 0usize;
-        for (k, ring) in rs.iter().enumerate() {
-            let i = n0 + k;
-            let p = pts[i];
-            let Some(q0) = star_ok(&pts, ring, p) else {
-                continue;
-            };
-            let mut target = DVec2::ZERO;
-            for &j in ring {
-                target += pts[j as usize];
-            }
-            target /= ring.len().max(1) as f64;
-            for step in [1.0, 0.5, 0.25] {
-                let x = p + (target - p) * step;
-                if let Some(q) = star_ok(&pts, ring, x) {
-                    if q >= q0 && x != p {
-                        pts[i] = x;
-                        moved += 1;
-                        break;
-                    }
-                }
-            }
-        }
-        moves += moved;
-        cdt = build(&pts, &segs)?;
-        if moved == 0 {
+        let moved = laplace_pass(&tm, &mut pts, n0);
+        moves += moved.len();
+        prof.smooth += lap(&mut clock);
+        tm.sides_around(&moved, &mut stack);
+        tm.delaunay(&pts, &mut stack);
+        tm.stars(pts.len());
+        prof.redelaunay += lap(&mut clock);
+        if moved.is_empty() {
             break;
         }
     }
-
-    // output and checks
-    let inside_f = classify(&cdt, d);
-    let mut tris = Vec::new();
-    for f in cdt.inner_faces() {
-        if inside_f[f.fix().index()] {
-            tris.push(f.vertices().map(|v| v.fix().index() as u32));
-        }
-    }
-    for s in &segs {
-        let (a, b) = (
-            FixedVertexHandle::from_index(s[0] as usize),
-            FixedVertexHandle::from_index(s[1] as usize),
-        );
-        if !cdt.exists_constraint(a, b) {
-            return Err(Mesh2dError::Internal {
-                what: format!("segment {}-{} is not an edge", s[0], s[1]),
-            });
-        }
-    }
+    moves += improve_worst(&mut tm, &mut pts, n0, o.improve_below, o.improve_rounds);
+    prof.smooth += lap(&mut clock);
+    // checks; the unique edges (each shared side once, from its lower triangle; segment sides
+    // sorted and deduplicated, an interior constraint having a triangle on both sides)
+    let mut edges: Vec<[u32; 2]> = Vec::with_capacity(3 * tm.tris.len() / 2 + 16);
+    let mut seg_sides: Vec<(u32, u32)> = Vec::new();
     let mut used = vec![false; pts.len()];
-    for t in &tris {
+    for (ti, t) in tm.tris.iter().enumerate() {
         let [a, b, cc] = t.map(|i| pts[i as usize]);
         if orient(a, b, cc) <= 0.0 {
             return Err(Mesh2dError::Internal {
                 what: format!("triangle {t:?} is not counter-clockwise"),
             });
         }
-        for &i in t {
+        for k in 0..3 {
+            let (i, j) = (t[k], t[(k + 1) % 3]);
             used[i as usize] = true;
+            let u = tm.nbr[ti][k];
+            if u == NONE {
+                seg_sides.push((i.min(j), i.max(j)));
+            } else if (ti as u32) < u {
+                edges.push([i.min(j), i.max(j)]);
+            }
         }
     }
+    seg_sides.sort_unstable();
+    seg_sides.dedup();
+    for s in &segs {
+        if seg_sides
+            .binary_search(&(s[0].min(s[1]), s[0].max(s[1])))
+            .is_err()
+        {
+            return Err(Mesh2dError::Internal {
+                what: format!("segment {}-{} is not an edge", s[0], s[1]),
+            });
+        }
+    }
+    edges.extend(seg_sides.iter().map(|&(i, j)| [i, j]));
+    let tris = tm.tris;
     if let Some(i) = used.iter().position(|u| !u) {
         return Err(Mesh2dError::Internal {
             what: format!("point {i} is in no triangle"),
         });
     }
 
+    prof.output += lap(&mut clock);
     let mut notes = Vec::new();
     if budget_hit {
         notes.push(format!(
@@ -1140,7 +1837,8 @@ pub fn triangulate(
             "{refused} unaccepted triangle visit(s) found no admissible point (next to unsplittable segments)"
         ));
     }
-    let report = report(&pts, &tris, n0, size, o, moves, !budget_hit, notes)?;
+    let report = report(&pts, &tris, &edges, n0, size, o, moves, !budget_hit, notes)?;
+    prof.report = lap(&mut clock);
     Ok(Mesh2d {
         points: pts,
         tris,
@@ -1152,6 +1850,7 @@ pub fn triangulate(
 fn report(
     pts: &[DVec2],
     tris: &[[u32; 3]],
+    edges: &[[u32; 2]],
     n0: usize,
     size: &dyn Fn(DVec2) -> f64,
     o: &Mesh2dOptions,
@@ -1173,15 +1872,9 @@ fn report(
         let p = tp(t);
         tri_scaled_jacobian(p.map(|q| DVec3::new(q.x, q.y, 0.0)))
     }));
-    let mut edges: Vec<[u32; 2]> = tris
-        .iter()
-        .flat_map(|t| (0..3).map(move |k| [t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3])]))
-        .collect();
-    edges.sort_unstable();
-    edges.dedup();
     let mut ratios = Vec::with_capacity(edges.len());
     let mut inner = Vec::new();
-    for e in &edges {
+    for e in edges {
         let (a, b) = (pts[e[0] as usize], pts[e[1] as usize]);
         let m = (a + b) * 0.5;
         let h = size(m);
@@ -1219,6 +1912,173 @@ mod tests {
 
     fn v(x: f64, y: f64) -> DVec2 {
         DVec2::new(x, y)
+    }
+
+    /// A 10 × 10 square with 4 points a side on the loop and `n` pseudo-random interior points.
+    fn square_cloud(n: usize, seed: u64) -> (Domain2d, Vec<[u32; 2]>) {
+        let mut d = Domain2d::default();
+        for k in 0..16 {
+            let (side, t) = (k / 4, (k % 4) as f64 * 2.5);
+            d.points.push(match side {
+                0 => v(t, 0.0),
+                1 => v(10.0, t),
+                2 => v(10.0 - t, 10.0),
+                _ => v(0.0, 10.0 - t),
+            });
+        }
+        d.loops.push((0..16).collect());
+        let mut r = seed;
+        let mut next = || {
+            r = r
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            0.5 + 9.0 * ((r >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        for _ in 0..n {
+            let p = v(next(), next());
+            d.points.push(p);
+        }
+        let segs = segments(&d).expect("segments");
+        (d, segs)
+    }
+
+    fn tri_set(tris: &[[u32; 3]]) -> Vec<[u32; 3]> {
+        let mut t: Vec<[u32; 3]> = tris.iter().map(|&t| canon(t)).collect();
+        t.sort_unstable();
+        t
+    }
+
+    #[test]
+    fn lawson_flips_after_moving_points_give_the_cdt_a_rebuild_gives() {
+        let (d, segs) = square_cloud(300, 7);
+        let cdt = build(&d.points, &segs).expect("cdt");
+        let mut tm = TriMesh::from_cdt(&cdt, &classify(&cdt, &d));
+        let mut pts = d.points.clone();
+        // move every interior point a little wherever its star stays valid (Gauss–Seidel)
+        let mut moved = Vec::new();
+        for i in 16..pts.len() {
+            let x = pts[i]
+                + v(
+                    0.17 * ((i * 7) % 5) as f64 - 0.3,
+                    0.13 * ((i * 3) % 7) as f64 - 0.4,
+                );
+            if tm.star_quality(&pts, i as u32, x).is_some() {
+                pts[i] = x;
+                moved.push(i as u32);
+            }
+        }
+        assert!(moved.len() > 100, "only {} moves", moved.len());
+        let mut stack = Vec::new();
+        tm.sides_around(&moved, &mut stack);
+        let flips = tm.delaunay(&pts, &mut stack);
+        assert!(
+            flips > 0,
+            "the moves should break the Delaunay property somewhere"
+        );
+        let rebuilt = build(&pts, &segs).expect("rebuild");
+        let inside = classify(&rebuilt, &d);
+        let want: Vec<[u32; 3]> = rebuilt
+            .inner_faces()
+            .filter(|f| inside[f.fix().index()])
+            .map(|f| f.vertices().map(|v| v.fix().index() as u32))
+            .collect();
+        assert_eq!(tri_set(&tm.tris), tri_set(&want));
+        // and the adjacency is consistent: every neighbour points back
+        for (t, n) in tm.nbr.iter().enumerate() {
+            for &u in n {
+                if u != NONE {
+                    assert!(tm.side_to(u, t as u32).is_some(), "{t} -> {u} is one-way");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn worst_first_improvement_raises_the_worst_triangle_and_keeps_every_triangle_ccw() {
+        let (d, segs) = square_cloud(40, 3);
+        let cdt = build(&d.points, &segs).expect("cdt");
+        let mut tm = TriMesh::from_cdt(&cdt, &classify(&cdt, &d));
+        let mut pts = d.points.clone();
+        let worst = |tm: &TriMesh, pts: &[DVec2]| {
+            tm.tris
+                .iter()
+                .map(|t| sj(t.map(|i| pts[i as usize])))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let before = worst(&tm, &pts);
+        let moves = improve_worst(&mut tm, &mut pts, 16, 0.7, 4);
+        let after = worst(&tm, &pts);
+        assert!(
+            moves > 0 && after > before,
+            "worst {before} -> {after}, {moves} moves"
+        );
+        assert_eq!(&pts[..16], &d.points[..16], "input points moved");
+        for t in &tm.tris {
+            let [a, b, c] = t.map(|i| pts[i as usize]);
+            assert!(orient(a, b, c) > 0.0, "{t:?} not counter-clockwise");
+        }
+    }
+
+    #[test]
+    fn the_straight_walk_stops_at_a_segment_and_crosses_ordinary_edges() {
+        // a square split by an interior constraint x = 5 (points 4, 5), one point each side
+        let d = Domain2d {
+            points: vec![
+                v(0.0, 0.0),
+                v(10.0, 0.0),
+                v(10.0, 10.0),
+                v(0.0, 10.0),
+                v(5.0, 0.5),
+                v(5.0, 9.5),
+                v(2.0, 5.0),
+                v(8.0, 5.0),
+            ],
+            loops: vec![vec![0, 1, 2, 3]],
+            constraints: vec![[4, 5]],
+            hard_points: vec![6, 7],
+        };
+        let segs = segments(&d).expect("segments");
+        let o = Mesh2dOptions::default();
+        let m = Mesher {
+            size: &|_| 1.0,
+            sin_limit: 0.5,
+            queued: Vec::new(),
+            skipped: Vec::new(),
+            o: &o,
+            cdt: build(&d.points, &segs).expect("cdt"),
+            added: 0,
+            refused: 0,
+            budget_hit: false,
+        };
+        // a face left of the constraint with vertex 6
+        let f = m
+            .cdt
+            .fixed_inner_faces()
+            .find(|&f| {
+                let p = m.pos(f);
+                m.cdt
+                    .face(f)
+                    .vertices()
+                    .iter()
+                    .any(|v| v.fix().index() == 6)
+                    && p.iter().all(|q| q.x <= 5.0)
+            })
+            .expect("a face left of the crease");
+        let t = m.pos(f);
+        let g = (t[0] + t[1] + t[2]) / 3.0;
+        assert!(matches!(m.walk(f, g, v(7.0, 5.0)), Walk::Blocked));
+        assert!(matches!(m.walk(f, g, v(12.0, 5.0)), Walk::Blocked));
+        match m.walk(f, g, v(1.0, 1.0)) {
+            Walk::Face(h) => {
+                let p = m.pos(h);
+                assert!(
+                    orient(p[0], p[1], v(1.0, 1.0)) > 0.0
+                        && orient(p[1], p[2], v(1.0, 1.0)) > 0.0
+                        && orient(p[2], p[0], v(1.0, 1.0)) > 0.0
+                );
+            }
+            _ => panic!("(1, 1) is reachable from the left of the crease"),
+        }
     }
 
     #[test]

@@ -8,7 +8,9 @@ mod common;
 use std::f64::consts::TAU;
 
 use glam::DVec2;
-use orphan_remesh::systems::mesh2d::{triangulate, Domain2d, Mesh2d, Mesh2dError, Mesh2dOptions};
+use orphan_remesh::systems::mesh2d::{
+    triangulate, triangulate_profiled, Domain2d, Mesh2d, Mesh2dError, Mesh2dOptions,
+};
 
 // ---------------------------------------------------------------------------------------------
 // Domain builders
@@ -388,6 +390,39 @@ fn coarse_boundary_four_times_the_size_still_gives_a_valid_mesh() {
 }
 
 #[test]
+fn worst_first_improvement_raises_the_worst_triangle_of_a_coarse_boundary_and_keeps_validity() {
+    let mut d = Domain2d::default();
+    poly(&mut d, &rect(0.0, 0.0, 10.0, 10.0), &|_| 4.0 * H);
+    circle(&mut d, v(5.0, 5.0), 2.0, 4.0 * H);
+    let off = Mesh2dOptions {
+        improve_rounds: 0,
+        ..Mesh2dOptions::default()
+    };
+    let a = triangulate(&d, &|_| H, &off).expect("without improvement");
+    let b = triangulate(&d, &|_| H, &Mesh2dOptions::default()).expect("with improvement");
+    assert_valid(&d, &b);
+    let (sa, sb) = (a.report.scaled_jacobian, b.report.scaled_jacobian);
+    eprintln!(
+        "improvement: sj min {:.3} -> {:.3}, mean {:.3} -> {:.3}",
+        sa.min, sb.min, sa.mean, sb.mean
+    );
+    assert!(sb.min > sa.min, "worst triangle {} -> {}", sa.min, sb.min);
+    assert!(sb.mean >= sa.mean, "mean {} -> {}", sa.mean, sb.mean);
+    assert_eq!(a.points.len(), b.points.len(), "improvement adds no point");
+    let bad = Mesh2dOptions {
+        improve_below: 1.5,
+        ..Mesh2dOptions::default()
+    };
+    assert!(matches!(
+        triangulate(&d, &|_| H, &bad),
+        Err(Mesh2dError::BadOption {
+            name: "improve_below",
+            ..
+        })
+    ));
+}
+
+#[test]
 fn the_same_domain_gives_the_same_bytes_every_run_and_any_thread_count() {
     let d = square_two_holes();
     let a = mesh(&d);
@@ -556,11 +591,13 @@ fn a_domain_of_about_100k_triangles_meshes_validly_and_reports_its_debug_time() 
     let mut d = Domain2d::default();
     poly(&mut d, &rect(0.0, 0.0, 208.0, 208.0), &|_| 1.0);
     let t0 = std::time::Instant::now();
-    let m = triangulate(&d, &|_| 1.0, &Mesh2dOptions::default()).expect("large mesh");
+    let (m, prof) = triangulate_profiled(&d, &|_| 1.0, &Mesh2dOptions::default());
+    let m = m.expect("large mesh");
     let s = t0.elapsed().as_secs_f64();
     eprintln!(
-        "100k: {} triangles in {s:.2} s (debug build, deps opt-level 2)",
-        m.tris.len()
+        "100k: {} triangles in {s:.2} s (debug build, deps opt-level 2); phases {:?}",
+        m.tris.len(),
+        prof.phases()
     );
     assert!(
         m.tris.len() > 90_000 && m.tris.len() < 110_000,
