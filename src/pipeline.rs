@@ -281,65 +281,7 @@ pub fn remesh(
     let mut pm = assemble(&p, &r.discretized.edges, &r.faces, |f| {
         ok(&group(p.partition.faces[f].part))
     });
-    // doubled faces: every element of the face lies on another element (the same corner
-    // positions: two elements on the same nodes, or on coincident copies of them); their remeshes
-    // coincide too, and the stitch is told so
-    let elem_key = |e: usize| {
-        let mut k: smallvec::SmallVec<[[u64; 3]; 4]> = view.elems[e]
-            .corners()
-            .iter()
-            .map(|v| {
-                let x = view.positions[v.idx()];
-                [
-                    (x.x + 0.0).to_bits(),
-                    (x.y + 0.0).to_bits(),
-                    (x.z + 0.0).to_bits(),
-                ]
-            })
-            .collect();
-        k.sort_unstable();
-        k
-    };
-    let mut elem_count: rustc_hash::FxHashMap<smallvec::SmallVec<[[u64; 3]; 4]>, u32> =
-        Default::default();
-    for e in 0..view.elems.len() {
-        *elem_count.entry(elem_key(e)).or_default() += 1;
-    }
-    let facet_key = |t: &[crate::view::NodeIdx; 3]| {
-        let mut k = t.map(|v| {
-            let x = view.positions[v.idx()];
-            [
-                (x.x + 0.0).to_bits(),
-                (x.y + 0.0).to_bits(),
-                (x.z + 0.0).to_bits(),
-            ]
-        });
-        k.sort_unstable();
-        k
-    };
-    let mut facet_count: rustc_hash::FxHashMap<[[u64; 3]; 3], u32> = Default::default();
-    for t in &p.facets.tris {
-        *facet_count.entry(facet_key(t)).or_default() += 1;
-    }
-    let doubled: Vec<bool> =
-        p.partition
-            .faces
-            .iter()
-            .map(|vf| {
-                vf.facets.iter().all(|&f| {
-                    let by_elem = p.facets.elem.get(f as usize).is_some_and(|e| {
-                        elem_count
-                            .get(&elem_key(e.0 as usize))
-                            .is_some_and(|&c| c > 1)
-                    });
-                    let by_facet =
-                        p.facets.tris.get(f as usize).is_some_and(|t| {
-                            facet_count.get(&facet_key(t)).is_some_and(|&c| c > 1)
-                        });
-                    by_elem || by_facet
-                })
-            })
-            .collect();
+    let doubled = crate::systems::remesh::doubled_faces(&view, &p);
     let mut may_coincide = vec![false; pm.nodes.len()];
     for (c, &f) in pm.elems.iter().zip(&pm.face) {
         if doubled[f as usize] {

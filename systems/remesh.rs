@@ -983,6 +983,59 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
     }
 }
 
+/// Per face: is it **doubled**, every one of its elements lying on another element of the patch
+/// (the same corner positions, bit for bit: two elements on the same nodes, or on coincident
+/// copies of them; or a facet on another facet)? Doubled faces are meshed alike, so their new
+/// nodes coincide and their chords are shared, as the input's were.
+pub fn doubled_faces(view: &crate::view::SurfaceView, p: &Partitioned) -> Vec<bool> {
+    let bits = |v: NodeIdx| {
+        let x = view.positions[v.idx()];
+        [
+            (x.x + 0.0).to_bits(),
+            (x.y + 0.0).to_bits(),
+            (x.z + 0.0).to_bits(),
+        ]
+    };
+    let elem_key = |e: usize| {
+        let mut k: SmallVec<[[u64; 3]; 4]> =
+            view.elems[e].corners().iter().map(|&v| bits(v)).collect();
+        k.sort_unstable();
+        k
+    };
+    let mut elem_count: FxHashMap<SmallVec<[[u64; 3]; 4]>, u32> = FxHashMap::default();
+    for e in 0..view.elems.len() {
+        *elem_count.entry(elem_key(e)).or_default() += 1;
+    }
+    let facet_key = |t: &[NodeIdx; 3]| {
+        let mut k = t.map(bits);
+        k.sort_unstable();
+        k
+    };
+    let mut facet_count: FxHashMap<[[u64; 3]; 3], u32> = FxHashMap::default();
+    for t in &p.facets.tris {
+        *facet_count.entry(facet_key(t)).or_default() += 1;
+    }
+    p.partition
+        .faces
+        .iter()
+        .map(|vf| {
+            vf.facets.iter().all(|&f| {
+                let by_elem = p.facets.elem.get(f as usize).is_some_and(|e| {
+                    elem_count
+                        .get(&elem_key(e.0 as usize))
+                        .is_some_and(|&c| c > 1)
+                });
+                let by_facet = p
+                    .facets
+                    .tris
+                    .get(f as usize)
+                    .is_some_and(|t| facet_count.get(&facet_key(t)).is_some_and(|&c| c > 1));
+                by_elem || by_facet
+            })
+        })
+        .collect()
+}
+
 /// The global point of a face boundary point (as [`assemble`] numbers them).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 enum Key {
@@ -1037,6 +1090,7 @@ pub fn split_shared_chords(
             }
         }
     }
+    let doubled = doubled_faces(input.view, p);
     let mut split = 0;
     for (f, fo) in faces.iter_mut().enumerate() {
         let FaceOutcome::Meshed(m) = fo else { continue };
@@ -1061,10 +1115,14 @@ pub fn split_shared_chords(
                     continue;
                 };
                 let (ka, kb) = (key_of(edges, ra), key_of(edges, rb));
-                if users
-                    .get(&(ka.min(kb), ka.max(kb)))
-                    .is_some_and(|u| u.len() > 1)
-                {
+                // shared with a face that is not this one's doubled copy (copies share all their
+                // chords, as the input's coincident elements shared their edges)
+                let shared = users.get(&(ka.min(kb), ka.max(kb))).is_some_and(|u| {
+                    u.iter().any(|&g| {
+                        g as usize != f && !(doubled[f] && doubled.get(g as usize) == Some(&true))
+                    })
+                });
+                if shared {
                     todo.push((a, b));
                 }
             }

@@ -19,6 +19,7 @@ struct Outcome {
     below_half: usize,
     inverted: usize,
     clamped: usize,
+    chords: usize,
 }
 
 fn remesh_whole(view: &SurfaceView, h: f64) -> Outcome {
@@ -40,6 +41,7 @@ fn remesh_whole(view: &SurfaceView, h: f64) -> Outcome {
         below_half: 0,
         inverted: 0,
         clamped: 0,
+        chords: 0,
     };
     for (f, fo) in r.faces.iter().enumerate() {
         match fo {
@@ -71,6 +73,7 @@ fn remesh_whole(view: &SurfaceView, h: f64) -> Outcome {
         }
     }
     let pm = assemble(&p, &r.discretized.edges, &r.faces, |_| true);
+    out.chords = r.shared_chords_split;
     out.nodes = pm.nodes.len();
     out.tris = pm.elems.len();
     let mut sum = 0.0;
@@ -90,9 +93,9 @@ impl std::fmt::Display for Outcome {
     fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
         write!(
             f,
-            "{} faces ({} failed), {} nodes, {} triangles; SJ lifted min {:.2}, after smoothing min {:.2} mean {:.3}, {} below 0.5; {} inverted, {} clamped lifts",
+            "{} faces ({} failed), {} nodes, {} triangles; SJ lifted min {:.2}, after smoothing min {:.2} mean {:.3}, {} below 0.5; {} inverted, {} clamped lifts, {} shared chords split",
             self.faces, self.failed, self.nodes, self.tris, self.lifted_min, self.sj_min, self.sj_mean,
-            self.below_half, self.inverted, self.clamped
+            self.below_half, self.inverted, self.clamped, self.chords
         )
     }
 }
