@@ -59,7 +59,8 @@
 //! 2. **Lift**: boundary points take their exact 3D positions (a kept node's position bit for bit,
 //!    a resampled point on its feature polyline); new points are lifted through the face's
 //!    [`UvIndex`] (barycentric on the original facet), so every node is on the input surface.
-//! 3. **Improve, measured in 3D** ([`RemeshOptions::smoothing_passes`] rounds): edge flips where
+//! 3. **Improve, measured in 3D** ([`RemeshOptions::smoothing_passes`] rounds, on triangles and
+//!    stars whose scaled Jacobian is below [`IMPROVE_ABOVE`]): edge flips where
 //!    the two triangles' smaller 3D scaled Jacobian grows (never a loop side or a constraint, and
 //!    only where the flip is valid in UV, exact `orient2d`), then a smoothing pass that moves each
 //!    new point in UV towards the 3D centroid of its neighbours (the 3D step pulled back through the
@@ -107,6 +108,11 @@ pub const DEFAULT_TRANSITION: f64 = crate::defs::DEFAULT_TRANSITION;
 /// loops' length): 4 gives twice the width of a strip (right-angled triangles across it, scaled
 /// Jacobian 0.82) and the diameter of a disk.
 pub const NARROW_FACE_FACTOR: f64 = 4.0;
+/// The 3D flips and smoothing leave alone triangles (and stars) whose scaled Jacobian is at least
+/// this: they are good already, and most of the mesh is.
+pub const IMPROVE_ABOVE: f64 = 0.8;
+/// A face whose UV size varies less than this ratio over its vertices is meshed at its mean size.
+pub const UNIFORM_SIZE_RATIO: f64 = 1.02;
 /// Default [`RemeshOptions::smoothing_passes`] (rounds of flips + smoothing, measured in 3D).
 pub const DEFAULT_SMOOTHING_PASSES: usize = 4;
 
@@ -542,7 +548,18 @@ pub fn mesh_face(
             s / lambda
         })
         .collect();
+    // a face whose UV size hardly varies (uniform field, near-isometric flattening: the common
+    // case) gets a constant size, so the mesher does not locate every query
+    let (vmin, vmax, vsum) = vsize
+        .iter()
+        .fold((f64::INFINITY, 0.0f64, 0.0), |(a, b, c), &x| {
+            (a.min(x), b.max(x), c + x)
+        });
+    let uniform = (vmax <= vmin * UNIFORM_SIZE_RATIO).then(|| vsum / vsize.len().max(1) as f64);
     let uv_size = |q: DVec2| -> f64 {
+        if let Some(s) = uniform {
+            return s;
+        }
         match ix.locate(q) {
             Some(h) => {
                 let t = uv.tris[h.tri as usize];
@@ -677,6 +694,11 @@ fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> u
     let q = |pos: &[DVec3], a: u32, b: u32, c: u32| {
         tri_scaled_jacobian([pos[a as usize], pos[b as usize], pos[c as usize]])
     };
+    let tq: Vec<f64> = fm
+        .tris
+        .iter()
+        .map(|t| q(&fm.pos, t[0], t[1], t[2]))
+        .collect();
     for t1 in 0..fm.tris.len() {
         if dirty[t1] {
             continue;
@@ -700,7 +722,7 @@ fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> u
                 continue;
             };
             let d = tt[(j + 2) % 3];
-            if d == c {
+            if d == c || tq[t1].min(tq[t2]) >= IMPROVE_ABOVE {
                 continue;
             }
             // new triangles (a, d, c) and (d, b, c): valid in UV?
@@ -714,7 +736,7 @@ fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> u
             if he.contains_key(&(c, d)) || he.contains_key(&(d, c)) {
                 continue;
             }
-            let old = q(&fm.pos, a, b, c).min(q(&fm.pos, b, a, d));
+            let old = tq[t1].min(tq[t2]);
             let new = q(&fm.pos, a, d, c).min(q(&fm.pos, d, b, c));
             if new > old + 1e-9 {
                 fm.tris[t1] = [a, d, c];
@@ -779,6 +801,9 @@ fn smooth_pass(
                 .fold(f64::INFINITY, f64::min)
         };
         let q0 = qmin(&fm.pos, fm.pos[v]);
+        if q0 >= IMPROVE_ABOVE {
+            continue;
+        }
         nb.clear();
         for &t in st {
             for &k in &fm.tris[t as usize] {
