@@ -10,7 +10,8 @@ for each of `whole` and `by part` (`--by-part`: part boundaries frozen):
   orphan-remesh remesh FILE -o OUT --size H [--by-part] --report R.json
 then, with the shared tools' own reader and metrics (mesh_quality.py):
   - quality of the output (triangles: scaled Jacobian min / mean, min angle), edge length / H;
-  - every output node on the input surface: exact point-to-triangle distance / bbox diagonal;
+  - every output node on the input surface: exact point-to-triangle distance / bbox diagonal
+    (to the input's triangles and either diagonal split of each quad);
   - the input's boundary nodes present in the output (boundary_preservation);
   - free-edge loops of the output = those of the input, and no fold / orientation flips added.
 It FAILS (exit 1) on a broken invariant: the remesh command erred (exit not 0 or 3), a frozen or
@@ -80,8 +81,13 @@ def main():
         if not median:
             print(f"{name}: no edges; skipped")
             continue
-        ref_tris = ref.triangulated()
-        surf = mq.TriSurface(ref.points, ref_tris)
+        # the input surface: its triangles and both diagonal splits of every quad (a warped quad
+        # has no single flat surface; orphan-remesh splits each on its better diagonal, the
+        # tools' triangulation always on the first)
+        q = ref.quads
+        both = np.vstack([ref.tris, q[:, [0, 1, 2]], q[:, [0, 2, 3]], q[:, [0, 1, 3]], q[:, [1, 2, 3]]]) \
+            if len(q) else ref.tris
+        surf = mq.TriSurface(ref.points, both.astype(np.int64))
         diag = ref.bbox_diag()
         bxyz, bed = mq.ref_boundary(ref)
         ref_topo, _ = mq.topology_checks(ref, 1e-9 * diag)

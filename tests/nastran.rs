@@ -785,6 +785,14 @@ fn edit_round_trip(text: &str, style: NastranField, tol: f64) {
     assert!(written.trim_end().ends_with("ENDDATA"), "{written}");
     // Unedited cards are untouched.
     assert!(written.contains(text.lines().nth(1).unwrap()));
+    // The new node (pi, 1e5/7, -0.1) does not fit 8 characters: it is written large field in
+    // every style, so it reads back to within 16-character precision (a remesh's new nodes stay
+    // on the surface).
+    assert!(
+        close(pos(&back, 10), added, 1e-14 * added.abs().max_element()),
+        "{}\n{written}",
+        pos(&back, 10)
+    );
 }
 
 #[test]

@@ -5,7 +5,8 @@
 //! blank, since positions are basic; CD, PS, SEID kept); a modified shell is rewritten with its
 //! other fields kept; deleted cards are dropped; new nodes and shells are inserted in the main
 //! file after its last GRID / last shell card (else before `ENDDATA`, else at the end) in the
-//! deck's style. Reals take the most precise text that fits the field (8 or 16 characters, or
+//! deck's style (a new node whose coordinates 8 characters would round is written large field,
+//! `GRID*`, in a small-field deck). Reals take the most precise text that fits the field (8 or 16 characters, or
 //! shortest round trip in free field). A rewritten card keeps its span's own line ending and
 //! re-emits the `$` comment lines inside its span after it. A non-finite position or a shell
 //! node that was deleted is a [`WriteError`] naming the node / element.
@@ -399,11 +400,22 @@ pub fn write_deck(deck: &Deck, out: &Path) -> Result<WriteReport, WriteError> {
         let mut text = lead(after_grids);
         for (l, p) in new_nodes {
             finite(l, p)?;
+            // a new node (a remesh puts it on the original surface) keeps its coordinates: a
+            // small-field deck gets a large-field GRID* where 8 characters would round them
+            let style = if nstyle == LineStyle::Small
+                && [p.x, p.y, p.z]
+                    .iter()
+                    .any(|&v| super::fields::parse_real(format_real(v, 8).as_bytes()) != Some(v))
+            {
+                LineStyle::Large
+            } else {
+                nstyle
+            };
             write_card(
                 &mut text,
                 "GRID",
                 &grid_vals_cp(l, p, [Val::Blank, Val::Blank, Val::Blank], cp0),
-                nstyle,
+                style,
                 eol,
             );
         }
