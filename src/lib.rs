@@ -18,7 +18,9 @@
 //! - [`defs`]: mesh definitions (the run's settings file, TOML);
 //! - [`shapes`]: ground-truth parts with known CAD faces (partitioner tests);
 //! - [`uvmap`]: the inverse map of a flattened face (UV point → facet, barycentric, 3D point);
-//! - [`systems`]: the pipeline stages (compiled from `systems/`).
+//! - [`systems`]: the pipeline stages (compiled from `systems/`);
+//! - [`pipeline`]: the remesh of a deck end to end (the schedule of the stages, the per-patch
+//!   failure rule, the stitch, the report).
 //!
 //! ## Design notes (where this departs from, or adds to, the design reference)
 //!
@@ -50,6 +52,16 @@
 //! - **One class per feature edge, by priority** (frozen > free > non-manifold > part change >
 //!   clue > strong): a T-junction between two parts is a non-manifold edge. The class decides the
 //!   virtual edge's treatment later (a frozen edge keeps its nodes).
+//! - **The schedule is a function, its report is data.** [`pipeline::remesh`] runs the stages in
+//!   order on hot arrays and returns one serde report (per-stage `StageTime`s, per-face and
+//!   per-patch outcomes) instead of each system writing a `StageReport` into the world; the CLI's
+//!   `--profile` and `--report` print it.
+//! - **Inputs as they are.** Real decks hold doubled surfaces (two parts' elements on the same
+//!   nodes), unconnected seams (coincident free boundaries) and T-junctions. A seam edge is frozen
+//!   (both sides keep matching nodes); doubled faces are meshed alike and the stitch is told
+//!   their coincident nodes are meant ([`systems::remesh::doubled_faces`]); edges along a
+//!   non-manifold feature line may have more than two elements. Everything else that would not
+//!   conform is refused by the stitch, per patch.
 
 pub mod deck;
 pub mod defs;

@@ -19,7 +19,7 @@
 //!   least 3 segments in total, so no loop collapses to a point or a digon. Segments are added
 //!   where the integral per segment is largest (the first such piece on a tie).
 //! - New points lie exactly on the original polyline: an [`EdgePoint::OnEdge`] names a mesh edge
-//!   of the [`FacetMesh`] and a parameter `t` from its first node to its second; its position is
+//!   of the [`FacetMesh`](crate::systems::features::FacetMesh) and a parameter `t` from its first node to its second; its position is
 //!   `lerp(p0, p1, t)` (so it is on the facet edge up to rounding).
 //! - The size field is sampled through `size(p)`. A sample that is not finite and positive (or
 //!   whose inverse is not finite) is replaced by the length of its piece (one segment's worth) and

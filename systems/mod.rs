@@ -18,6 +18,8 @@
 //!   fallbacks, distortion report).
 //! - [`mesh2d`]: stage 7, the 2D triangle mesher: closed loops + constraints + hard points →
 //!   triangles at a size field (spade CDT kernel, frontal point placement, smoothing).
+//! - [`remesh`]: issue 5 stages 6–10 over a patch: size field, per-face 2D mesh, lift onto the
+//!   original facets, 3D-measured flips and smoothing, shared-chord splits, assembly.
 //! - [`stitch`]: issue 5 system 6, the transactional stitch: a patch's new mesh replaces its old
 //!   shells (labels, cards, deletion of unused nodes, conformity checks; all or nothing).
 

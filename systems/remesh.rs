@@ -1,7 +1,7 @@
 //! Issue 5 stages 6–10 over a partitioned patch: **size field**, per-face **2D mesh**, **lift**
 //! onto the original facets, **surface smoothing**, and the assembly of the patch's new mesh
 //! (paper §4 steps VII–IX, §7, §9). The stitch into the deck is [`crate::systems::stitch`]; the
-//! whole run on a deck with its report is [`crate::systems::run`].
+//! whole run on a deck with its report is [`crate::pipeline::remesh`].
 //!
 //! ```text
 //! Partitioned ─flatten_patch─▶ FaceUv per face ─┐
@@ -78,7 +78,7 @@
 //!
 //! Failure is data: a face whose flattening, boundary or 2D mesh failed is
 //! [`FaceOutcome::Failed`] with the reason; the caller decides what is left as it was
-//! (per patch, see [`crate::systems::run`]).
+//! (per patch, see [`crate::pipeline::remesh`]).
 
 use std::collections::BinaryHeap;
 use std::time::Instant;
