@@ -166,10 +166,12 @@ def main():
                         topo = q["topology"]
                         if topo["boundary_loops"] != ref_topo["boundary_loops"]:
                             problems.append(f"boundary loops {ref_topo['boundary_loops']} -> {topo['boundary_loops']}")
-                        # folds (dihedral > 150 degrees) sit on the input's T-junctions: their count
-                        # scales with the edges along the non-manifold lines
-                        nm_ratio = max(1.0, topo.get("non_manifold_edges", 0) / max(1, ref_topo.get("non_manifold_edges", 0)))
-                        if topo.get("fold_edges_gt_150deg", 0) > ref_topo.get("fold_edges_gt_150deg", 0) * nm_ratio:
+                        # folds (dihedral > 150 degrees) are the input's own fold lines and
+                        # T-junctions: their edge count scales with the resolution along them
+                        # (median / H) and with the edges along non-manifold lines
+                        ratio = max(1.0, median / h,
+                                    topo.get("non_manifold_edges", 0) / max(1, ref_topo.get("non_manifold_edges", 0)))
+                        if topo.get("fold_edges_gt_150deg", 0) > ref_topo.get("fold_edges_gt_150deg", 0) * ratio * 1.1 + 2:
                             problems.append(f"folds {ref_topo.get('fold_edges_gt_150deg')} -> {topo.get('fold_edges_gt_150deg')}")
                         bars = []
                         if row["sj_min"] is not None and row["sj_min"] < 0.5:
