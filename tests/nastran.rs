@@ -1290,3 +1290,41 @@ fn truncated_and_corrupted_decks_never_panic() {
         "both outcomes expected: {ok} ok, {err} err"
     );
 }
+
+#[test]
+fn a_new_shell_is_written_with_its_card_and_per_corner_thickness() {
+    let t = tmp();
+    let text = "BEGIN BULK\nGRID,1,,0.,0.,0.\nGRID,2,,1.,0.,0.\nGRID,3,,1.,1.,0.\nGRID,4,,0.,1.,0.\nCQUADR,1,7,1,2,3,4\nENDDATA\n";
+    let p = write_text(t.path(), "in.bdf", text);
+    let mut d = read(&p);
+    let c = [1, 2, 3, 4].map(|l| d.model.nodes[&l]);
+    let e = d.add_shell(
+        ShellKind::Tria3,
+        card_name("CTRIAR"),
+        7,
+        &[c[0], c[1], c[2]],
+    );
+    d.world
+        .insert_one(
+            e,
+            orphan_remesh::model::Thickness(smallvec::smallvec![1.5, 1.5, 1.5]),
+        )
+        .unwrap();
+    d.add_shell(ShellKind::Quad4, card_name("S4R"), 7, &c);
+    let out = t.path().join("out.bdf");
+    nastran::write_deck(&d, &out).unwrap();
+    let written = std::fs::read_to_string(&out).unwrap();
+    let back = read(&out);
+    let (s, pid, _) = shell(&back, 2);
+    assert_eq!((s.card.as_slice(), pid), (&b"CTRIAR"[..], 7), "{written}");
+    let th = back
+        .world
+        .get::<&orphan_remesh::model::Thickness>(back.model.elements[&2])
+        .unwrap()
+        .0
+        .to_vec();
+    assert_eq!(th, vec![1.5, 1.5, 1.5], "{written}");
+    // a card name from another format falls back to the Nastran card of its node count
+    let (s3, _, _) = shell(&back, 3);
+    assert_eq!(s3.card.as_slice(), &b"CQUAD4"[..], "{written}");
+}

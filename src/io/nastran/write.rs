@@ -6,7 +6,9 @@
 //! other fields kept; deleted cards are dropped; new nodes and shells are inserted in the main
 //! file after its last GRID / last shell card (else before `ENDDATA`, else at the end) in the
 //! deck's style (a new node whose coordinates 8 characters would round is written large field,
-//! `GRID*`, in a small-field deck). Reals take the most precise text that fits the field (8 or 16 characters, or
+//! `GRID*`, in a small-field deck; a new shell takes its own card when it is a Nastran 3/4-node
+//! shell card, `CTRIA3`/`CTRIAR`/`CQUAD4`/`CQUADR`, else `CTRIA3`/`CQUAD4`, with its per-corner
+//! thickness as T1..Tn when it has one). Reals take the most precise text that fits the field (8 or 16 characters, or
 //! shortest round trip in free field). A rewritten card keeps its span's own line ending and
 //! re-emits the `$` comment lines inside its span after it. A non-finite position or a shell
 //! node that was deleted is a [`WriteError`] naming the node / element.
@@ -453,11 +455,23 @@ pub fn write_deck(deck: &Deck, out: &Path) -> Result<WriteReport, WriteError> {
                 })?;
                 vals.push(Val::Int(lab));
             }
-            let name = if s.nodes.len() == 3 {
-                "CTRIA3"
-            } else {
-                "CQUAD4"
+            // the card the shell names when it is a 3/4-node Nastran shell card (a remesh takes
+            // its template's: CTRIAR for a CQUADR part), else CTRIA3 / CQUAD4
+            let card = std::str::from_utf8(&s.card).unwrap_or("");
+            let name = match (s.nodes.len(), card) {
+                (3, "CTRIA3" | "CTRIAR") | (4, "CQUAD4" | "CQUADR") => card,
+                (3, _) => "CTRIA3",
+                _ => "CQUAD4",
             };
+            // per-corner thickness where the element carries one (T1..Tn after THETA, ZOFFS,
+            // two blanks and TFLAG)
+            if let Ok(t) = deck.world.get::<&Thickness>(e) {
+                if t.0.len() == s.nodes.len() && t.0.iter().all(|x| x.is_finite()) {
+                    vals.resize(10, Val::Blank);
+                    vals.push(Val::Blank); // TFLAG
+                    vals.extend(t.0.iter().map(|&x| Val::Real(x)));
+                }
+            }
             write_card(&mut text, name, &vals, estyle, eol);
         }
         edits.push(Edit::insert(0, after_shells, text));
