@@ -167,10 +167,15 @@ fn grid_boundary(n: usize) -> Vec<[orphan_remesh::view::NodeIdx; 2]> {
     e
 }
 
-#[test]
-fn the_size_field_grows_linearly_from_the_frozen_spacing_to_the_target_and_back_down() {
-    use orphan_remesh::systems::remesh::SizeField;
-    let n = 30;
+/// `grid(n)` with its boundary frozen, as if it were inside a larger mesh: the view, its frozen
+/// edges and the frozen flags per node.
+fn framed_grid(
+    n: usize,
+) -> (
+    SurfaceView,
+    Vec<[orphan_remesh::view::NodeIdx; 2]>,
+    Vec<bool>,
+) {
     let v = grid(n);
     let fe = grid_boundary(n);
     let frozen: Vec<bool> = (0..v.positions.len())
@@ -179,6 +184,14 @@ fn the_size_field_grows_linearly_from_the_frozen_spacing_to_the_target_and_back_
             x == 0 || y == 0 || x == n || y == n
         })
         .collect();
+    (v, fe, frozen)
+}
+
+#[test]
+fn the_size_field_grows_linearly_from_the_frozen_spacing_to_the_target_and_back_down() {
+    use orphan_remesh::systems::remesh::SizeField;
+    let n = 30;
+    let (v, fe, frozen) = framed_grid(n);
     let input = PartitionInput {
         frozen_edges: &fe,
         frozen: &frozen,
@@ -217,14 +230,7 @@ fn the_size_field_grows_linearly_from_the_frozen_spacing_to_the_target_and_back_
 fn a_patch_with_a_fine_frozen_boundary_grades_to_the_target_and_keeps_every_frozen_node() {
     use orphan_remesh::systems::remesh::MeshNode;
     let n = 40;
-    let v = grid(n);
-    let fe = grid_boundary(n);
-    let frozen: Vec<bool> = (0..v.positions.len())
-        .map(|i| {
-            let (x, y) = (i % (n + 1), i / (n + 1));
-            x == 0 || y == 0 || x == n || y == n
-        })
-        .collect();
+    let (v, fe, frozen) = framed_grid(n);
     let input = PartitionInput {
         frozen_edges: &fe,
         frozen: &frozen,

@@ -495,13 +495,10 @@ fn a_hole_in_the_new_mesh_is_a_free_edge_inside_and_is_refused() {
     assert!(matches!(e, StitchError::FreeEdgeInside { .. }), "{e:?}");
 }
 
-#[test]
-fn a_duplicate_new_node_is_refused_with_both_nodes_named() {
-    let dir = tempfile::tempdir().unwrap();
-    let mut deck = nastran_deck(dir.path());
-    let old = patch_entities(&deck);
-    let mut mesh = new_mesh(&deck);
-    // A second new node at interior node (2, 2)'s position, used by one triangle.
+/// The plate's new mesh with a second new node at interior node (2, 2)'s position, used by one
+/// triangle instead of it: (mesh, the duplicate's index, the original's index).
+fn mesh_with_a_duplicate(deck: &Deck) -> (NewMesh, u32, u32) {
+    let mut mesh = new_mesh(deck);
     let dup = mesh.nodes.len() as u32;
     mesh.nodes.push(NewNode::New(interior_pos(2, 2)));
     let first_interior = 5u32; // (2, 2) in row-by-row order of the 4×4 patch nodes
@@ -515,6 +512,15 @@ fn a_duplicate_new_node_is_refused_with_both_nodes_named() {
             *c = dup;
         }
     }
+    (mesh, dup, first_interior)
+}
+
+#[test]
+fn a_duplicate_new_node_is_refused_with_both_nodes_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut deck = nastran_deck(dir.path());
+    let old = patch_entities(&deck);
+    let (mesh, _, _) = mesh_with_a_duplicate(&deck);
     assert_refused(
         &mut deck,
         &old,
@@ -1165,21 +1171,8 @@ fn coincident_new_nodes_both_flagged_on_a_doubled_surface_are_accepted() {
     let dir = tempfile::tempdir().unwrap();
     let mut deck = nastran_deck(dir.path());
     let old = patch_entities(&deck);
-    let mut mesh = new_mesh(&deck);
     // the duplicate of the test above, but both nodes flagged as lying on a doubled surface
-    let dup = mesh.nodes.len() as u32;
-    mesh.nodes.push(NewNode::New(interior_pos(2, 2)));
-    let first_interior = 5u32;
-    let el = mesh
-        .elems
-        .iter_mut()
-        .find(|e| e.corners.contains(&first_interior))
-        .unwrap();
-    for c in el.corners.iter_mut() {
-        if *c == first_interior {
-            *c = dup;
-        }
-    }
+    let (mut mesh, dup, first_interior) = mesh_with_a_duplicate(&deck);
     // only one flagged: still refused
     let mut one = mesh.clone();
     one.may_coincide = vec![false; one.nodes.len()];
