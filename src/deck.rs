@@ -185,11 +185,7 @@ impl Deck {
     /// Add a new node above the deck's labels; returns its entity. (Labels are at most
     /// [`MAX_LABEL`], so this cannot overflow for any deck that was read.)
     pub fn add_node(&mut self, pos: glam::DVec3) -> Entity {
-        self.model.max_node_label += 1;
-        let label = self.model.max_node_label;
-        let e = self.world.spawn((NodeLabel(label), Position(pos)));
-        self.model.nodes.insert(label, e);
-        e
+        self.add_node_labelled(self.model.max_node_label + 1, pos)
     }
     /// Add a new shell element above the deck's labels; returns its entity.
     pub fn add_shell(
@@ -199,20 +195,7 @@ impl Deck {
         pid: u64,
         nodes: &[Entity],
     ) -> Entity {
-        self.model.max_elem_label += 1;
-        let label = self.model.max_elem_label;
-        let e = self.world.spawn((
-            ElemLabel(label),
-            Shell {
-                kind,
-                card,
-                nodes: nodes.iter().copied().collect(),
-                mid: Default::default(),
-            },
-            PartId(pid),
-        ));
-        self.model.elements.insert(label, e);
-        e
+        self.add_shell_labelled(self.model.max_elem_label + 1, kind, card, pid, nodes)
     }
     /// Add a new node with a given label (the caller checked that the label is free and at
     /// most [`MAX_LABEL`]); the deck's largest node label is raised to it when above.

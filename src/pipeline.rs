@@ -281,7 +281,7 @@ pub fn remesh(
     let mut pm = assemble(&p, &r.discretized.edges, &r.faces, |f| {
         ok(&group(p.partition.faces[f].part))
     });
-    let doubled = crate::systems::remesh::doubled_faces(&view, &p);
+    let doubled = &r.doubled;
     let mut may_coincide = vec![false; pm.nodes.len()];
     for (c, &f) in pm.elems.iter().zip(&pm.face) {
         if doubled[f as usize] {

@@ -914,6 +914,8 @@ pub struct PatchRemesh {
     pub stages: Vec<StageTime>,
     /// Chords split by [`split_shared_chords`].
     pub shared_chords_split: usize,
+    /// Per face of the (recut) partition: doubled ([`doubled_faces`]).
+    pub doubled: Vec<bool>,
 }
 
 /// Run the remesh stages on a partitioned patch (see the module docs). `p` is updated when the
@@ -987,7 +989,15 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         })
         .collect();
     let mut faces = faces;
-    let chords = split_shared_chords(input, p, &discretized.edges, &domains.faces, &mut faces);
+    let doubled = doubled_faces(input.view, p);
+    let chords = split_shared_chords(
+        input,
+        p,
+        &discretized.edges,
+        &domains.faces,
+        &doubled,
+        &mut faces,
+    );
     let tris: usize = faces
         .iter()
         .filter_map(|f| f.mesh())
@@ -1000,6 +1010,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
     });
     PatchRemesh {
         shared_chords_split: chords,
+        doubled,
         size,
         domains,
         discretized,
@@ -1092,6 +1103,7 @@ pub fn split_shared_chords(
     p: &Partitioned,
     edges: &[EdgeDiscretization],
     uvs: &[FaceUv],
+    doubled: &[bool],
     faces: &mut [FaceOutcome],
 ) -> usize {
     // every edge between two boundary points, per face: (pair) -> faces using it
@@ -1115,7 +1127,6 @@ pub fn split_shared_chords(
             }
         }
     }
-    let doubled = doubled_faces(input.view, p);
     let mut split = 0;
     for (f, fo) in faces.iter_mut().enumerate() {
         let FaceOutcome::Meshed(m) = fo else { continue };
@@ -1144,7 +1155,9 @@ pub fn split_shared_chords(
                 // chords, as the input's coincident elements shared their edges)
                 let shared = users.get(&(ka.min(kb), ka.max(kb))).is_some_and(|u| {
                     u.iter().any(|&g| {
-                        g as usize != f && !(doubled[f] && doubled.get(g as usize) == Some(&true))
+                        g as usize != f
+                            && !(doubled.get(f) == Some(&true)
+                                && doubled.get(g as usize) == Some(&true))
                     })
                 });
                 if shared {
@@ -1198,8 +1211,11 @@ pub fn split_shared_chords(
                 }
             }
             // keep the edge map current for the next chord of this face
-            he.clear();
-            for (ti, t) in m.tris.iter().enumerate() {
+            he.remove(&(a, b));
+            he.remove(&(b, a));
+            let n = m.tris.len();
+            for ti in [t1 as usize, t2 as usize, n - 2, n - 1] {
+                let t = m.tris[ti];
                 for k in 0..3 {
                     he.insert((t[k], t[(k + 1) % 3]), ti as u32);
                 }
