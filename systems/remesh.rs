@@ -35,10 +35,20 @@
 //! than their largest spacing (a one-element flange between a frozen edge and a free one meshes
 //! best with the free side at the frozen spacing, not finer).
 //!
+//! **Short segments.** A virtual edge shorter than the field between two kept nodes (a corner
+//! next to a corner, a hard node near a corner: the input's own short edge) cannot be resampled
+//! to the field; a segment that is a whole piece between kept nodes and shorter than
+//! [`SHORT_SEGMENT_RATIO`] × the field makes its two nodes fine sources at its length, and the
+//! edges are discretized once more in that field, so the edges and faces next to it grade from
+//! it instead of meeting a 1-long segment with 4-long neighbours (the triangle on it would be a
+//! 10° sliver).
+//!
 //! **Refined boundaries.** Where the discretizer had to refine a virtual edge (coarse chords of
 //! two loops crossed in UV, so the edge got 2, 4... times its segments, or kept its nodes), that
 //! edge's nodes become fine sources at its new spacing and the field is built again, so the
-//! faces along it grade from the fine boundary instead of meeting it with slivers.
+//! faces along it grade from the fine boundary instead of meeting it with slivers. (They are not
+//! sources of the second discretization: its edges would be refined again from the finer field,
+//! a cascade.)
 //!
 //! `d` is the shortest path along the patch's mesh edges (a geodesic distance, so a frozen edge
 //! on the other side of a thin wall does not shrink the mesh here). Both terms are multi-source
@@ -67,7 +77,11 @@
 //!    facet's Jacobian), taken only when every triangle of its star stays counter-clockwise in UV
 //!    (exact), the point lifts without clamping, and the star's worst 3D scaled Jacobian does not
 //!    drop (full step, then halved twice). Kept and boundary points never move.
-//! 4. **Template**: each triangle takes the original facet under its UV centroid (its element gives
+//! 4. **Coincident points**: a new point within [`COINCIDENT_RATIO`] × H of a neighbour (a
+//!    point pushed onto a boundary point, or a chord split whose midpoint fell on a boundary
+//!    point of a straight boundary) is merged into it (`collapse_coincident`), where that keeps
+//!    every triangle counter-clockwise; the stitch would refuse the pair as duplicate nodes.
+//! 5. **Template**: each triangle takes the original facet under its UV centroid (its element gives
 //!    the part and properties), and is oriented like that element (reversed where the facet is used
 //!    flipped in the face).
 //!
@@ -400,6 +414,9 @@ pub struct FaceMeshReport {
     pub clamped: usize,
     /// Triangles whose 3D normal opposes their template facet's (should be 0).
     pub inverted: usize,
+    /// New points merged into a neighbour they nearly coincided with
+    /// ([`COINCIDENT_RATIO`]).
+    pub collapsed: usize,
 }
 
 /// The new mesh of one face.
@@ -651,6 +668,7 @@ pub fn mesh_face(
             break;
         }
     }
+    fm.report.collapsed = collapse_coincident(&mut fm, n_in, COINCIDENT_RATIO * size.target);
     fm.report.scaled_jacobian = stat(fm.tris.iter().map(|t| sj(&fm, t)));
     // templates and orientation
     let mut facet = Vec::with_capacity(fm.tris.len());
@@ -677,6 +695,98 @@ pub fn mesh_face(
     fm.report.inverted = inverted;
     fm.facet = facet;
     Ok(fm)
+}
+
+/// A new point closer than this fraction of the target size to a neighbour it shares an edge
+/// with is merged into it (`collapse_coincident`): the stitch would refuse the two as
+/// duplicate nodes, and their edge is degenerate.
+pub const COINCIDENT_RATIO: f64 = 1e-6;
+
+/// Merge every new point (index `>= n_in`) that lies within `tol` (3D) of a neighbour into that
+/// neighbour: the triangles on their edge are dropped (with their templates, when set), the
+/// others take the neighbour, and the point is removed (later points renumbered). A merge that would turn a triangle clockwise in
+/// UV (exact) is not made. Returns the points merged.
+fn collapse_coincident(fm: &mut FaceMesh, n_in: usize, tol: f64) -> usize {
+    if tol.is_nan() || tol <= 0.0 {
+        return 0;
+    }
+    let mut gone = vec![false; fm.points.len()];
+    let mut refused: Vec<(usize, usize)> = Vec::new();
+    let mut merged = 0;
+    loop {
+        let mut pair = None;
+        'find: for t in &fm.tris {
+            for k in 0..3 {
+                let (a, b) = (t[k] as usize, t[(k + 1) % 3] as usize);
+                if fm.pos[a].distance(fm.pos[b]) < tol
+                    && !refused.contains(&(a, b))
+                    && !refused.contains(&(b, a))
+                {
+                    if a >= n_in {
+                        pair = Some((a, b));
+                        break 'find;
+                    } else if b >= n_in {
+                        pair = Some((b, a));
+                        break 'find;
+                    }
+                }
+            }
+        }
+        let Some((v, w)) = pair else { break };
+        let (v32, w32) = (v as u32, w as u32);
+        let drop = |t: &[u32; 3]| t.contains(&v32) && t.contains(&w32);
+        let new_tris: Vec<[u32; 3]> = fm
+            .tris
+            .iter()
+            .filter(|t| !drop(t))
+            .map(|t| t.map(|k| if k == v32 { w32 } else { k }))
+            .collect();
+        let ok = new_tris.iter().all(|t| {
+            !t.contains(&w32)
+                || orient(
+                    fm.uv[t[0] as usize],
+                    fm.uv[t[1] as usize],
+                    fm.uv[t[2] as usize],
+                ) > 0.0
+        });
+        if !ok {
+            refused.push((v, w));
+            continue;
+        }
+        if fm.facet.len() == fm.tris.len() {
+            fm.facet = fm
+                .tris
+                .iter()
+                .zip(&fm.facet)
+                .filter(|(t, _)| !drop(t))
+                .map(|(_, &f)| f)
+                .collect();
+        }
+        fm.tris = new_tris;
+        gone[v] = true;
+        merged += 1;
+    }
+    if merged > 0 {
+        let mut map = vec![u32::MAX; fm.points.len()];
+        let mut next = 0u32;
+        for (i, g) in gone.iter().enumerate() {
+            if !g {
+                map[i] = next;
+                next += 1;
+            }
+        }
+        let keep = |i: &usize| !gone[*i];
+        fm.points = (0..fm.points.len())
+            .filter(keep)
+            .map(|i| fm.points[i])
+            .collect();
+        fm.uv = (0..fm.uv.len()).filter(keep).map(|i| fm.uv[i]).collect();
+        fm.pos = (0..fm.pos.len()).filter(keep).map(|i| fm.pos[i]).collect();
+        for t in fm.tris.iter_mut() {
+            *t = t.map(|k| map[k as usize]);
+        }
+    }
+    merged
 }
 
 /// One pass of 3D-measured edge flips; returns the flips made.
@@ -944,24 +1054,30 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         &|x| size.at_point(x),
         &o.discretize,
     );
-    // virtual edges the discretizer had to refine (coarse chords crossed in UV) or keep as they
-    // were: their spacing is finer than the field, so the faces must grade from it
-    let mut refined = Vec::new();
-    for (ve, &rf) in discretized.refine.iter().enumerate() {
-        if rf <= 1 {
-            continue;
-        }
-        let (Some(v), Some(e)) = (p.partition.vedges.get(ve), discretized.edges.get(ve)) else {
-            continue;
-        };
-        let segs = e.segments(v.closed).max(1);
-        let h = v.length / segs as f64;
-        refined.extend(v.nodes.iter().map(|&n| (n, h)));
-    }
-    let size = if refined.is_empty() {
+    // the boundary's own spacing where it is finer than the field (virtual edges the
+    // discretizer had to refine or keep, and short segments between kept nodes: a corner next to
+    // a corner, a hard node on an edge) is a fine source; the edges are discretized once more in
+    // that field, so the edges next to a short segment grade from it too, and the field the
+    // faces are meshed in includes the sources of both discretizations
+    let mut sources = Vec::new();
+    short_segment_sources(p, &discretized, &size, &mut sources);
+    let discretized = if sources.is_empty() {
+        discretized
+    } else {
+        let size = SizeField::build_with(input, p, o.size, o.transition, &sources);
+        discretize_faces(
+            input,
+            p,
+            &domains.faces,
+            &|x| size.at_point(x),
+            &o.discretize,
+        )
+    };
+    refined_sources(p, &discretized, &mut sources);
+    let size = if sources.is_empty() {
         size
     } else {
-        SizeField::build_with(input, p, o.size, o.transition, &refined)
+        SizeField::build_with(input, p, o.size, o.transition, &sources)
     };
     stages.push(StageTime {
         name: "discretize".into(),
@@ -998,6 +1114,26 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         &doubled,
         &mut faces,
     );
+    // a chord split whose midpoint fell on a boundary point (the chord ran along a straight
+    // boundary) left two coincident points
+    for f in faces.iter_mut() {
+        if let FaceOutcome::Meshed(m) = f {
+            let n_in = m
+                .points
+                .iter()
+                .take_while(|q| matches!(q, FacePoint::Boundary(_)))
+                .count();
+            let c = collapse_coincident(m, n_in, COINCIDENT_RATIO * size.target);
+            if c > 0 {
+                m.report.collapsed += c;
+                m.report.scaled_jacobian = stat(
+                    m.tris
+                        .iter()
+                        .map(|t| tri_scaled_jacobian(t.map(|k| m.pos[k as usize]))),
+                );
+            }
+        }
+    }
     let tris: usize = faces
         .iter()
         .filter_map(|f| f.mesh())
@@ -1016,6 +1152,57 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         discretized,
         faces,
         stages,
+    }
+}
+
+/// A segment between two kept nodes of a virtual edge (the whole piece between them) shorter
+/// than this fraction of the field at its midpoint is a fine source of the field (see
+/// [`remesh_faces`]).
+pub const SHORT_SEGMENT_RATIO: f64 = 0.7;
+
+/// Fine sources where the boundary is forced finer than the field (appended to `out`): the two
+/// kept nodes of every segment that is a whole piece of its virtual edge (corner to corner, or
+/// to a hard or frozen node) and shorter than [`SHORT_SEGMENT_RATIO`] × the field there, at
+/// the segment's length.
+fn short_segment_sources(
+    p: &Partitioned,
+    d: &Discretized,
+    size: &SizeField,
+    out: &mut Vec<(NodeIdx, f64)>,
+) {
+    for (ve, e) in d.edges.iter().enumerate() {
+        let Some(v) = p.partition.vedges.get(ve) else {
+            continue;
+        };
+        let m = e.pos.len();
+        for k in 0..e.segments(v.closed) {
+            let j = (k + 1) % m.max(1);
+            let (EdgePoint::Node(a), EdgePoint::Node(b)) = (e.points[k], e.points[j]) else {
+                continue;
+            };
+            let l = (e.pos[j] - e.pos[k]).length();
+            let s = size.at_point((e.pos[j] + e.pos[k]) * 0.5);
+            if l > 0.0 && l.is_finite() && l < SHORT_SEGMENT_RATIO * s {
+                out.push((a, l));
+                out.push((b, l));
+            }
+        }
+    }
+}
+
+/// Fine sources from the virtual edges the discretizer refined or kept (appended to `out`):
+/// their nodes at the edge's new spacing.
+fn refined_sources(p: &Partitioned, d: &Discretized, out: &mut Vec<(NodeIdx, f64)>) {
+    for (ve, &rf) in d.refine.iter().enumerate() {
+        if rf <= 1 {
+            continue;
+        }
+        let (Some(v), Some(e)) = (p.partition.vedges.get(ve), d.edges.get(ve)) else {
+            continue;
+        };
+        let segs = e.segments(v.closed).max(1);
+        let h = v.length / segs as f64;
+        out.extend(v.nodes.iter().map(|&n| (n, h)));
     }
 }
 
@@ -1354,4 +1541,50 @@ pub fn assemble(
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::systems::discretize::PointRef;
+    use crate::view::NodeIdx;
+
+    #[test]
+    fn a_new_point_on_a_boundary_point_is_merged_into_it() {
+        let uv = vec![
+            DVec2::new(0.0, 0.0),
+            DVec2::new(1.0, 0.0),
+            DVec2::new(1.0, 1.0),
+            DVec2::new(0.0, 1.0),
+            DVec2::new(1e-9, 1e-9),
+            DVec2::new(0.5, 0.5),
+        ];
+        let mut points: Vec<FacePoint> = (0..4)
+            .map(|i| FacePoint::Boundary(PointRef::Node(NodeIdx(i))))
+            .collect();
+        points.extend([FacePoint::Interior, FacePoint::Interior]);
+        let mut fm = FaceMesh {
+            points,
+            pos: uv.iter().map(|q| q.extend(0.0)).collect(),
+            uv,
+            // a fan around point 5, with point 4 next to corner 0
+            tris: vec![
+                [0, 1, 5],
+                [1, 2, 5],
+                [2, 3, 5],
+                [3, 4, 5],
+                [3, 0, 4],
+                [4, 0, 5],
+            ],
+            facet: vec![10, 11, 12, 13, 14, 15],
+            report: Default::default(),
+        };
+        assert_eq!(collapse_coincident(&mut fm, 4, 1e-6), 1);
+        assert_eq!(fm.points.len(), 5);
+        assert_eq!(fm.tris, vec![[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]]);
+        assert_eq!(fm.facet, vec![10, 11, 12, 13]);
+        assert_eq!(fm.uv[4], DVec2::new(0.5, 0.5));
+        // nothing closer than the tolerance: nothing merged
+        assert_eq!(collapse_coincident(&mut fm, 4, 1e-6), 0);
+    }
 }
