@@ -85,6 +85,13 @@
 //!    the part and properties), and is oriented like that element (reversed where the facet is used
 //!    flipped in the face).
 //!
+//! ## Across faces
+//! After every face is meshed: [`split_shared_chords`], then the merge of coincident points,
+//! then [`smooth_cut_points`]: the points of **cut** edges (no feature: where a tube was opened
+//! to flatten it) are smoothed over both sides of the cut and projected onto the input's
+//! facets there, since a cut along mesh edges can zigzag through the input's facets and its
+//! points are boundary points, fixed, for each face's own smoothing.
+//!
 //! ## Assembly ([`assemble`])
 //! One node per global point: kept view nodes ([`MeshNode::Keep`]: corners, frozen, hard,
 //! frozen-edge nodes) and new points, a point on a virtual edge shared by the faces on both sides.
@@ -1024,6 +1031,8 @@ pub struct PatchRemesh {
     pub stages: Vec<StageTime>,
     /// Chords split by [`split_shared_chords`].
     pub shared_chords_split: usize,
+    /// Moves of points on cut edges made by [`smooth_cut_points`].
+    pub cut_moves: usize,
     /// Per face of the (recut) partition: doubled ([`doubled_faces`]).
     pub doubled: Vec<bool>,
 }
@@ -1134,6 +1143,14 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
             }
         }
     }
+    let cut_moves = smooth_cut_points(
+        input,
+        p,
+        &discretized.edges,
+        &doubled,
+        &mut faces,
+        CUT_SMOOTHING_PASSES,
+    );
     let tris: usize = faces
         .iter()
         .filter_map(|f| f.mesh())
@@ -1145,6 +1162,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         items: tris,
     });
     PatchRemesh {
+        cut_moves,
         shared_chords_split: chords,
         doubled,
         size,
@@ -1204,6 +1222,255 @@ fn refined_sources(p: &Partitioned, d: &Discretized, out: &mut Vec<(NodeIdx, f64
         let h = v.length / segs as f64;
         out.extend(v.nodes.iter().map(|&n| (n, h)));
     }
+}
+
+/// The (face, local point) copies of one global point.
+type Copies = SmallVec<[(u32, u32); 2]>;
+
+/// Default passes of [`smooth_cut_points`].
+pub const CUT_SMOOTHING_PASSES: usize = 3;
+
+/// Closest point to `x` on triangle `(a, b, c)` (Ericson, *Real-Time Collision Detection* 5.1.5).
+fn closest_on_triangle(x: DVec3, a: DVec3, b: DVec3, c: DVec3) -> DVec3 {
+    let (ab, ac, ax) = (b - a, c - a, x - a);
+    let (d1, d2) = (ab.dot(ax), ac.dot(ax));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return a;
+    }
+    let bx = x - b;
+    let (d3, d4) = (ab.dot(bx), ac.dot(bx));
+    if d3 >= 0.0 && d4 <= d3 {
+        return b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cx = x - c;
+    let (d5, d6) = (ab.dot(cx), ac.dot(cx));
+    if d6 >= 0.0 && d5 <= d6 {
+        return c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
+}
+
+/// Smooth the new points of **cut** edges across the cut: a cut is no feature, only where a
+/// tube or a closed surface was opened to flatten it, and along a path of mesh edges it can
+/// zigzag through the input's facets (137° turns across a strip of split quads), so its
+/// resampled points make slivers on both sides that neither face's smoothing can mend (its
+/// boundary points never move). Each such point moves towards the centroid of its neighbours in
+/// the meshes of every face that holds it (full step, then halved twice), projected onto the
+/// nearest facet of those faces around the point's mesh edge (so it stays on the input surface,
+/// off the cut's polyline), and the move is taken when the worst 3D scaled Jacobian of its
+/// triangles rises and none of them turns against its template facet. Points of doubled faces
+/// ([`doubled_faces`]) stay, so the copies stay coincident. Deterministic: points in
+/// (virtual edge, index) order, `passes` Gauss–Seidel passes. Returns the moves made.
+pub fn smooth_cut_points(
+    input: &PartitionInput,
+    p: &Partitioned,
+    edges: &[EdgeDiscretization],
+    doubled: &[bool],
+    faces: &mut [FaceOutcome],
+    passes: usize,
+) -> usize {
+    let pos = &input.view.positions;
+    let is_cut = |ve: u32| {
+        p.partition
+            .vedges
+            .get(ve as usize)
+            .is_some_and(|v| v.class == EdgeClass::Cut)
+    };
+    // cut points: (vedge, index) -> [(face, local point)]
+    let mut at: std::collections::BTreeMap<(u32, u32), Copies> = Default::default();
+    for (f, fo) in faces.iter().enumerate() {
+        let FaceOutcome::Meshed(m) = fo else { continue };
+        for (i, q) in m.points.iter().enumerate() {
+            if let FacePoint::Boundary(PointRef::EdgePoint { vedge, index }) = *q {
+                if is_cut(vedge) {
+                    at.entry((vedge, index))
+                        .or_default()
+                        .push((f as u32, i as u32));
+                }
+            }
+        }
+    }
+    at.retain(|_, copies| {
+        copies
+            .iter()
+            .all(|&(f, _)| !doubled.get(f as usize).copied().unwrap_or(false))
+    });
+    if at.is_empty() || passes == 0 {
+        return 0;
+    }
+    // facet -> face, node -> facets
+    let nf = p.facets.tris.len();
+    let mut face_of = vec![u32::MAX; nf];
+    for (f, vf) in p.partition.faces.iter().enumerate() {
+        for &t in &vf.facets {
+            if let Some(x) = face_of.get_mut(t as usize) {
+                *x = f as u32;
+            }
+        }
+    }
+    let mut node_facets: FxHashMap<NodeIdx, SmallVec<[u32; 8]>> = FxHashMap::default();
+    for (t, tri) in p.facets.tris.iter().enumerate() {
+        for &n in tri {
+            node_facets.entry(n).or_default().push(t as u32);
+        }
+    }
+    let normal_of = |t: u32| {
+        let n = p
+            .facets
+            .normal
+            .get(t as usize)
+            .copied()
+            .unwrap_or(DVec3::ZERO);
+        if p.partition.flip.get(t as usize).copied().unwrap_or(false) {
+            -n
+        } else {
+            n
+        }
+    };
+    // per face with cut points: point -> triangles
+    let mut stars: FxHashMap<u32, FxHashMap<u32, SmallVec<[u32; 8]>>> = FxHashMap::default();
+    for copies in at.values() {
+        for &(f, i) in copies {
+            stars.entry(f).or_default().insert(i, SmallVec::new());
+        }
+    }
+    for (&f, st) in stars.iter_mut() {
+        let Some(m) = faces[f as usize].mesh() else {
+            continue;
+        };
+        for (t, tri) in m.tris.iter().enumerate() {
+            for &k in tri {
+                if let Some(list) = st.get_mut(&k) {
+                    list.push(t as u32);
+                }
+            }
+        }
+    }
+    let mut moves = 0;
+    for _ in 0..passes {
+        let mut moved = 0;
+        for (&(ve, idx), copies) in &at {
+            let Some(EdgePoint::OnEdge { edge, .. }) = edges
+                .get(ve as usize)
+                .and_then(|e| e.points.get(idx as usize))
+                .copied()
+            else {
+                continue;
+            };
+            let Some(&[n0, n1]) = p.mesh.edges.get(edge as usize) else {
+                continue;
+            };
+            let my_faces: SmallVec<[u32; 2]> = copies.iter().map(|c| c.0).collect();
+            let mut cand: SmallVec<[u32; 16]> = SmallVec::new();
+            for n in [n0, n1] {
+                for &t in node_facets.get(&n).map_or(&[][..], |v| &v[..]) {
+                    if my_faces.contains(&face_of[t as usize]) && !cand.contains(&t) {
+                        cand.push(t);
+                    }
+                }
+            }
+            // the star over every copy: (face, triangle)
+            let mut tris: SmallVec<[(u32, u32); 16]> = SmallVec::new();
+            let mut nbr: SmallVec<[DVec3; 16]> = SmallVec::new();
+            let (f0, i0) = copies[0];
+            let Some(m0) = faces[f0 as usize].mesh() else {
+                continue;
+            };
+            let x0 = m0.pos[i0 as usize];
+            for &(f, i) in copies {
+                let Some(m) = faces[f as usize].mesh() else {
+                    continue;
+                };
+                for &t in stars[&f].get(&i).map_or(&[][..], |v| &v[..]) {
+                    tris.push((f, t));
+                    for &k in &m.tris[t as usize] {
+                        let y = m.pos[k as usize];
+                        if k != i && !nbr.contains(&y) {
+                            nbr.push(y);
+                        }
+                    }
+                }
+            }
+            if nbr.is_empty() || tris.is_empty() || cand.is_empty() {
+                continue;
+            }
+            let eval = |x: DVec3| -> Option<f64> {
+                let mut q = f64::INFINITY;
+                for &(f, t) in &tris {
+                    let m = faces[f as usize].mesh()?;
+                    let tri = m.tris[t as usize];
+                    let c = tri.map(|k| {
+                        if copies.contains(&(f, k)) {
+                            x
+                        } else {
+                            m.pos[k as usize]
+                        }
+                    });
+                    let n = (c[1] - c[0]).cross(c[2] - c[0]);
+                    let tmpl = m.facet.get(t as usize).copied().unwrap_or(0);
+                    if n.dot(normal_of(tmpl)) <= 0.0 {
+                        return None;
+                    }
+                    q = q.min(tri_scaled_jacobian(c));
+                }
+                Some(q)
+            };
+            let Some(q0) = eval(x0) else { continue };
+            if q0 >= IMPROVE_ABOVE {
+                continue;
+            }
+            let target = nbr.iter().sum::<DVec3>() / nbr.len() as f64;
+            let mut best: Option<(f64, DVec3)> = None;
+            for step in [1.0, 0.5, 0.25] {
+                let y = x0 + (target - x0) * step;
+                // onto the nearest candidate facet
+                let mut proj = None::<(f64, DVec3)>;
+                for &t in &cand {
+                    let [a, b, c] = p.facets.tris[t as usize].map(|n| pos[n.idx()]);
+                    let z = closest_on_triangle(y, a, b, c);
+                    let d = z.distance_squared(y);
+                    if proj.is_none_or(|(e, _)| d < e) {
+                        proj = Some((d, z));
+                    }
+                }
+                let Some((_, z)) = proj else { continue };
+                if !z.is_finite() || z == x0 {
+                    continue;
+                }
+                if let Some(q) = eval(z) {
+                    if q > q0 + 1e-9 && best.is_none_or(|b| q > b.0) {
+                        best = Some((q, z));
+                    }
+                }
+            }
+            if let Some((_, z)) = best {
+                for &(f, i) in copies {
+                    if let FaceOutcome::Meshed(m) = &mut faces[f as usize] {
+                        m.pos[i as usize] = z;
+                    }
+                }
+                moved += 1;
+            }
+        }
+        moves += moved;
+        if moved == 0 {
+            break;
+        }
+    }
+    moves
 }
 
 /// Per face: is it **doubled**, every one of its elements lying on another element of the patch

@@ -20,6 +20,7 @@ struct Outcome {
     inverted: usize,
     clamped: usize,
     chords: usize,
+    cut_moves: usize,
 }
 
 fn remesh_whole(view: &SurfaceView, h: f64) -> Outcome {
@@ -42,6 +43,7 @@ fn remesh_whole(view: &SurfaceView, h: f64) -> Outcome {
         inverted: 0,
         clamped: 0,
         chords: 0,
+        cut_moves: 0,
     };
     for (f, fo) in r.faces.iter().enumerate() {
         match fo {
@@ -74,6 +76,7 @@ fn remesh_whole(view: &SurfaceView, h: f64) -> Outcome {
     }
     let pm = assemble(&p, &r.discretized.edges, &r.faces, |_| true);
     out.chords = r.shared_chords_split;
+    out.cut_moves = r.cut_moves;
     out.nodes = pm.nodes.len();
     out.tris = pm.elems.len();
     let mut sum = 0.0;
@@ -93,9 +96,9 @@ impl std::fmt::Display for Outcome {
     fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
         write!(
             f,
-            "{} faces ({} failed), {} nodes, {} triangles; SJ lifted min {:.2}, after smoothing min {:.2} mean {:.3}, {} below 0.5; {} inverted, {} clamped lifts, {} shared chords split",
+            "{} faces ({} failed), {} nodes, {} triangles; SJ lifted min {:.2}, after smoothing min {:.2} mean {:.3}, {} below 0.5; {} inverted, {} clamped lifts, {} shared chords split, {} cut-point moves",
             self.faces, self.failed, self.nodes, self.tris, self.lifted_min, self.sj_min, self.sj_mean,
-            self.below_half, self.inverted, self.clamped, self.chords
+            self.below_half, self.inverted, self.clamped, self.chords, self.cut_moves
         )
     }
 }
@@ -291,4 +294,47 @@ fn a_patch_with_a_fine_frozen_boundary_grades_to_the_target_and_keeps_every_froz
     // the grading rows pull the mean below the uniform meshes' (0.95+)
     assert!(min >= 0.5 && mean >= 0.88, "SJ min {min} mean {mean}");
     assert!((centre - 1.0).abs() < 0.15, "centre edge / H = {centre}");
+}
+
+/// The points of cut edges move off the cut's polyline (smoothed across the cut) but stay on
+/// the input's facets: every node of the tube's new mesh is within 1e-9 of the diagonal of some
+/// facet, and the tube's cut is smoothed at all.
+#[test]
+fn cut_points_are_smoothed_across_the_cut_and_stay_on_the_surface() {
+    let s = orphan_remesh::shapes::all()
+        .into_iter()
+        .find(|s| s.name == "tube")
+        .expect("the tube shape");
+    let view = &s.view;
+    let input = PartitionInput::whole(view);
+    let mut p = partition(&input, &PartitionOptions::default());
+    let r = remesh_faces(
+        &input,
+        &mut p,
+        &RemeshOptions {
+            size: 4.0,
+            ..Default::default()
+        },
+    );
+    assert!(r.cut_moves > 0, "the tube's cut points were not smoothed");
+    let pm = assemble(&p, &r.discretized.edges, &r.faces, |_| true);
+    let pos = &view.positions;
+    let (lo, hi) = pos.iter().fold(
+        (
+            glam::DVec3::splat(f64::INFINITY),
+            glam::DVec3::splat(f64::NEG_INFINITY),
+        ),
+        |(a, b), &x| (a.min(x), b.max(x)),
+    );
+    let tol = 1e-9 * (hi - lo).length();
+    for k in 0..pm.nodes.len() {
+        let x = pm.position(k, pos);
+        let d = p
+            .facets
+            .tris
+            .iter()
+            .map(|t| common::point_triangle_distance(x, t.map(|n| pos[n.idx()])))
+            .fold(f64::INFINITY, f64::min);
+        assert!(d <= tol, "node {k} at {x} is {d:e} off the surface");
+    }
 }
