@@ -1181,7 +1181,9 @@ pub const SHORT_SEGMENT_RATIO: f64 = 0.7;
 /// Fine sources where the boundary is forced finer than the field (appended to `out`): the two
 /// kept nodes of every segment that is a whole piece of its virtual edge (corner to corner, or
 /// to a hard or frozen node) and shorter than [`SHORT_SEGMENT_RATIO`] × the field there, at
-/// the segment's length.
+/// the segment's length; and every hard point inside a face whose nearest other point of the
+/// face's boundary (UV distance, an R*-tree per face) is nearer than that, at that distance (a
+/// weld point 2 from an edge in a field of 6).
 fn short_segment_sources(
     p: &Partitioned,
     d: &Discretized,
@@ -1203,6 +1205,36 @@ fn short_segment_sources(
             if l > 0.0 && l.is_finite() && l < SHORT_SEGMENT_RATIO * s {
                 out.push((a, l));
                 out.push((b, l));
+            }
+        }
+    }
+    for b in d.faces.iter().flatten() {
+        if b.hard_points.is_empty() || b.points.len() < 2 {
+            continue;
+        }
+        let tree = rstar::RTree::bulk_load(
+            b.points
+                .iter()
+                .enumerate()
+                .map(|(i, q)| rstar::primitives::GeomWithData::new([q.x, q.y], i as u32))
+                .collect(),
+        );
+        for &h in &b.hard_points {
+            let (Some(&q), Some(&PointRef::Node(n))) =
+                (b.points.get(h as usize), b.refs.get(h as usize))
+            else {
+                continue;
+            };
+            let Some(near) = tree
+                .nearest_neighbor_iter(&[q.x, q.y])
+                .find(|g| g.data != h)
+            else {
+                continue;
+            };
+            let l = q.distance(DVec2::new(near.geom()[0], near.geom()[1]));
+            let s = size.node.get(n.idx()).copied().unwrap_or(size.target);
+            if l > 0.0 && l.is_finite() && l < SHORT_SEGMENT_RATIO * s {
+                out.push((n, l));
             }
         }
     }
