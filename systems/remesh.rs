@@ -41,7 +41,8 @@
 //! [`SHORT_SEGMENT_RATIO`] × the field makes its two nodes fine sources at its length, and the
 //! edges are discretized once more in that field, so the edges and faces next to it grade from
 //! it instead of meeting a 1-long segment with 4-long neighbours (the triangle on it would be a
-//! 10° sliver).
+//! 10° sliver). Likewise a hard point inside a face (a weld or connector node) nearer to the
+//! face's boundary than that fraction of the field is a fine source at that distance.
 //!
 //! **Refined boundaries.** Where the discretizer had to refine a virtual edge (coarse chords of
 //! two loops crossed in UV, so the edge got 2, 4... times its segments, or kept its nodes), that
