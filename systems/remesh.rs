@@ -712,8 +712,8 @@ pub const COINCIDENT_RATIO: f64 = 1e-6;
 
 /// Merge every new point (index `>= n_in`) that lies within `tol` (3D) of a neighbour into that
 /// neighbour: the triangles on their edge are dropped (with their templates, when set), the
-/// others take the neighbour, and the point is removed (later points renumbered). A merge that would turn a triangle clockwise in
-/// UV (exact) is not made. Returns the points merged.
+/// others take the neighbour, and the point is removed (later points renumbered). A merge that
+/// would turn a triangle clockwise in UV (exact) is not made. Returns the points merged.
 fn collapse_coincident(fm: &mut FaceMesh, n_in: usize, tol: f64) -> usize {
     if tol.is_nan() || tol <= 0.0 {
         return 0;
