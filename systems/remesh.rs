@@ -78,17 +78,17 @@
 //!    facet's Jacobian), taken only when every triangle of its star stays counter-clockwise in UV
 //!    (exact), the point lifts without clamping, and the star's worst 3D scaled Jacobian does not
 //!    drop (full step, then halved twice). Kept and boundary points never move.
-//! 4. **Coincident points**: a new point within [`COINCIDENT_RATIO`] × H of a neighbour (a
-//!    point pushed onto a boundary point, or a chord split whose midpoint fell on a boundary
-//!    point of a straight boundary) is merged into it (`collapse_coincident`), where that keeps
-//!    every triangle counter-clockwise; the stitch would refuse the pair as duplicate nodes.
-//! 5. **Template**: each triangle takes the original facet under its UV centroid (its element gives
+//! 4. **Template**: each triangle takes the original facet under its UV centroid (its element gives
 //!    the part and properties), and is oriented like that element (reversed where the facet is used
 //!    flipped in the face).
 //!
 //! ## Across faces
-//! After every face is meshed: [`split_shared_chords`], then the merge of coincident points,
-//! then [`smooth_cut_points`]: the points of **cut** edges (no feature: where a tube was opened
+//! After every face is meshed: [`split_shared_chords`]; then the merge of **coincident
+//! points** (`collapse_coincident`): a new point within [`COINCIDENT_RATIO`] × H of a
+//! neighbour (a point pushed onto a boundary point, or a chord split whose midpoint fell on a
+//! boundary point of a straight boundary) is merged into it where that keeps every triangle
+//! counter-clockwise, since the stitch would refuse the pair as duplicate nodes; then
+//! [`smooth_cut_points`]: the points of **cut** edges (no feature: where a tube was opened
 //! to flatten it) are smoothed over both sides of the cut and projected onto the input's
 //! facets there, since a cut along mesh edges can zigzag through the input's facets and its
 //! points are boundary points, fixed, for each face's own smoothing.
@@ -676,7 +676,6 @@ pub fn mesh_face(
             break;
         }
     }
-    fm.report.collapsed = collapse_coincident(&mut fm, n_in, COINCIDENT_RATIO * size.target);
     fm.report.scaled_jacobian = stat(fm.tris.iter().map(|t| sj(&fm, t)));
     // templates and orientation
     let mut facet = Vec::with_capacity(fm.tris.len());
@@ -1124,8 +1123,9 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         &doubled,
         &mut faces,
     );
-    // a chord split whose midpoint fell on a boundary point (the chord ran along a straight
-    // boundary) left two coincident points
+    // coincident points (a new point pushed onto a boundary point, or a chord split whose
+    // midpoint fell on a boundary point of a straight boundary), merged once all faces are
+    // final
     for f in faces.iter_mut() {
         if let FaceOutcome::Meshed(m) = f {
             let n_in = m
@@ -1344,22 +1344,13 @@ pub fn smooth_cut_points(
     if at.is_empty() || passes == 0 {
         return 0;
     }
-    // facet -> face, node -> facets
-    let nf = p.facets.tris.len();
-    let mut face_of = vec![u32::MAX; nf];
-    for (f, vf) in p.partition.faces.iter().enumerate() {
-        for &t in &vf.facets {
-            if let Some(x) = face_of.get_mut(t as usize) {
-                *x = f as u32;
-            }
-        }
-    }
-    let mut node_facets: FxHashMap<NodeIdx, SmallVec<[u32; 8]>> = FxHashMap::default();
-    for (t, tri) in p.facets.tris.iter().enumerate() {
-        for &n in tri {
-            node_facets.entry(n).or_default().push(t as u32);
-        }
-    }
+    let node_facets = |n: NodeIdx| {
+        let (lo, hi) = (
+            p.mesh.node_offsets.get(n.idx()).copied().unwrap_or(0) as usize,
+            p.mesh.node_offsets.get(n.idx() + 1).copied().unwrap_or(0) as usize,
+        );
+        p.mesh.node_facets.get(lo..hi).unwrap_or(&[])
+    };
     let normal_of = |t: u32| {
         let n = p
             .facets
@@ -1409,8 +1400,9 @@ pub fn smooth_cut_points(
             let my_faces: SmallVec<[u32; 2]> = copies.iter().map(|c| c.0).collect();
             let mut cand: SmallVec<[u32; 16]> = SmallVec::new();
             for n in [n0, n1] {
-                for &t in node_facets.get(&n).map_or(&[][..], |v| &v[..]) {
-                    if my_faces.contains(&face_of[t as usize]) && !cand.contains(&t) {
+                for &t in node_facets(n) {
+                    let face = p.partition.facet_face.get(t as usize).copied();
+                    if face.is_some_and(|f| my_faces.contains(&f)) && !cand.contains(&t) {
                         cand.push(t);
                     }
                 }

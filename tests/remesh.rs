@@ -338,3 +338,47 @@ fn cut_points_are_smoothed_across_the_cut_and_stay_on_the_surface() {
         assert!(d <= tol, "node {k} at {x} is {d:e} off the surface");
     }
 }
+
+/// A hard point nearer to its face's boundary than the field is a fine source of the field at
+/// that distance: a 30 × 30 plate at H = 8 with a hard node 2 from its edge is graded down to at
+/// most the distance to the edge's nearest discretized point there, and the plate's far corner
+/// keeps H.
+#[test]
+fn a_hard_point_near_the_boundary_refines_the_size_field_around_it() {
+    let n = 30;
+    let v = grid(n);
+    let h = 2 * (n + 1) + 15; // node (15, 2)
+    let mut hard = vec![false; v.positions.len()];
+    hard[h] = true;
+    let run = |hard: &[bool]| {
+        let input = PartitionInput {
+            hard,
+            ..PartitionInput::whole(&v)
+        };
+        let mut p = partition(&input, &PartitionOptions::default());
+        remesh_faces(
+            &input,
+            &mut p,
+            &RemeshOptions {
+                size: 8.0,
+                ..Default::default()
+            },
+        )
+        .size
+    };
+    let with = run(&hard);
+    let without = run(&vec![false; v.positions.len()]);
+    assert_eq!(without.node[h], 8.0, "no hard point: the plate is at H");
+    // the nearest boundary point is at least 2 away (the edge) and at most half a segment
+    // along it plus that: below 0.7 H = 5.6 either way
+    assert!(
+        with.node[h] >= 2.0 - 1e-9 && with.node[h] < 5.6,
+        "{}",
+        with.node[h]
+    );
+    assert_eq!(
+        with.node[(n + 1) * (n + 1) - 1],
+        8.0,
+        "the far corner keeps H"
+    );
+}
