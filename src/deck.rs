@@ -552,10 +552,14 @@ impl DeckBuilder {
                     }
                 }
             }
-            if r.connector {
-                world.spawn((r.refs, Connector, Source(r.span)));
+            let e = if r.connector {
+                world.spawn((r.refs, Connector, Source(r.span)))
             } else {
-                world.spawn((r.refs, Source(r.span)));
+                world.spawn((r.refs, Source(r.span)))
+            };
+            if let Some(el) = r.elems {
+                // just spawned: the insertion cannot fail
+                let _ = world.insert_one(e, el);
             }
         }
 

@@ -22,7 +22,7 @@
 //!   "per_part": [{"id": pid, "name": str | null, "thickness": t | null, "tria": n, "quad": n}],
 //!                                    // ascending id
 //!   "connectors": {"total": n, "by_card": {"CBUSH": n, ...}},
-//!   "references": {"cards": n,       // every non-shell card naming nodes (connectors included)
+//!   "references": {"cards": n,       // every non-shell card naming nodes or elements (connectors included)
 //!                  "by_card": {...}, "referenced_nodes": n},  // distinct node labels named
 //!   "free_edges": n, "non_manifold_edges": n, "boundary_loops": n, "components": n,
 //!   "edges_between_parts": n, "duplicate_nodes": n,

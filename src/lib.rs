@@ -62,6 +62,12 @@
 //!   their coincident nodes are meant ([`systems::remesh::doubled_faces`]); edges along a
 //!   non-manifold feature line may have more than two elements. Everything else that would not
 //!   conform is refused by the stitch, per patch.
+//! - **Cards that name elements follow them.** Loads on shells and element sets are read as
+//!   [`model::ElemRefs`] beside the node references, each with a rule: copied per new element
+//!   (`PLOAD4`, `*LOAD_SHELL_ELEMENT`), rewritten as a list (sets, `PLOAD2`, `BSURF`), or fixed
+//!   (connectors onto given shells: the patch is refused and the card named). The design
+//!   reference only protects referenced *nodes*; without this a remesh left pressure loads
+//!   naming deleted elements (wingbox: 1632 `PLOAD4`).
 
 pub mod deck;
 pub mod defs;

@@ -7,8 +7,9 @@
 //! - **shell element**: [`ElemLabel`], [`Shell`] (kind + corner node entities), [`PartId`],
 //!   optional [`Thickness`], [`Source`];
 //! - **part**: [`Part`] (label, name, thickness, property card kind), [`Source`];
-//! - **reference** (connectors, rigid elements, loads, constraints, sets, any card that names nodes):
-//!   [`NodeRefs`], [`Source`]; connectors also carry [`Connector`].
+//! - **reference** (connectors, rigid elements, loads, constraints, sets, any card that names nodes
+//!   or elements): [`NodeRefs`], [`Source`]; connectors also carry [`Connector`]; cards that name
+//!   elements (element loads, element sets) also carry [`ElemRefs`].
 //!
 //! Labels from the deck are components, never entity handles; [`Model`] maps labels to entities.
 //! Later stages add their own tables (feature edges, virtual faces, node loops, UVs) to the same
@@ -139,6 +140,36 @@ pub struct NodeRefs {
     pub nodes: Vec<u64>,
 }
 
+/// How a card that names shell elements follows a remesh of those elements (see [`ElemRefs`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ElemRule {
+    /// The card applies to the one element it names (a pressure on it: Nastran `PLOAD4`,
+    /// LS-DYNA `*LOAD_SHELL_ELEMENT` line). A remesh writes one copy of the card for each new
+    /// element whose template is the old element (the old element its centroid lies on), with
+    /// only the element id changed, and drops the card when there is none.
+    Each,
+    /// The card lists elements (an element set, a load on a list of elements). A remesh removes
+    /// the deleted elements from the list and adds the new elements whose template is in it;
+    /// the card is rewritten with an explicit list.
+    List,
+    /// The card cannot follow a remesh (a connector attached to given shells, a `THRU` range
+    /// form that new labels would not fill): a patch holding one of its elements is left
+    /// unchanged and reported.
+    Fixed,
+}
+
+/// Shell element labels named by a card other than a shell element (on the same reference
+/// entity as its [`NodeRefs`], which gives the card name). The labels may name elements that are
+/// not shells (beams, solids); only shells are ever remeshed.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ElemRefs {
+    /// Element labels, in the card's order (ranges expanded).
+    pub elements: Vec<u64>,
+    /// How the card follows a remesh.
+    pub rule: ElemRule,
+}
+
 /// Marks a reference entity as a connector (spot weld, bolt, spring, bush, rigid element).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub struct Connector;
@@ -202,4 +233,6 @@ pub struct RawRef {
     pub span: CardSpan,
     /// Element-like cards with their own id count toward [`Model::max_elem_label`].
     pub element_like: bool,
+    /// Element labels the card names, if it names any.
+    pub elems: Option<ElemRefs>,
 }

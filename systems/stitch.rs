@@ -34,6 +34,18 @@
 //!   [`StitchReport::kept_referenced_nodes`]. Pipeline entities of the partition
 //!   (`FeatureEdge`, `VirtualFace`...) are not deck references: they still name the deleted
 //!   entities afterwards, so re-run the partition before using them again.
+//! - **Cards naming patch elements** ([`ElemRefs`]: element loads, element sets, connectors onto
+//!   shells). Each new element's template is the old element its centroid lies on, so the new
+//!   elements partition the old ones' area: every old patch label a card names is replaced,
+//!   where it stands, by the labels of the new elements that take that old element as template.
+//!   An [`ElemRule::Each`] card (`PLOAD4`, a `*LOAD_SHELL_ELEMENT` line) is written once per
+//!   such new element, so a pressure field carries over sampled at the new centroids (a card
+//!   whose element no new element takes is dropped: its area is covered by new elements that
+//!   take a neighbour's card); an [`ElemRule::List`] card (`SET3 ELEM`, `PLOAD2`, `BSURF`,
+//!   `*SET_SHELL`, `*DATABASE_HISTORY_SHELL`, `*ELSET`) is rewritten with the new list. An
+//!   [`ElemRule::Fixed`] card (a `CWELD`/`CFAST`/`CSEAM`/`RSSCON` onto given shells, a `PLOAD4
+//!   THRU` range) or a list that would become empty is [`StitchError::ElementReferenced`]: the
+//!   patch is left as it was and the card named. [`StitchReport::element_refs`] counts them.
 //!
 //! ## Conformity checks (in this order; the first failure is returned)
 //!
@@ -244,6 +256,26 @@ pub struct StitchReport {
     pub elem_labels: Option<LabelRange>,
     /// The conformity checks.
     pub checks: StitchChecks,
+    /// Cards naming old patch elements (element loads, element sets), updated.
+    pub element_refs: ElemRefCounts,
+}
+
+/// What happened to the cards that name old patch elements ([`ElemRefs`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct ElemRefCounts {
+    /// [`ElemRule::Each`] cards (one element each) that named an old patch element.
+    pub each_cards: usize,
+    /// The copies written for them: one per new element whose template is the card's element.
+    pub each_copies: usize,
+    /// Of those cards, the ones no new element takes as template, so they are dropped (their
+    /// element's area is covered by new elements that take a neighbour's card).
+    pub each_dropped: usize,
+    /// [`ElemRule::List`] cards (sets, loads on lists) rewritten.
+    pub list_cards: usize,
+    /// Old patch labels removed from those lists.
+    pub list_removed: usize,
+    /// New element labels added to them.
+    pub list_added: usize,
 }
 
 /// Why a stitch was refused. The deck is untouched whenever one is returned.
@@ -373,6 +405,17 @@ pub enum StitchError {
         /// What is wrong with it.
         detail: String,
     },
+    /// A card names an old patch element and cannot follow a remesh ([`ElemRule::Fixed`]), or
+    /// an element list would become empty.
+    #[error("{at} names element {element} of the patch: {problem}")]
+    ElementReferenced {
+        /// The card's file, line and name.
+        at: String,
+        /// The old patch element it names (the smallest such label).
+        element: u64,
+        /// Why it cannot follow and what to do.
+        problem: String,
+    },
     /// The label range cannot be used.
     #[error("new {what} labels {first}..={last}: {problem}")]
     Labels {
@@ -483,6 +526,8 @@ struct Plan {
     elem_start: u64,
     delete_shells: Vec<Entity>,
     delete_nodes: Vec<Entity>,
+    /// Cards naming old patch elements and their new element lists.
+    elem_refs: Vec<(Entity, Vec<u64>)>,
     report: StitchReport,
 }
 
@@ -532,6 +577,12 @@ fn commit(deck: &mut Deck, plan: Plan) -> StitchReport {
             // The entity was just spawned, so the insertion cannot fail.
             let _ = deck.world.insert_one(e, Thickness(t));
         }
+    }
+    for (e, list) in plan.elem_refs {
+        if let Ok(mut r) = deck.world.get::<&mut ElemRefs>(e) {
+            r.elements = list;
+        }
+        let _ = deck.world.insert_one(e, Modified);
     }
     for e in plan.delete_shells {
         deck.delete_element(e);
@@ -1371,6 +1422,15 @@ fn validate(
     delete_nodes.sort_unstable_by_key(|x| x.0);
     kept_referenced.sort_unstable();
 
+    // --- Cards naming patch elements. ---
+    let mut new_of: Vec<SmallVec<[u64; 2]>> = vec![SmallVec::new(); olds.len()];
+    for (j, el) in new.elems.iter().enumerate() {
+        if let Some(&t) = shell_index.get(&el.template) {
+            new_of[t as usize].push(elem_start + j as u64);
+        }
+    }
+    let (elem_refs, ref_counts) = element_refs(deck, &olds, &new_of)?;
+
     let report = StitchReport {
         old_elements_deleted: delete_shells.len(),
         old_nodes_deleted: delete_nodes.len(),
@@ -1392,6 +1452,7 @@ fn validate(
             orientation_unknown: unknown,
             tolerance: tol,
         },
+        element_refs: ref_counts,
     };
     Ok(Plan {
         new_positions,
@@ -1400,8 +1461,98 @@ fn validate(
         elem_start,
         delete_shells: delete_shells.into_iter().map(|x| x.1).collect(),
         delete_nodes: delete_nodes.into_iter().map(|x| x.1).collect(),
+        elem_refs,
         report,
     })
+}
+
+/// The new element lists of the cards that name old patch elements (in card order), or the
+/// error for a card that cannot follow. `new_of[i]`: the new element labels whose template is
+/// old patch shell `i`.
+///
+/// Every named old patch label is replaced, where it stands, by the new labels of its
+/// elements (repeats dropped, first kept). An [`ElemRule::Each`] card then has one element per
+/// copy to write (none: dropped); an [`ElemRule::List`] card that would become empty, and any
+/// [`ElemRule::Fixed`] card, is an error.
+#[allow(clippy::type_complexity)]
+fn element_refs(
+    deck: &Deck,
+    olds: &[OldShell],
+    new_of: &[SmallVec<[u64; 2]>],
+) -> Result<(Vec<(Entity, Vec<u64>)>, ElemRefCounts), StitchError> {
+    let w = &deck.world;
+    let index: FxHashMap<u64, usize> = olds.iter().enumerate().map(|(i, o)| (o.label, i)).collect();
+    let mut cards: Vec<(CardSpan, Entity)> = w
+        .query::<(Entity, &ElemRefs, &Source)>()
+        .iter()
+        .filter(|(_, r, _)| r.elements.iter().any(|l| index.contains_key(l)))
+        .map(|(e, _, s)| (s.0, e))
+        .collect();
+    cards.sort_unstable_by_key(|c| c.0);
+    let mut out = Vec::with_capacity(cards.len());
+    let mut n = ElemRefCounts::default();
+    for (span, e) in cards {
+        let (Ok(r), Ok(card)) = (w.get::<&ElemRefs>(e), w.get::<&NodeRefs>(e)) else {
+            continue;
+        };
+        let first = r
+            .elements
+            .iter()
+            .filter(|l| index.contains_key(l))
+            .min()
+            .copied()
+            .unwrap_or(0);
+        let at = || deck.sources.location(span, &card.card).to_string();
+        if r.rule == ElemRule::Fixed {
+            return Err(StitchError::ElementReferenced {
+                at: at(),
+                element: first,
+                problem: "the card is attached to these very elements (a connector onto given shells, or a THRU range that new labels would not fill), so it cannot follow a remesh; leave its elements out of the patch, or attach it by property or grid instead".into(),
+            });
+        }
+        let mut seen: FxHashSet<u64> = FxHashSet::default();
+        let mut list = Vec::with_capacity(r.elements.len());
+        let (mut removed, mut added) = (0, 0);
+        for &l in &r.elements {
+            match index.get(&l) {
+                Some(&i) => {
+                    removed += 1;
+                    for &m in &new_of[i] {
+                        if seen.insert(m) {
+                            list.push(m);
+                            added += 1;
+                        }
+                    }
+                }
+                None => {
+                    if seen.insert(l) {
+                        list.push(l);
+                    }
+                }
+            }
+        }
+        match r.rule {
+            ElemRule::Each => {
+                n.each_cards += 1;
+                n.each_copies += list.len();
+                n.each_dropped += usize::from(list.is_empty());
+            }
+            _ => {
+                if list.is_empty() {
+                    return Err(StitchError::ElementReferenced {
+                        at: at(),
+                        element: first,
+                        problem: "every element it lists is in the patch and no new element lies on one of them, so the list would be empty; remesh at a smaller size or leave these elements out of the patch".into(),
+                    });
+                }
+                n.list_cards += 1;
+                n.list_removed += removed;
+                n.list_added += added;
+            }
+        }
+        out.push((e, list));
+    }
+    Ok((out, n))
 }
 
 /// Index into `nodes` of the `k`-th [`NewNode::New`].

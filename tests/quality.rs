@@ -544,6 +544,7 @@ fn small_deck() -> Deck {
         connector: true,
         span: span(31),
         element_like: true,
+        elems: None,
     });
     b.refs.push(RawRef {
         refs: NodeRefs {
@@ -554,6 +555,7 @@ fn small_deck() -> Deck {
         connector: false,
         span: span(32),
         element_like: false,
+        elems: None,
     });
     b.count_card("CBUSH");
     b.count_card("SPC1");

@@ -163,6 +163,8 @@ enum Cur {
     Elset {
         name: String,
         generate: bool,
+        /// Index into `Reader::elset_defs`.
+        def: usize,
     },
     Section {
         sec: usize,
@@ -234,6 +236,10 @@ struct Reader {
     part_names: Vec<String>,
     part_span: Vec<CardSpan>,
     elsets: FxMap<String, Vec<Member>>,
+    /// Each `*ELSET` block: its card name (`ELSET NAME`), span (keyword line to last data
+    /// line), the element labels it lists itself (ranges expanded; set names not), and whether
+    /// its data lines come from another file (`INPUT=`).
+    elset_defs: Vec<(String, CardSpan, Vec<u64>, bool)>,
     nsets: FxMap<String, Vec<Member>>,
     nset_defs: Vec<RefDef>,
     sections: Vec<Section>,
@@ -418,9 +424,26 @@ impl Reader {
                 self.nset_defs[d].members.extend(m);
                 self.nset_defs[d].span.end = ln.end;
             }
-            Cur::Elset { name, generate } => {
+            Cur::Elset {
+                name,
+                generate,
+                def,
+            } => {
                 let m = set_line(path, ln.no, "*ELSET", text, *generate)?;
                 self.budget(path, ln.no, "*ELSET", &m)?;
+                let d = &mut self.elset_defs[*def];
+                if d.1.file == file {
+                    d.1.end = d.1.end.max(ln.end);
+                } else {
+                    d.3 = true;
+                }
+                for x in &m {
+                    match *x {
+                        Member::Label(l) => d.2.push(l),
+                        Member::Range(a, z, st) => d.2.extend((a..=z).step_by(st as usize)),
+                        _ => {}
+                    }
+                }
                 match self.elsets.get_mut(name.as_str()) {
                     Some(v) => v.extend(m),
                     None => {
@@ -678,9 +701,16 @@ impl Reader {
                         message: "*ELSET needs ELSET=name".into(),
                     });
                 };
+                self.elset_defs.push((
+                    format!("ELSET {}", name.to_ascii_uppercase()),
+                    span,
+                    Vec::new(),
+                    false,
+                ));
                 Cur::Elset {
                     name: name.to_ascii_uppercase(),
                     generate: kw.flag("GENERATE"),
+                    def: self.elset_defs.len() - 1,
                 }
             }
             "SHELL SECTION" | "SHELL GENERAL SECTION" | "MEMBRANE SECTION" => {
@@ -956,6 +986,7 @@ impl Reader {
                     connector: is_connector_type(ty),
                     span,
                     element_like: true,
+                    elems: None,
                 });
             }
         }
@@ -1019,6 +1050,31 @@ impl Reader {
                 span: sec.map(|s| s.span).unwrap_or(self.part_span[i]),
             });
         }
+        // Element sets that list elements: a remesh rewrites them with the new elements
+        // (`INPUT=` data in another file: the set cannot be rewritten, so it pins its elements).
+        for (card, span, labels, input) in std::mem::take(&mut self.elset_defs) {
+            if labels.is_empty() {
+                continue;
+            }
+            self.b.refs.push(RawRef {
+                refs: NodeRefs {
+                    card,
+                    id: None,
+                    nodes: Vec::new(),
+                },
+                connector: false,
+                span,
+                element_like: false,
+                elems: Some(ElemRefs {
+                    elements: labels,
+                    rule: if input {
+                        ElemRule::Fixed
+                    } else {
+                        ElemRule::List
+                    },
+                }),
+            });
+        }
         // Node references: register every *NSET's members first (sets may name later sets).
         let defs = std::mem::take(&mut self.nset_defs);
         for d in &defs {
@@ -1080,6 +1136,7 @@ impl Reader {
                 connector: d.connector,
                 span: d.span,
                 element_like: false,
+                elems: None,
             });
         }
         Ok(())
@@ -1346,6 +1403,69 @@ fn insertion_point(bytes: &[u8]) -> u64 {
 /// A new shell to write: label, element type, part id, node labels.
 type NewShell = (u64, String, u64, Vec<u64>);
 
+/// [`Modified`] `*ELSET` blocks (a remesh replaced elements they list): the keyword line is
+/// kept without its `GENERATE` parameter, the set names among the members are kept, and the
+/// element labels are written out, 16 a line. Comment lines inside the block are not kept.
+fn elset_edits(deck: &Deck, edits: &mut Vec<Edit>) {
+    let cards = patch::modified_elem_refs(deck);
+    for (span, e) in cards {
+        let Ok(r) = deck.world.get::<&ElemRefs>(e) else {
+            continue;
+        };
+        if r.rule != ElemRule::List {
+            continue;
+        }
+        let orig = deck.sources.text(span);
+        let eol = eol_of(orig);
+        let mut t = Vec::with_capacity(orig.len());
+        let mut generate = false;
+        let mut names: Vec<Vec<u8>> = Vec::new();
+        for (k, l) in crate::io::lines::lines(orig).enumerate() {
+            if k == 0 {
+                // `*ELSET, ELSET=A, GENERATE` -> `*ELSET, ELSET=A`
+                let parts: Vec<&[u8]> = l.text.split(|&c| c == b',').collect();
+                for (i, p) in parts.iter().enumerate() {
+                    if i > 0 && p.trim_ascii().eq_ignore_ascii_case(b"GENERATE") {
+                        generate = true;
+                        continue;
+                    }
+                    if i > 0 {
+                        t.push(b',');
+                    }
+                    t.extend_from_slice(p);
+                }
+                t.extend_from_slice(eol);
+                continue;
+            }
+            if generate || l.text.starts_with(b"**") {
+                continue;
+            }
+            for f in l.text.split(|&c| c == b',').map(|f| f.trim_ascii()) {
+                if !f.is_empty() && !f.iter().all(u8::is_ascii_digit) {
+                    names.push(f.to_vec());
+                }
+            }
+        }
+        let mut items: Vec<Vec<u8>> = names;
+        items.extend(r.elements.iter().map(|l| l.to_string().into_bytes()));
+        for row in items.chunks(16) {
+            for (i, x) in row.iter().enumerate() {
+                if i > 0 {
+                    t.extend_from_slice(b", ");
+                }
+                t.extend_from_slice(x);
+            }
+            t.extend_from_slice(eol);
+        }
+        if !orig.ends_with(b"\n") {
+            while matches!(t.last(), Some(b'\n' | b'\r')) {
+                t.pop();
+            }
+        }
+        edits.push(Edit::replace(span, t));
+    }
+}
+
 /// Write the deck back, patching the original text.
 pub fn write_deck(deck: &Deck, out: &Path) -> Result<WriteReport, WriteError> {
     let w = &deck.world;
@@ -1378,6 +1498,7 @@ pub fn write_deck(deck: &Deck, out: &Path) -> Result<WriteReport, WriteError> {
         elem_line(&mut t, l.0, labels.into_iter(), file_eol(s.0));
         edits.push(Edit::replace(s.0, t));
     }
+    elset_edits(deck, &mut edits);
     // New nodes and shells.
     let mut new_nodes: Vec<(u64, glam::DVec3)> = w
         .query::<(&NodeLabel, &Position, hecs::Without<(), &Source>)>()

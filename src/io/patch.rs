@@ -162,6 +162,21 @@ pub fn write_tree(
     Ok(report)
 }
 
+/// The [`crate::model::Modified`] cards with [`crate::model::ElemRefs`] (a remesh replaced
+/// elements they name), in card order: each writer rewrites them in its own format.
+pub fn modified_elem_refs(deck: &Deck) -> Vec<(crate::model::CardSpan, hecs::Entity)> {
+    use crate::model::{ElemRefs, Modified, Source};
+    let mut cards: Vec<_> = deck
+        .world
+        .query::<(hecs::Entity, &ElemRefs, &Source)>()
+        .with::<&Modified>()
+        .iter()
+        .map(|(e, _, s)| (s.0, e))
+        .collect();
+    cards.sort_by_key(|c| c.0);
+    cards
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -21,6 +21,10 @@
 //!   name nodes (see `refs.rs`). A set's members are referenced once, by the set; a card naming
 //!   a set keeps only the nodes it names itself (the set ids are checked at the end). All sets
 //!   together may hold at most [`MAX_SET_MEMBERS`] members.
+//! - Cards that name shells ([`ElemRefs`]): `*SET_SHELL` (`_LIST`, `_LIST_GENERATE(_INCREMENT)`,
+//!   `_TITLE`) and `*DATABASE_HISTORY_SHELL` as lists, `*LOAD_SHELL_ELEMENT` one line per
+//!   element; a remesh rewrites them (see the writer). `*SET_SHELL_ADD` / `_GENERAL` /
+//!   `_INTERSECT` name no element ids and are kept as written.
 //! - `*INCLUDE` (relative to the including file, then the `*INCLUDE_PATH(_RELATIVE)` folders),
 //!   `*END` (stops reading that file).
 //!
@@ -50,6 +54,9 @@ const NID: [&str; 8] = [
 ];
 const DSID: [&str; 8] = [
     "dsid1", "dsid2", "dsid3", "dsid4", "dsid5", "dsid6", "dsid7", "dsid8",
+];
+const EID: [&str; 8] = [
+    "eid1", "eid2", "eid3", "eid4", "eid5", "eid6", "eid7", "eid8",
 ];
 const BEG: [&str; 4] = ["b1beg", "b2beg", "b3beg", "b4beg"];
 const END: [&str; 4] = ["b1end", "b2end", "b3end", "b4end"];
@@ -141,6 +148,19 @@ pub(crate) fn keyword_default(opts: &[String], cur: Cols) -> Cols {
     c
 }
 
+/// The member layout of a `*SET_NODE` / `*SET_SHELL` keyword from its options (`_TITLE`
+/// removed): `Some(None)` 8 ids a line (`LIST` or none), `Some(Some(2))` `begin end` ranges
+/// (`LIST_GENERATE`), `Some(Some(3))` with an increment (`LIST_GENERATE_INCREMENT`); `None` for
+/// other kinds.
+fn set_layout(opts: &[&str]) -> Option<Option<usize>> {
+    match opts {
+        [] | ["LIST"] => Some(None),
+        ["LIST", "GENERATE"] => Some(Some(2)),
+        ["LIST", "GENERATE", "INCREMENT"] => Some(Some(3)),
+        _ => None,
+    }
+}
+
 /// Where an unresolved node reference comes from.
 pub(crate) struct PendingRef {
     pub card: String,
@@ -150,6 +170,8 @@ pub(crate) struct PendingRef {
     pub connector: bool,
     pub element_like: bool,
     pub span: CardSpan,
+    /// Element labels the card names.
+    pub elems: Option<crate::model::ElemRefs>,
 }
 
 struct PendingPart {
@@ -599,6 +621,9 @@ impl Reader {
             _ if name.starts_with("SECTION_SHELL") => self.sections(bl),
             _ if name.starts_with("SET_PART") => Ok(()),
             _ if name.starts_with("SET_NODE") => self.node_set(bl),
+            _ if name.starts_with("SET_SHELL") => self.shell_set(bl),
+            "LOAD_SHELL_ELEMENT" => self.shell_loads(bl),
+            "DATABASE_HISTORY_SHELL" => self.shell_history(bl),
             _ => {
                 if refs::node_refs(self, bl)? {
                     return Ok(());
@@ -868,6 +893,7 @@ impl Reader {
                 sets: Vec::new(),
                 connector: false,
                 element_like: true,
+                elems: None,
                 span: bl.span(),
             });
         }
@@ -1049,28 +1075,157 @@ impl Reader {
         if opts.as_slice() == ["ADD"] {
             return self.node_set_add(bl, title);
         }
-        let generate = match opts.as_slice() {
-            [] | ["LIST"] => None,
-            ["LIST", "GENERATE"] => Some(2usize),
-            ["LIST", "GENERATE", "INCREMENT"] => Some(3),
-            _ => {
-                self.report_once(
-                    Severity::Warning,
-                    bl.span(),
-                    name,
-                    "node set kind not read: cards naming this set get no nodes from it",
-                );
-                return Ok(());
-            }
+        let Some(generate) = set_layout(&opts) else {
+            self.report_once(
+                Severity::Warning,
+                bl.span(),
+                name,
+                "node set kind not read: cards naming this set get no nodes from it",
+            );
+            return Ok(());
         };
         let w = bl.kw.cols.wide_fields();
         let (sid, members) = self.set_head(bl, title, "sid da1 da2 ...")?;
+        let nodes = self.set_members_of(members, w, generate, sid, name, &NID, "nodes")?;
+        self.set_members += nodes.len() as u64;
+        let span = bl.span();
+        if let std::collections::hash_map::Entry::Vacant(v) = self.sets.entry(sid) {
+            v.insert((span, self.pending.len()));
+        } else {
+            self.b.diag(
+                Severity::Warning,
+                span,
+                &format!("*{name}"),
+                format!("node set {sid} defined again; the first definition is used"),
+            );
+        }
+        self.pending.push(PendingRef {
+            card: name.to_string(),
+            id: Some(sid),
+            nodes,
+            sets: Vec::new(),
+            connector: false,
+            element_like: false,
+            elems: None,
+            span,
+        });
+        Ok(())
+    }
+
+    /// `*SET_SHELL`, `*SET_SHELL_LIST` (`_TITLE`): `sid da1..da4`, then 8 element ids a line;
+    /// `*SET_SHELL_LIST_GENERATE` (`_TITLE`): ranges `b1beg b1end ...`. A reference with the
+    /// members as [`ElemRule::List`] (a remesh rewrites it as an explicit `*SET_SHELL_LIST`).
+    /// `_ADD`, `_GENERAL`, `_INTERSECT` sets name no element ids and are kept as written.
+    fn shell_set(&mut self, bl: &Block) -> Result<(), ReadError> {
+        let name = bl.kw.name.as_str();
+        let opts: Vec<&str> = name.split('_').skip(2).filter(|o| *o != "TITLE").collect();
+        let title = name.ends_with("_TITLE");
+        let Some(generate) = set_layout(&opts) else {
+            self.report_once(
+                Severity::Info,
+                bl.span(),
+                name,
+                "shell set kind kept as written: it names no element ids, so a remesh leaves it as it is",
+            );
+            return Ok(());
+        };
+        let w = bl.kw.cols.wide_fields();
+        let (sid, members) = self.set_head(bl, title, "sid da1 da2 ...")?;
+        let elements = self.set_members_of(members, w, generate, sid, name, &EID, "elements")?;
+        self.set_members += elements.len() as u64;
+        self.pending.push(PendingRef {
+            card: name.to_string(),
+            id: Some(sid),
+            nodes: Vec::new(),
+            sets: Vec::new(),
+            connector: false,
+            element_like: false,
+            span: bl.span(),
+            elems: Some(ElemRefs {
+                elements,
+                rule: ElemRule::List,
+            }),
+        });
+        Ok(())
+    }
+
+    /// `*LOAD_SHELL_ELEMENT`: one `eid lcid sf at` line per loaded shell, each a reference of
+    /// its own ([`ElemRule::Each`]: a remesh copies the line for every new element on it).
+    fn shell_loads(&mut self, bl: &Block) -> Result<(), ReadError> {
+        let name = bl.kw.name.as_str();
+        let w = bl.kw.cols.wide_fields();
+        for l in bl.data {
+            let r = split(l.text, w);
+            if r.is_blank() {
+                continue;
+            }
+            let eid = self.id(r.get(0), l.no, name, "eid")?;
+            self.pending.push(PendingRef {
+                card: name.to_string(),
+                id: None,
+                nodes: Vec::new(),
+                sets: Vec::new(),
+                connector: false,
+                element_like: false,
+                span: bl.span_of(l, l),
+                elems: Some(ElemRefs {
+                    elements: vec![eid],
+                    rule: ElemRule::Each,
+                }),
+            });
+        }
+        Ok(())
+    }
+
+    /// `*DATABASE_HISTORY_SHELL`: 8 shell ids a line, one reference ([`ElemRule::List`]).
+    fn shell_history(&mut self, bl: &Block) -> Result<(), ReadError> {
+        let name = bl.kw.name.as_str();
+        let w = bl.kw.cols.wide_fields();
+        let mut elements = Vec::new();
+        for l in bl.data {
+            let r = split(l.text, w);
+            for (k, field) in EID.iter().enumerate().take(r.len()) {
+                if let Some(n) = self.opt_id(r.get(k), l.no, name, field)? {
+                    elements.push(n);
+                }
+            }
+        }
+        self.pending.push(PendingRef {
+            card: name.to_string(),
+            id: None,
+            nodes: Vec::new(),
+            sets: Vec::new(),
+            connector: false,
+            element_like: false,
+            span: bl.span(),
+            elems: Some(ElemRefs {
+                elements,
+                rule: ElemRule::List,
+            }),
+        });
+        Ok(())
+    }
+
+    /// The members of a `*SET_NODE` / `*SET_SHELL` block's member lines: 8 ids a line
+    /// (`fields` names them for errors), or with `generate` = `Some(2)` `begin end` ranges,
+    /// `Some(3)` `begin end increment` ranges; within the deck's member budget.
+    #[allow(clippy::too_many_arguments)]
+    fn set_members_of(
+        &self,
+        members: &[Line],
+        w: &[usize],
+        generate: Option<usize>,
+        sid: u64,
+        name: &str,
+        fields: &[&str; 8],
+        what: &str,
+    ) -> Result<Vec<u64>, ReadError> {
         let mut nodes = Vec::new();
         for l in members {
             let r = split(l.text, w);
             match generate {
                 None => {
-                    for (k, field) in NID.iter().enumerate().take(r.len()) {
+                    for (k, field) in fields.iter().enumerate().take(r.len()) {
                         if let Some(n) = self.opt_id(r.get(k), l.no, name, field)? {
                             nodes.push(n);
                         }
@@ -1103,7 +1258,7 @@ impl Reader {
                         let (b, e, inc) = (b as u64, e as u64, inc as u64);
                         let count = (e - b) / inc + 1;
                         if count - 1 + nodes.len() as u64 > MAX_GENERATED_RANGE {
-                            return Err(self.err_card(l.no, name, format!("set {sid}: the range {b}..{e} expands to more than {MAX_GENERATED_RANGE} nodes")));
+                            return Err(self.err_card(l.no, name, format!("set {sid}: the range {b}..{e} expands to more than {MAX_GENERATED_RANGE} {what}")));
                         }
                         self.count_members(count + nodes.len() as u64, l.no, name, sid)?;
                         let mut v = b;
@@ -1115,28 +1270,7 @@ impl Reader {
                 }
             }
         }
-        self.set_members += nodes.len() as u64;
-        let span = bl.span();
-        if let std::collections::hash_map::Entry::Vacant(v) = self.sets.entry(sid) {
-            v.insert((span, self.pending.len()));
-        } else {
-            self.b.diag(
-                Severity::Warning,
-                span,
-                &format!("*{name}"),
-                format!("node set {sid} defined again; the first definition is used"),
-            );
-        }
-        self.pending.push(PendingRef {
-            card: name.to_string(),
-            id: Some(sid),
-            nodes,
-            sets: Vec::new(),
-            connector: false,
-            element_like: false,
-            span,
-        });
-        Ok(())
+        Ok(nodes)
     }
 
     /// Error when `more` members on top of those of the sets read before exceed the deck budget.
@@ -1205,6 +1339,7 @@ impl Reader {
             sets: parts,
             connector: false,
             element_like: false,
+            elems: None,
             span,
         });
         Ok(())
@@ -1558,6 +1693,7 @@ impl Reader {
                 connector: r.connector,
                 span: r.span,
                 element_like: r.element_like,
+                elems: r.elems,
             });
         }
         let pick = |c: [u64; 3]| {

@@ -314,6 +314,7 @@ pub(crate) fn node_refs(r: &mut Reader, bl: &Block) -> Result<bool, ReadError> {
             sets: Vec::new(),
             connector: s.connector,
             element_like: s.element_like,
+            elems: None,
             span: bl.span_of(first, &data[last]),
         };
         if let Some(k) = s.id {
@@ -390,6 +391,7 @@ fn headed(r: &mut Reader, bl: &Block) -> Result<(), ReadError> {
                 sets: Vec::new(),
                 connector: interp,
                 element_like: false,
+                elems: None,
                 span,
             };
             let mut set = false;
@@ -497,6 +499,7 @@ fn solids(r: &mut Reader, bl: &Block, opt: &str) -> Result<(), ReadError> {
             sets: Vec::new(),
             connector: false,
             element_like: true,
+            elems: None,
             span: bl.span_of(l, &data[last]),
         });
         i = last + 1;

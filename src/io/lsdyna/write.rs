@@ -317,6 +317,8 @@ fn edits(deck: &Deck) -> Result<Vec<Edit>, WriteError> {
         edits.push(Edit::replace(s.0, t));
     }
 
+    elem_ref_edits(deck, &mut lay, &mut edits);
+
     // New cards.
     let main = src.files.first().map(|f| f.bytes.as_slice()).unwrap_or(&[]);
     let eol: &[u8] = match memchr::memchr(b'\n', main) {
@@ -446,6 +448,120 @@ fn edits(deck: &Deck) -> Result<Vec<Edit>, WriteError> {
         edits.push(Edit::insert(0, at, ins));
     }
     Ok(tidy(edits))
+}
+
+/// [`Modified`] cards with [`ElemRefs`] (a remesh replaced elements they name):
+/// - a `*LOAD_SHELL_ELEMENT` line ([`ElemRule::Each`]) becomes one copy per element with its
+///   `eid` field replaced (none: the line is deleted);
+/// - a `*SET_SHELL(_LIST)(_GENERATE(_INCREMENT))(_TITLE)` or `*DATABASE_HISTORY_SHELL` block
+///   ([`ElemRule::List`]) keeps its keyword line (`_GENERATE(_INCREMENT)` dropped: the members are written
+///   out), its comment lines before the members and its title / `sid` lines, then lists the
+///   members 8 a line in the block's own columns (commas when its member lines had them).
+///   Comment lines among the old member lines are not kept.
+fn elem_ref_edits(deck: &Deck, lay: &mut Layouts, edits: &mut Vec<Edit>) {
+    let src = &deck.sources;
+    let cards = patch::modified_elem_refs(deck);
+    for (span, e) in cards {
+        let (Ok(r), Ok(card)) = (
+            deck.world.get::<&ElemRefs>(e),
+            deck.world.get::<&NodeRefs>(e),
+        ) else {
+            continue;
+        };
+        let cols = lay.at(src, span.file, span.start);
+        let width = if cols == Cols::Long { 20 } else { 10 };
+        let orig = src.text(span);
+        let mut t = Vec::with_capacity(orig.len() + 16);
+        match r.rule {
+            ElemRule::Each => {
+                let (body, eol) = body_and_eol(orig);
+                let comma = memchr::memchr(b',', body).is_some();
+                let rest: &[u8] = if comma {
+                    &body[memchr::memchr(b',', body).unwrap_or(body.len())..]
+                } else {
+                    &body[width.min(body.len())..]
+                };
+                for &l in &r.elements {
+                    if comma {
+                        t.extend_from_slice(l.to_string().as_bytes());
+                    } else {
+                        fmt_int(l as i64, width, &mut t);
+                    }
+                    t.extend_from_slice(rest);
+                    t.extend_from_slice(if eol.is_empty() { b"\n" } else { eol });
+                }
+                if t.is_empty() {
+                    edits.push(Edit::delete(span));
+                    continue;
+                }
+                if eol.is_empty() {
+                    while matches!(t.last(), Some(b'\n' | b'\r')) {
+                        t.pop();
+                    }
+                }
+            }
+            ElemRule::List => {
+                // header data lines before the members: title (`_TITLE`) and `sid` of a set
+                let name = card.card.as_str();
+                let head = if name.starts_with("SET_") {
+                    1 + usize::from(name.ends_with("_TITLE"))
+                } else {
+                    0
+                };
+                let mut eol: &[u8] = b"\n";
+                // the member lines' style: commas when the first of them has one
+                let mut comma = None;
+                let mut seen = 0usize;
+                for (k, l) in lines(orig).enumerate() {
+                    let line = &orig[l.start as usize..l.end as usize];
+                    if k == 0 {
+                        let (_, e) = body_and_eol(line);
+                        if !e.is_empty() {
+                            eol = if e == b"\r\n" { b"\r\n" } else { b"\n" };
+                        }
+                        // the keyword line, without `_GENERATE(_INCREMENT)`
+                        let find = |p: &[u8]| {
+                            l.text
+                                .windows(p.len())
+                                .position(|w| w.eq_ignore_ascii_case(p))
+                                .map(|i| (i, p.len()))
+                        };
+                        match find(b"_GENERATE_INCREMENT").or_else(|| find(b"_GENERATE")) {
+                            Some((i, n)) => {
+                                t.extend_from_slice(&l.text[..i]);
+                                t.extend_from_slice(&l.text[i + n..]);
+                            }
+                            None => t.extend_from_slice(l.text),
+                        }
+                        t.extend_from_slice(eol);
+                    } else if comma.is_some() {
+                        // an old member line (or a comment among them): replaced
+                    } else if l.text.first() == Some(&b'$') || seen < head {
+                        seen += usize::from(l.text.first() != Some(&b'$'));
+                        t.extend_from_slice(line);
+                    } else {
+                        comma = Some(memchr::memchr(b',', l.text).is_some());
+                    }
+                }
+                let comma = comma.unwrap_or(false);
+                for row in r.elements.chunks(8) {
+                    for (k, &l) in row.iter().enumerate() {
+                        if comma {
+                            if k > 0 {
+                                t.push(b',');
+                            }
+                            t.extend_from_slice(l.to_string().as_bytes());
+                        } else {
+                            fmt_int(l as i64, width, &mut t);
+                        }
+                    }
+                    t.extend_from_slice(eol);
+                }
+            }
+            ElemRule::Fixed => continue,
+        }
+        edits.push(Edit::replace(span, t));
+    }
 }
 
 /// Offset of the main file's `*END` line (where reading stopped), or its length.

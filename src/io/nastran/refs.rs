@@ -7,7 +7,7 @@
 use super::fields::{parse_int, trim};
 use super::{Card, Reader};
 use crate::error::ReadError;
-use crate::model::{NodeRefs, RawRef};
+use crate::model::{ElemRefs, ElemRule, NodeRefs, RawRef};
 
 /// Which fields of a card are node ids.
 #[derive(Clone, Copy, Debug)]
@@ -117,6 +117,8 @@ pub fn spec(name: &[u8]) -> Option<Spec> {
         b"FORCE1" | b"MOMENT1" => set(At(&[1, 3, 4])),
         b"FORCE2" | b"MOMENT2" => set(At(&[1, 3, 4, 5, 6])),
         b"PLOAD4" => set(Pload4),
+        // element lists only (see `elements`)
+        b"PLOAD2" | b"BSURF" => set(None),
         b"PLOAD" => set(At(&[2, 3, 4, 5])),
         b"DAREA" => set(At(&[1, 4])),
         b"RFORCE" => set(At(&[1])),
@@ -273,7 +275,133 @@ pub(super) fn read(r: &Reader, c: &Card, s: Spec) -> Result<RawRef, ReadError> {
         connector: s.connector,
         span: c.span(),
         element_like: s.element,
+        elems: elements(r, c)?,
     })
+}
+
+/// The shell element ids a card names, and how it follows a remesh:
+/// - `PLOAD4 SID EID P1..P4`: [`ElemRule::Each`]; its `EID THRU EID2` form is
+///   [`ElemRule::Fixed`] (new labels would not fill the range);
+/// - `PLOAD2 SID P EID1 ...` and `SET3 SID ELEM ID1 ...` (`THRU` expanded): [`ElemRule::List`];
+/// - `BSURF ID EID1 ...`: [`ElemRule::List`], or [`ElemRule::Fixed`] with a `BY` step;
+/// - connectors attached to given shells, [`ElemRule::Fixed`]: `CWELD` of type `ELEMID` /
+///   `ELPAT` (SHIDA, SHIDB), `CFAST` of type `ELEM` (IDA, IDB), `CSEAM` of type `ELEM` (IDAS..IDBE),
+///   `RSSCON` of type `ELEM` (the shells ES1, ES2).
+fn elements(r: &Reader, c: &Card) -> Result<Option<ElemRefs>, ReadError> {
+    let name = c.name_str();
+    let word = |i: usize, w: &[u8]| trim(c.f(i)).eq_ignore_ascii_case(w);
+    let ids = |at: &[usize]| -> Vec<u64> {
+        at.iter()
+            .filter_map(|&i| parse_int(c.f(i)).filter(|v| *v > 0).map(|v| v as u64))
+            .collect()
+    };
+    let mut elements = Vec::new();
+    let rule = match name.as_str() {
+        "PLOAD4" if word(6, b"THRU") => {
+            match (
+                parse_int(c.f(1)).filter(|v| *v > 0),
+                parse_int(c.f(7)).filter(|v| *v > 0),
+            ) {
+                (Some(a), Some(b)) if b >= a && (b - a) as u64 <= super::MAX_THRU_RANGE => {
+                    elements.extend(a as u64..=b as u64);
+                }
+                _ => {
+                    return Err(r.field_err(
+                        c,
+                        7,
+                        "EID2",
+                        "an element id after THRU not smaller than EID",
+                    ))
+                }
+            }
+            ElemRule::Fixed
+        }
+        "PLOAD4" => {
+            elements = ids(&[1]);
+            ElemRule::Each
+        }
+        "PLOAD2" => {
+            list(r, c, 2, &mut elements)?;
+            ElemRule::List
+        }
+        "SET3" if word(1, b"ELEM") => {
+            list(r, c, 2, &mut elements)?;
+            ElemRule::List
+        }
+        "BSURF" => {
+            if (1..c.fields.len()).any(|i| word(i, b"BY")) {
+                bsurf_by(c, &mut elements);
+                ElemRule::Fixed
+            } else {
+                list(r, c, 1, &mut elements)?;
+                ElemRule::List
+            }
+        }
+        "CWELD" if word(3, b"ELEMID") || word(3, b"ELPAT") => {
+            elements = ids(&[8, 9]);
+            ElemRule::Fixed
+        }
+        "CFAST" if word(2, b"ELEM") => {
+            elements = ids(&[3, 4]);
+            ElemRule::Fixed
+        }
+        "CSEAM" if word(3, b"ELEM") => {
+            elements = ids(&[4, 5, 6, 7]);
+            ElemRule::Fixed
+        }
+        "RSSCON" if word(1, b"ELEM") => {
+            elements = ids(&[2, 5]);
+            ElemRule::Fixed
+        }
+        _ => return Ok(Option::None),
+    };
+    Ok(Some(ElemRefs { elements, rule }))
+}
+
+/// `BSURF` with `a THRU b BY s` ranges: the ids it names (ranges capped at
+/// [`super::MAX_THRU_RANGE`] members; the card is [`ElemRule::Fixed`], so the ids only need to
+/// find the patch's elements).
+fn bsurf_by(c: &Card, out: &mut Vec<u64>) {
+    let vals: Vec<&[u8]> = (1..c.fields.len())
+        .map(|i| trim(c.f(i)))
+        .filter(|t| !t.is_empty())
+        .collect();
+    let mut k = 0;
+    while k < vals.len() {
+        let Some(a) = parse_int(vals[k]).filter(|v| *v > 0) else {
+            k += 1;
+            continue;
+        };
+        if vals
+            .get(k + 1)
+            .is_some_and(|t| t.eq_ignore_ascii_case(b"THRU"))
+        {
+            let b = vals.get(k + 2).and_then(|t| parse_int(t)).unwrap_or(a);
+            let (step, next) = if vals
+                .get(k + 3)
+                .is_some_and(|t| t.eq_ignore_ascii_case(b"BY"))
+            {
+                (
+                    vals.get(k + 4)
+                        .and_then(|t| parse_int(t))
+                        .unwrap_or(1)
+                        .max(1),
+                    k + 5,
+                )
+            } else {
+                (1, k + 3)
+            };
+            let mut v = a;
+            while v <= b && ((v - a) / step) as u64 <= super::MAX_THRU_RANGE {
+                out.push(v as u64);
+                v += step;
+            }
+            k = next;
+        } else {
+            out.push(a as u64);
+            k += 1;
+        }
+    }
 }
 
 /// Integers from field `from` on, `THRU` ranges expanded; blanks and `SKIN` skipped; stops at

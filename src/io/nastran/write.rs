@@ -348,6 +348,9 @@ pub fn write_deck(deck: &Deck, out: &Path) -> Result<WriteReport, WriteError> {
         edits.push(Edit::replace(span, respan(orig, text)));
     }
 
+    // Cards naming remeshed elements.
+    elem_ref_edits(deck, &mut edits);
+
     // Deleted cards.
     let mut deleted = deck.deleted.clone();
     deleted.sort();
@@ -478,6 +481,67 @@ pub fn write_deck(deck: &Deck, out: &Path) -> Result<WriteReport, WriteError> {
     }
 
     patch::write_tree(deck, patch::apply(&deck.sources, edits), out)
+}
+
+/// The first data field of the element list of a card that names elements, and whether it is
+/// one element per card ([`ElemRule::Each`]: `PLOAD4`'s EID) or a list to the end of the card.
+fn elem_field(card: &[u8]) -> Option<usize> {
+    match card {
+        b"PLOAD4" => Some(1),
+        b"PLOAD2" | b"SET3" => Some(2),
+        b"BSURF" => Some(1),
+        _ => None,
+    }
+}
+
+/// [`Modified`] cards with [`ElemRefs`] (a remesh replaced elements they name): an
+/// [`ElemRule::Each`] card becomes one copy per element, only the element id changed (none:
+/// the card is deleted); an [`ElemRule::List`] card is rewritten with its fields before the
+/// list kept and the list written out in full. Same field format and line ending as the card.
+fn elem_ref_edits(deck: &Deck, edits: &mut Vec<Edit>) {
+    let cards = patch::modified_elem_refs(deck);
+    for (span, e) in cards {
+        let Ok(r) = deck.world.get::<&ElemRefs>(e) else {
+            continue;
+        };
+        let orig = deck.sources.text(span);
+        let Some((name, style, f)) = parse_card_text(orig) else {
+            continue;
+        };
+        let Some(at) = elem_field(&name) else {
+            continue;
+        };
+        let eol = span_eol(orig, &deck.sources.files[span.file as usize].bytes);
+        let keep = |i: usize| {
+            if f.get(i).is_empty() {
+                Val::Blank
+            } else {
+                Val::Text(f.get(i).to_vec())
+            }
+        };
+        let name = String::from_utf8_lossy(&name).into_owned();
+        let mut text = Vec::new();
+        match r.rule {
+            ElemRule::Each => {
+                let mut vals: Vec<Val> = (0..f.len().max(at + 1)).map(keep).collect();
+                for &l in &r.elements {
+                    vals[at] = Val::Int(l);
+                    write_card(&mut text, &name, &vals, style, eol);
+                }
+                if text.is_empty() {
+                    edits.push(Edit::delete(span));
+                    continue;
+                }
+            }
+            ElemRule::List => {
+                let mut vals: Vec<Val> = (0..at).map(keep).collect();
+                vals.extend(r.elements.iter().map(|&l| Val::Int(l)));
+                write_card(&mut text, &name, &vals, style, eol);
+            }
+            ElemRule::Fixed => continue,
+        }
+        edits.push(Edit::replace(span, respan(orig, text)));
+    }
 }
 
 /// Export shells of a view as a new small-field bulk deck (GRID, CTRIA3/CQUAD4; property cards
