@@ -39,6 +39,34 @@ def run(cmd, timeout):
         return None, time.perf_counter() - t, "", f"timeout after {timeout}s"
 
 
+def nastran_fields(line):
+    """Card name and data fields of a Nastran line (small, large or free field)."""
+    line = line.rstrip("\r\n")
+    if "," in line[:72]:
+        f = [x.strip() for x in line.split(",")]
+        return f[0].rstrip("*").upper(), f[1:]
+    name = line[:8].strip().upper()
+    w = 16 if name.endswith("*") else 8
+    return name.rstrip("*"), [line[8 + w * i:8 + w * (i + 1)].strip() for i in range((72 - 8) // w)]
+
+
+def dangling_element_loads(path):
+    """PLOAD4 cards of a Nastran deck whose element id no element card defines (written
+    apart from the library: first lines of cards only)."""
+    elems, loads = set(), []
+    for line in open(path, errors="replace"):
+        if not line.strip() or line[0] in "$+* " or line.startswith("ENDDATA"):
+            continue
+        name, f = nastran_fields(line)
+        if not f or not f[0]:
+            continue
+        if name.startswith("C") or name.startswith("RBE") or name in ("PLOTEL",):
+            elems.add(f[0])
+        elif name == "PLOAD4" and len(f) > 1:
+            loads.append(f[1])
+    return len(loads), [e for e in loads if e not in elems]
+
+
 def fmt(x, nd=3):
     return "-" if x is None else (f"{x:.{nd}f}" if isinstance(x, float) else str(x))
 
@@ -134,6 +162,12 @@ def main():
                         problems.append("frozen nodes lost")
                     if r["hard_nodes"]["kept"] != r["hard_nodes"]["total"]:
                         problems.append("hard nodes lost")
+                    if ext.lower() in (".bdf", ".dat", ".nas", ".blk", ".bulk", ".fem"):
+                        n_loads, dangling = dangling_element_loads(out)
+                        if dangling:
+                            problems.append(f"{len(dangling)} of {n_loads} PLOAD4 name no element (e.g. {dangling[0]})")
+                        elif n_loads:
+                            print(f"  {tag}: {n_loads} PLOAD4 cards, each on an element of the output")
                     failed = [x for x in r["faces"] if x["status"] != "ok"]
                     if failed:
                         row["failed_faces"] = len(failed)
