@@ -174,6 +174,28 @@ pub(crate) struct PendingRef {
     pub elems: Option<crate::model::ElemRefs>,
 }
 
+impl PendingRef {
+    /// A card that names shells only (a shell set, a load on shells, an output request).
+    fn of_elements(
+        card: &str,
+        id: Option<u64>,
+        span: CardSpan,
+        elements: Vec<u64>,
+        rule: ElemRule,
+    ) -> PendingRef {
+        PendingRef {
+            card: card.to_string(),
+            id,
+            nodes: Vec::new(),
+            sets: Vec::new(),
+            connector: false,
+            element_like: false,
+            span,
+            elems: Some(ElemRefs { elements, rule }),
+        }
+    }
+}
+
 struct PendingPart {
     part: RawPart,
     secid: Option<u64>,
@@ -1133,19 +1155,13 @@ impl Reader {
         let (sid, members) = self.set_head(bl, title, "sid da1 da2 ...")?;
         let elements = self.set_members_of(members, w, generate, sid, name, &EID, "elements")?;
         self.set_members += elements.len() as u64;
-        self.pending.push(PendingRef {
-            card: name.to_string(),
-            id: Some(sid),
-            nodes: Vec::new(),
-            sets: Vec::new(),
-            connector: false,
-            element_like: false,
-            span: bl.span(),
-            elems: Some(ElemRefs {
-                elements,
-                rule: ElemRule::List,
-            }),
-        });
+        self.pending.push(PendingRef::of_elements(
+            name,
+            Some(sid),
+            bl.span(),
+            elements,
+            ElemRule::List,
+        ));
         Ok(())
     }
 
@@ -1160,19 +1176,13 @@ impl Reader {
                 continue;
             }
             let eid = self.id(r.get(0), l.no, name, "eid")?;
-            self.pending.push(PendingRef {
-                card: name.to_string(),
-                id: None,
-                nodes: Vec::new(),
-                sets: Vec::new(),
-                connector: false,
-                element_like: false,
-                span: bl.span_of(l, l),
-                elems: Some(ElemRefs {
-                    elements: vec![eid],
-                    rule: ElemRule::Each,
-                }),
-            });
+            self.pending.push(PendingRef::of_elements(
+                name,
+                None,
+                bl.span_of(l, l),
+                vec![eid],
+                ElemRule::Each,
+            ));
         }
         Ok(())
     }
@@ -1190,19 +1200,13 @@ impl Reader {
                 }
             }
         }
-        self.pending.push(PendingRef {
-            card: name.to_string(),
-            id: None,
-            nodes: Vec::new(),
-            sets: Vec::new(),
-            connector: false,
-            element_like: false,
-            span: bl.span(),
-            elems: Some(ElemRefs {
-                elements,
-                rule: ElemRule::List,
-            }),
-        });
+        self.pending.push(PendingRef::of_elements(
+            name,
+            None,
+            bl.span(),
+            elements,
+            ElemRule::List,
+        ));
         Ok(())
     }
 
