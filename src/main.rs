@@ -160,7 +160,9 @@ enum Cmd {
     Remesh {
         /// Input mesh or deck.
         input: PathBuf,
-        /// Output deck (written in the input's format; INCLUDE files next to it).
+        /// Output deck, written in the input's format (INCLUDE files next to it); a plain mesh
+        /// input (STL, OBJ, OFF) is written in the format of this file's extension (stl, obj,
+        /// off, vtk, vtu).
         #[arg(short, long)]
         output: PathBuf,
         /// Target element size (edge length, model units). Default: the definitions file's
@@ -174,7 +176,8 @@ enum Cmd {
         /// (> 1, default 1.25).
         #[arg(long)]
         transition: Option<f64>,
-        /// Element type: tri (quad and quad-only are not built yet). Default tri.
+        /// Element type: tri, or quad (quad-dominant: triangles recombined into quads, a
+        /// triangle only where the matching leaves one); quad-only is not built yet. Default tri.
         #[arg(long)]
         element: Option<orphan_remesh::defs::ElementKind>,
         #[command(flatten)]
@@ -518,7 +521,26 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
                 let text = serde_json::to_string_pretty(&r).expect("reports serialize");
                 write_file(&out, text.as_bytes())?;
             }
-            let format = deck.format;
+            // a deck is written in its own format (its cards are kept byte for byte); a plain
+            // mesh (STL, OBJ, OFF) in the format the output's extension names, so quads from an
+            // STL input can be kept in an OBJ / OFF / VTK file
+            let mesh_format = |f: Format| {
+                matches!(
+                    f,
+                    Format::Stl | Format::Obj | Format::Off | Format::Vtk | Format::Vtu
+                )
+            };
+            let format = match io::detect_format(&output) {
+                Ok(f) if mesh_format(deck.format) && mesh_format(f) => f,
+                _ => deck.format,
+            };
+            if format == Format::Stl && r.counts.new_quads > 0 {
+                eprintln!(
+                    "note: STL holds triangles only, so the {} new quads are written split in two; \
+                     give -o with .obj, .off or .vtk to keep them",
+                    r.counts.new_quads
+                );
+            }
             let n = deck.shell_count();
             match prof.time(
                 "write",

@@ -33,8 +33,9 @@ use crate::model::{NodeLabel, Position};
 use crate::quality::{self, QualityReport};
 use crate::systems::partition::{self, PartitionRun};
 use crate::systems::patch::{NodeFlags, PatchReport};
+use crate::systems::quad::QuadOptions;
 use crate::systems::remesh::{
-    assemble, remesh_faces, FaceOutcome, MeshNode, RemeshOptions, StageTime,
+    assemble, remesh_faces, FaceOutcome, MeshNode, PatchMesh, RemeshOptions, StageTime,
 };
 use crate::systems::stitch::{self, NewElem, NewMesh, NewNode, StitchOptions, StitchReport};
 
@@ -52,8 +53,8 @@ pub enum RemeshError {
     Partition(#[from] partition::PartitionError),
     /// The element type is not built yet.
     #[error(
-        "element type `{0}` is not available yet (the quad mesher is the next piece of work); \
-         use --element tri"
+        "element type `{0}` is not available yet (all-quad meshing is not built); use --element \
+         quad (quad-dominant) or tri"
     )]
     ElementNotBuilt(ElementKind),
     /// The patch has no element edges to measure a size from.
@@ -88,6 +89,16 @@ pub struct FaceOutcomeReport {
     /// 3D scaled Jacobian min / mean of its new triangles.
     pub sj_min: Option<f64>,
     pub sj_mean: Option<f64>,
+    /// New quads (quad modes).
+    pub quads: usize,
+    /// 3D scaled Jacobian min / mean of its new quads.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub quad_sj_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub quad_sj_mean: Option<f64>,
+    /// The recombination's counts (quad modes).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recombine: Option<crate::systems::quad::QuadReport>,
 }
 
 /// One patch's outcome.
@@ -204,6 +215,11 @@ pub fn options_from(defs: &MeshDefinitions, median: f64) -> RemeshOptions {
         size: defs.target_size(median),
         transition: defs.transition,
         partition: partition::options_from(defs),
+        quad: (defs.element != ElementKind::Tri).then(QuadOptions::default),
+        discretize: crate::systems::discretize::DiscretizeOptions {
+            even_faces: defs.element != ElementKind::Tri,
+            ..Default::default()
+        },
         ..Default::default()
     }
 }
@@ -219,6 +235,52 @@ fn median_edge(view: &SurfaceView) -> f64 {
     l[l.len() / 2]
 }
 
+/// Flag the interior points of two different faces that coincide (within 1e-8 of the new
+/// nodes' bounding-box diagonal): the two faces lie on each other there (two flanges on their own
+/// nodes, meshed alike from a shared edge), as the input's elements did; a seam between faces
+/// is made of boundary points, which are never flagged here.
+fn overlapping_interior_points(pm: &PatchMesh, may_coincide: &mut [bool]) {
+    let pts: Vec<(u32, DVec3)> = pm
+        .nodes
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| pm.interior_of.get(*i).is_some_and(|&f| f != u32::MAX))
+        .filter_map(|(i, n)| match n {
+            MeshNode::New(x) => Some((i as u32, *x)),
+            MeshNode::Keep(_) => None,
+        })
+        .collect();
+    let (lo, hi) = pts.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(a, b), (_, x)| (a.min(*x), b.max(*x)),
+    );
+    let tol = 1e-8 * (hi - lo).length();
+    if !(tol > 0.0 && tol.is_finite()) {
+        return;
+    }
+    // a hash grid of cells `tol` wide: a point's partners are in its cell or the 26 around it
+    let cell = |x: DVec3| ((x - lo) / tol).floor().as_i64vec3().to_array();
+    let mut grid: rustc_hash::FxHashMap<[i64; 3], smallvec::SmallVec<[u32; 2]>> =
+        Default::default();
+    for (k, (_, x)) in pts.iter().enumerate() {
+        grid.entry(cell(*x)).or_default().push(k as u32);
+    }
+    for (i, x) in &pts {
+        let c = cell(*x);
+        for d in 0..27i64 {
+            let key = [c[0] + d % 3 - 1, c[1] + (d / 3) % 3 - 1, c[2] + d / 9 - 1];
+            for &k in grid.get(&key).map(|v| v.as_slice()).unwrap_or(&[]) {
+                let (j, y) = pts[k as usize];
+                let (a, b) = (*i as usize, j as usize);
+                if pm.interior_of[a] != pm.interior_of[b] && x.distance(y) <= tol {
+                    may_coincide[a] = true;
+                    may_coincide[b] = true;
+                }
+            }
+        }
+    }
+}
+
 /// Remesh the patch of `deck` that `defs` selects (see the module docs). `tune` may adjust the
 /// stage options after they are derived from the definitions.
 pub fn remesh(
@@ -226,7 +288,7 @@ pub fn remesh(
     defs: &MeshDefinitions,
     tune: impl FnOnce(&mut RemeshOptions),
 ) -> Result<RemeshReport, RemeshError> {
-    if defs.element != ElementKind::Tri {
+    if defs.element == ElementKind::QuadOnly {
         return Err(RemeshError::ElementNotBuilt(defs.element));
     }
     let mut stages = Vec::new();
@@ -282,14 +344,28 @@ pub fn remesh(
         ok(&group(p.partition.faces[f].part))
     });
     let doubled = &r.doubled;
+    // an element whose template lies on another element or facet (two flanges on each other)
+    // may have nodes that coincide with the other side's, as a doubled face's do
+    let mut on_doubled = vec![false; view.elems.len()];
+    for (f, &d) in crate::systems::remesh::doubled_facets(&view, &p)
+        .iter()
+        .enumerate()
+    {
+        if d {
+            if let Some(e) = p.facets.elem.get(f) {
+                on_doubled[e.0 as usize] = true;
+            }
+        }
+    }
     let mut may_coincide = vec![false; pm.nodes.len()];
-    for (c, &f) in pm.elems.iter().zip(&pm.face) {
-        if doubled[f as usize] {
+    for ((c, &f), t) in pm.elems.iter().zip(&pm.face).zip(&pm.template) {
+        if doubled[f as usize] || on_doubled[t.0 as usize] {
             for &k in c {
                 may_coincide[k as usize] = true;
             }
         }
     }
+    overlapping_interior_points(&pm, &mut may_coincide);
     // elements along a frozen edge run it the way the old patch element there did (the outside
     // neighbour's orientation is kept consistent, even where the input's elements are not
     // consistently oriented) and take that element as their template
@@ -519,6 +595,11 @@ pub fn remesh(
                     ),
                 },
             };
+            // quads and their counts only for a face whose new mesh is in the deck
+            let quads = r.faces[f].mesh().filter(|_| status == "ok");
+            let qs = quads
+                .filter(|m| !m.quads.is_empty())
+                .map(|m| m.report.quad_scaled_jacobian);
             FaceOutcomeReport {
                 id: f,
                 part: vf.part,
@@ -528,6 +609,10 @@ pub fn remesh(
                 triangles: tris,
                 sj_min: sj.map(|s| s.0),
                 sj_mean: sj.map(|s| s.1),
+                quads: quads.map_or(0, |m| m.quads.len()),
+                quad_sj_min: qs.map(|s| s.min),
+                quad_sj_mean: qs.map(|s| s.mean),
+                recombine: quads.and_then(|m| m.report.quad.clone()),
             }
         })
         .collect();

@@ -58,7 +58,7 @@ use glam::{DVec2, DVec3};
 use rustc_hash::FxHashMap;
 use serde::Serialize;
 
-use crate::systems::faces::VEdge;
+use crate::systems::faces::{NodeLoop, VEdge};
 use crate::systems::features::{EdgeClass, HalfEdge};
 use crate::systems::flatten::FaceUv;
 use crate::systems::partition::{PartitionInput, Partitioned};
@@ -99,6 +99,10 @@ pub struct DiscretizeOptions {
     /// size field asks for). Count. After these rounds, one more keeps the original nodes of
     /// the edges still involved ([`KEEP_NODES`]); 0 goes to that round at once.
     pub max_refine_rounds: u32,
+    /// Give every face an even number of boundary segments where the free and feature edges
+    /// allow it (`even_faces`), so its triangles can all pair into quads. Default false (on for
+    /// the quad modes).
+    pub even_faces: bool,
 }
 
 impl Default for DiscretizeOptions {
@@ -108,6 +112,7 @@ impl Default for DiscretizeOptions {
             min_closed_segments: DEFAULT_MIN_CLOSED_SEGMENTS,
             max_segments: DEFAULT_MAX_SEGMENTS,
             max_refine_rounds: DEFAULT_MAX_REFINE_ROUNDS,
+            even_faces: false,
         }
     }
 }
@@ -628,12 +633,104 @@ fn discretize_refined(
             }
         }
     }
+    if o.even_faces {
+        even_faces(
+            &mut plans,
+            vedges,
+            &p.partition.loops,
+            p.partition.faces.len(),
+            max,
+        );
+    }
     let k = o.samples_per_edge.max(1) as usize;
     vedges
         .iter()
         .zip(plans)
         .map(|(v, plan)| place(p, &input.view.positions, v, plan, k))
         .collect()
+}
+
+/// **Parity** for quads: a face whose loops have an odd number of segments in all has an odd
+/// number of triangles, so one of them cannot pair. Adding a segment to a resampled (not frozen)
+/// virtual edge flips the parity of the faces on its two sides, or of its one face for a free
+/// edge. Over the graph of faces joined by such edges (a free edge joins its face to a common
+/// *ground*), a spanning forest is grown breadth-first from the ground and then from each face
+/// still unreached (in face order); leaves first, every odd face takes one more segment on the
+/// edge to its parent, which passes the odd parity up. So every face of a tree that reaches the
+/// ground ends even, and a tree without ground ends with at most its root odd (its frozen edges
+/// fix an odd total: quad mode keeps one triangle there). An edge that a face uses twice (a
+/// seam) or that has three or more faces is not used. Deterministic.
+fn even_faces(plans: &mut [Plan], vedges: &[VEdge], loops: &[NodeLoop], nfaces: usize, max: u32) {
+    let ground = nfaces;
+    let mut odd = vec![false; nfaces + 1];
+    // occurrences of each virtual edge per face
+    let mut uses: FxHashMap<(u32, u32), u32> = FxHashMap::default();
+    for l in loops {
+        for &(ve, _) in &l.vedges {
+            if let (Some(pl), Some(v)) = (plans.get(ve as usize), vedges.get(ve as usize)) {
+                if (l.face as usize) < nfaces && pl.segments(v) % 2 == 1 {
+                    odd[l.face as usize] ^= true;
+                }
+            }
+            *uses.entry((ve, l.face)).or_default() += 1;
+        }
+    }
+    // usable edges: (vedge, face a, face b or ground)
+    let mut adj: Vec<Vec<(u32, u32)>> = vec![Vec::new(); nfaces + 1];
+    for (ve, v) in vedges.iter().enumerate() {
+        let resampled = plans[ve]
+            .pieces
+            .as_ref()
+            .is_some_and(|ps| ps.iter().any(|x| x.n < max));
+        if !resampled || v.class == EdgeClass::Frozen || v.interior {
+            continue;
+        }
+        let once = |f: u32| uses.get(&(ve as u32, f)).copied() == Some(1);
+        let (a, b) = match v.faces.as_slice() {
+            [a] if once(*a) => (*a, ground as u32),
+            [a, b] if once(*a) && once(*b) => (*a, *b),
+            _ => continue,
+        };
+        if a as usize >= nfaces || (b as usize >= nfaces && b as usize != ground) {
+            continue;
+        }
+        adj[a as usize].push((ve as u32, b));
+        adj[b as usize].push((ve as u32, a));
+    }
+    let mut parent: Vec<Option<(u32, u32)>> = vec![None; nfaces + 1]; // (vedge, parent)
+    let mut seen = vec![false; nfaces + 1];
+    let mut order: Vec<u32> = Vec::with_capacity(nfaces + 1);
+    for root in std::iter::once(ground).chain(0..nfaces) {
+        if seen[root] {
+            continue;
+        }
+        seen[root] = true;
+        let start = order.len();
+        order.push(root as u32);
+        let mut i = start;
+        while i < order.len() {
+            let x = order[i] as usize;
+            i += 1;
+            for &(ve, y) in &adj[x] {
+                if !seen[y as usize] {
+                    seen[y as usize] = true;
+                    parent[y as usize] = Some((ve, x as u32));
+                    order.push(y);
+                }
+            }
+        }
+    }
+    for &x in order.iter().rev() {
+        let x = x as usize;
+        if x == ground || !odd[x] {
+            continue;
+        }
+        let Some((ve, up)) = parent[x] else { continue };
+        if plans[ve as usize].bump(max) {
+            odd[x] = false;
+            odd[up as usize] ^= true;
+        }
+    }
 }
 
 /// The discretization of a patch with every face's 2D boundary ([`discretize_faces`]).

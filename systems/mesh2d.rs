@@ -39,6 +39,11 @@
 //!    closer than [`Mesh2dOptions::min_distance`]` · size` to a nearby vertex. Triangles left
 //!    unaccepted after the front has swept the domain get their circumcentre (same refusals), a few
 //!    sweeps at most ([`MAX_SWEEPS`]).
+//!    **For quads** ([`triangulate_for_quads`]) the target is the right isosceles triangle of
+//!    legs `h` (circumradius `h/√2`), and the front edge's candidates come first from a square
+//!    grid along a given cross field: the corners `a + h u`, `b + h u` of the four field
+//!    directions `u`, best first by how close their L∞ distances to the edge's ends are to `h`
+//!    (Remacle et al. 2013), so the triangles pair into near-squares.
 //! 5. **Improvement.** [`Mesh2dOptions::smoothing_passes`] passes of Laplacian smoothing of the new
 //!    points only (Gauss–Seidel in index order). A move (full step, then halved twice) is taken
 //!    only when every triangle of the point's star stays counter-clockwise (exact `orient2d`) and the
@@ -809,6 +814,9 @@ enum Walk {
 
 struct Mesher<'a> {
     size: &'a dyn Fn(DVec2) -> f64,
+    /// The cross field (angle of one of its four directions, radians) of a mesh for quads:
+    /// points go on a square grid along it (see [`triangulate_for_quads`]).
+    cross: Option<&'a dyn Fn(DVec2) -> f64>,
     /// `sin(angle_limit_deg)`.
     sin_limit: f64,
     /// The vertex triple last pushed for each face index and not popped since (a face already in
@@ -865,7 +873,14 @@ impl Mesher<'_> {
         }
         // the circumradius from the circumcentre (as the candidates use it): congruent
         // triangles of regular layouts get the same heap key bit for bit
-        let rho = circumcircle(t).map(|c| c.1).unwrap_or(f64::INFINITY) * 3f64.sqrt() / h;
+        // the target is the equilateral triangle of side h, or for quads the right isosceles
+        // triangle of legs h (half a square)
+        let r = circumcircle(t).map(|c| c.1).unwrap_or(f64::INFINITY);
+        let rho = if self.cross.is_some() {
+            r / (FRAC_1_SQRT_2 * h)
+        } else {
+            r * 3f64.sqrt() / h
+        };
         let sin_min = area2 / (a2 * b2).max(b2 * c2).max(c2 * a2).sqrt();
         // within rounding of the limit (regular layouts sit exactly on 30 degrees), decide with
         // the arc-cosine as the report does
@@ -1050,6 +1065,9 @@ impl Mesher<'_> {
         }
         fronts.sort_by(|x, y| x.0.total_cmp(&y.0));
         let mut out = Cands::new();
+        if let Some(cross) = self.cross {
+            self.grid_candidates(cross, &fronts, cc, r, &mut out)?;
+        }
         for &(l, a, b) in &fronts {
             let m = (a + b) * 0.5;
             // inward normal: the face is on the left of a→b (counter-clockwise)
@@ -1076,6 +1094,61 @@ impl Mesher<'_> {
             out.push(cc);
         }
         Ok((true, out))
+    }
+
+    /// Square-grid candidates of a mesh for quads (Remacle et al. 2013, the L∞ frontal point
+    /// placement): for each front edge `a → b`, the points `a + h u` and `b + h u` for the four
+    /// directions `u` of the cross field at its midpoint, on the face's side of the edge and
+    /// inside its circumcircle, best first by how far their L∞ distances (in the cross frame) to
+    /// `a` and `b` are from `h`: an edge along the field gets the square's far corners, a
+    /// diagonal its third corner, so the triangles are halves of squares.
+    fn grid_candidates(
+        &self,
+        cross: &dyn Fn(DVec2) -> f64,
+        fronts: &[(f64, DVec2, DVec2)],
+        cc: DVec2,
+        r: f64,
+        out: &mut Cands,
+    ) -> Result<(), Mesh2dError> {
+        let mut best: smallvec::SmallVec<[(f64, DVec2); 8]> = Default::default();
+        for &(l, a, b) in fronts {
+            let m = (a + b) * 0.5;
+            let n = (b - a).perp() / l;
+            let h = self.h(m)?;
+            let th = cross(m);
+            if !th.is_finite() {
+                continue;
+            }
+            let ex = DVec2::new(th.cos(), th.sin());
+            let ey = ex.perp();
+            let linf = |d: DVec2| d.dot(ex).abs().max(d.dot(ey).abs());
+            for base in [a, b] {
+                for u in [ex, ey, -ex, -ey] {
+                    let x = base + u * h;
+                    if (x - a).dot(n) < 0.3 * h || x.distance(cc) >= r {
+                        continue;
+                    }
+                    let score = ((linf(x - a) - h).abs() + (linf(x - b) - h).abs()) / h;
+                    if score > 0.6 {
+                        continue;
+                    }
+                    if best
+                        .iter()
+                        .any(|&(_, y)| y.distance_squared(x) < 1e-6 * h * h)
+                    {
+                        continue;
+                    }
+                    best.push((score, x));
+                }
+            }
+        }
+        best.sort_by(|x, y| {
+            x.0.total_cmp(&y.0)
+                .then(x.1.x.total_cmp(&y.1.x))
+                .then(x.1.y.total_cmp(&y.1.y))
+        });
+        out.extend(best.into_iter().map(|(_, x)| x));
+        Ok(())
     }
 
     /// Push the unaccepted faces of the star of the new vertex `v`, and the faces across its
@@ -1640,6 +1713,24 @@ pub fn triangulate(
     triangulate_profiled(d, size, o).0
 }
 
+/// [`triangulate`] for a quad mesh to come: the triangles are halves of squares of side
+/// `size` along the cross field `cross` (the angle, radians, of one of its four directions at a
+/// point), the frontal point placement on a square grid (Remacle et al. 2013), so that pairing
+/// them gives near-squares. Give `o` with the smoothing off: it pulls triangles towards
+/// equilateral ones.
+///
+/// # Errors
+/// As [`triangulate`].
+pub fn triangulate_for_quads(
+    d: &Domain2d,
+    size: &dyn Fn(DVec2) -> f64,
+    cross: &dyn Fn(DVec2) -> f64,
+    o: &Mesh2dOptions,
+) -> Result<Mesh2d, Mesh2dError> {
+    let mut prof = Mesh2dProfile::default();
+    mesh_impl(d, size, Some(cross), o, &mut prof)
+}
+
 /// Wall-clock seconds spent in each phase of one [`triangulate_profiled`] call. Kept out of
 /// [`Mesh2d`] so that the mesh and its report are the same bytes every run.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
@@ -1686,7 +1777,7 @@ pub fn triangulate_profiled(
     o: &Mesh2dOptions,
 ) -> (Result<Mesh2d, Mesh2dError>, Mesh2dProfile) {
     let mut prof = Mesh2dProfile::default();
-    let r = mesh_impl(d, size, o, &mut prof);
+    let r = mesh_impl(d, size, None, o, &mut prof);
     (r, prof)
 }
 
@@ -1700,6 +1791,7 @@ fn lap(t: &mut std::time::Instant) -> f64 {
 fn mesh_impl(
     d: &Domain2d,
     size: &dyn Fn(DVec2) -> f64,
+    cross: Option<&dyn Fn(DVec2) -> f64>,
     o: &Mesh2dOptions,
     prof: &mut Mesh2dProfile,
 ) -> Result<Mesh2d, Mesh2dError> {
@@ -1713,6 +1805,7 @@ fn mesh_impl(
     prof.build = lap(&mut clock);
     let mut m = Mesher {
         size,
+        cross,
         sin_limit: o.angle_limit_deg.to_radians().sin(),
         queued: Vec::new(),
         skipped: Vec::new(),
@@ -2041,6 +2134,7 @@ mod tests {
         let o = Mesh2dOptions::default();
         let m = Mesher {
             size: &|_| 1.0,
+            cross: None,
             sin_limit: 0.5,
             queued: Vec::new(),
             skipped: Vec::new(),

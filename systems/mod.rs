@@ -20,6 +20,9 @@
 //!   triangles at a size field (spade CDT kernel, frontal point placement, smoothing).
 //! - [`remesh`]: issue 5 stages 6–10 over a patch: size field, per-face 2D mesh, lift onto the
 //!   original facets, 3D-measured flips and smoothing, shared-chord splits, assembly.
+//! - [`quad`]: issue 6, the recombination of a face's triangles into quads (greedy pairing by 3D
+//!   quality, Edmonds augmenting paths, joins of triangles a few quads apart, isoparametric and
+//!   worst-first smoothing on the surface).
 //! - [`stitch`]: issue 5 system 6, the transactional stitch: a patch's new mesh replaces its old
 //!   shells (labels, cards, deletion of unused nodes, conformity checks; all or nothing).
 
@@ -32,6 +35,7 @@ pub mod flatten;
 pub mod mesh2d;
 pub mod partition;
 pub mod patch;
+pub mod quad;
 pub mod remesh;
 pub mod stitch;
 pub mod topology;

@@ -78,7 +78,14 @@
 //!    facet's Jacobian), taken only when every triangle of its star stays counter-clockwise in UV
 //!    (exact), the point lifts without clamping, and the star's worst 3D scaled Jacobian does not
 //!    drop (full step, then halved twice). Kept and boundary points never move.
-//! 4. **Template**: each triangle takes the original facet under its UV centroid (its element gives
+//! 4. **Quads** ([`RemeshOptions::quad`]): the 2D mesh is made for them
+//!    ([`triangulate_for_quads`]: halves of squares along a cross field, the 4-fold symmetric
+//!    mean of the nearest loop sides' directions, see [`CROSS_FIELD_SIDES`]), the triangle
+//!    flips and smoothing of step 3 are skipped (they pull towards equilateral triangles), the
+//!    discretization gives every face an even boundary where it can
+//!    ([`DiscretizeOptions::even_faces`]), and after the cross-face steps below each face is
+//!    recombined ([`crate::systems::quad`]).
+//! 5. **Template**: each triangle takes the original facet under its UV centroid (its element gives
 //!    the part and properties), and is oriented like that element (reversed where the facet is used
 //!    flipped in the face).
 //!
@@ -111,7 +118,7 @@ use rustc_hash::FxHashMap;
 use serde::Serialize;
 use smallvec::SmallVec;
 
-use crate::quality::tri_scaled_jacobian;
+use crate::quality::{quad_scaled_jacobian, tri_scaled_jacobian};
 use crate::systems::discretize::{
     discretize_faces, DiscretizeOptions, Discretized, EdgeDiscretization, EdgePoint,
     FaceBoundary2d, PointRef,
@@ -119,8 +126,11 @@ use crate::systems::discretize::{
 use crate::systems::domains::{flatten_patch, Domains};
 use crate::systems::features::EdgeClass;
 use crate::systems::flatten::{FaceUv, FlattenOptions};
-use crate::systems::mesh2d::{triangulate, Domain2d, Mesh2dOptions, Mesh2dReport};
+use crate::systems::mesh2d::{
+    triangulate, triangulate_for_quads, Domain2d, Mesh2dOptions, Mesh2dReport,
+};
 use crate::systems::partition::{PartitionInput, PartitionOptions, Partitioned};
+use crate::systems::quad::{recombine, QuadOptions, QuadReport};
 use crate::uvmap::{UvIndex, UvIndexOptions};
 use crate::view::{ElemIdx, NodeIdx};
 
@@ -157,6 +167,9 @@ pub struct RemeshOptions {
     pub discretize: DiscretizeOptions,
     /// 2D mesher options.
     pub mesh2d: Mesh2dOptions,
+    /// Recombine each face's triangles into quads ([`crate::systems::quad`]), with these
+    /// options. Default `None`: triangles.
+    pub quad: Option<QuadOptions>,
 }
 
 impl Default for RemeshOptions {
@@ -169,6 +182,7 @@ impl Default for RemeshOptions {
             flatten: FlattenOptions::default(),
             discretize: DiscretizeOptions::default(),
             mesh2d: Mesh2dOptions::default(),
+            quad: None,
         }
     }
 }
@@ -425,6 +439,10 @@ pub struct FaceMeshReport {
     /// New points merged into a neighbour they nearly coincided with
     /// ([`COINCIDENT_RATIO`]).
     pub collapsed: usize,
+    /// The quad recombination, when asked for.
+    pub quad: Option<QuadReport>,
+    /// 3D scaled Jacobian of the quads (count 0 without recombination).
+    pub quad_scaled_jacobian: Stat,
 }
 
 /// The new mesh of one face.
@@ -440,6 +458,11 @@ pub struct FaceMesh {
     pub tris: Vec<[u32; 3]>,
     /// Original facet under each triangle (its template).
     pub facet: Vec<u32>,
+    /// Quads (indices into `points`), counter-clockwise in UV; empty unless the face was
+    /// recombined ([`RemeshOptions::quad`]).
+    pub quads: Vec<[u32; 4]>,
+    /// Original facet under each quad's UV centroid (its template).
+    pub quad_facet: Vec<u32>,
     /// Counts and quality.
     pub report: FaceMeshReport,
 }
@@ -601,7 +624,22 @@ pub fn mesh_face(
         constraints: b.constraints.clone(),
         hard_points: b.hard_points.clone(),
     };
-    let m = triangulate(&d, &uv_size, &o.mesh2d).map_err(|e| format!("2D mesh: {e}"))?;
+    let m = match &o.quad {
+        None => triangulate(&d, &uv_size, &o.mesh2d),
+        Some(_) => {
+            // for quads: the cross field of the nearest loop side (its direction modulo a right
+            // angle), and no smoothing towards equilateral triangles
+            let cross = cross_field(&b.points, &b.loops);
+            let at = |q: DVec2| cross_at(&cross, q);
+            let mo = Mesh2dOptions {
+                smoothing_passes: 0,
+                improve_rounds: 0,
+                ..o.mesh2d.clone()
+            };
+            triangulate_for_quads(&d, &uv_size, &at, &mo)
+        }
+    }
+    .map_err(|e| format!("2D mesh: {e}"))?;
     let n_in = b.points.len();
     let mut report = FaceMeshReport {
         mesh2d: Some(m.report.clone()),
@@ -646,6 +684,8 @@ pub fn mesh_face(
         pos,
         tris: m.tris,
         facet: Vec::new(),
+        quads: Vec::new(),
+        quad_facet: Vec::new(),
         report,
     };
     let sj = |fm: &FaceMesh, t: &[u32; 3]| {
@@ -657,17 +697,14 @@ pub fn mesh_face(
     };
     fm.report.lifted = stat(fm.tris.iter().map(|t| sj(&fm, t)));
     // locked edges: loop sides and constraints
-    let mut locked: rustc_hash::FxHashSet<(u32, u32)> = Default::default();
-    let lk = |a: u32, b: u32| (a.min(b), a.max(b));
-    for l in &b.loops {
-        for k in 0..l.len() {
-            locked.insert(lk(l[k], l[(k + 1) % l.len()]));
-        }
-    }
-    for c in &b.constraints {
-        locked.insert(lk(c[0], c[1]));
-    }
-    for _ in 0..o.smoothing_passes {
+    let locked = locked_sides(b);
+    // (for quads the triangles are halves of squares: the recombination smooths them as quads)
+    let passes = if o.quad.is_some() {
+        0
+    } else {
+        o.smoothing_passes
+    };
+    for _ in 0..passes {
         let f = flip_pass(&mut fm, &locked);
         let mv = smooth_pass(&mut fm, n_in, &ix, &uv.uv, &uv.tris, lift3, &mut hit_tri);
         fm.report.flips += f;
@@ -702,6 +739,197 @@ pub fn mesh_face(
     fm.report.inverted = inverted;
     fm.facet = facet;
     Ok(fm)
+}
+
+type CrossSides =
+    rstar::RTree<rstar::primitives::GeomWithData<rstar::primitives::Line<[f64; 2]>, DVec2>>;
+
+/// Loop sides that set the cross field at a point (`cross_at`).
+pub const CROSS_FIELD_SIDES: usize = 12;
+
+/// The cross field at `q` (the angle of one of its four directions, radians): the mean of the
+/// 4-fold symmetric directions of the [`CROSS_FIELD_SIDES`] nearest loop sides, each weighted
+/// by its length over its squared distance (plus a small regularisation), so the field follows
+/// the boundary next to it and turns smoothly between boundaries instead of jumping where the
+/// nearest side changes.
+fn cross_at(sides: &CrossSides, q: DVec2) -> f64 {
+    let mut sum = DVec2::ZERO;
+    let mut first = None;
+    for (s, d2) in sides
+        .nearest_neighbor_iter_with_distance_2(&[q.x, q.y])
+        .take(CROSS_FIELD_SIDES)
+    {
+        let len2 = s.data.length();
+        let eps2 = 1e-4 * len2 * len2;
+        sum += s.data / (d2 + eps2);
+        first.get_or_insert(s.data);
+    }
+    let v = if sum.length_squared() > 0.0 {
+        sum
+    } else {
+        first.unwrap_or(DVec2::X)
+    };
+    v.y.atan2(v.x) / 4.0
+}
+
+/// The loop sides of a face's boundary in UV, each with its direction as a 4-fold symmetric
+/// vector times its length, for the cross field of a mesh for quads (`cross_at`).
+fn cross_field(pts: &[DVec2], loops: &[Vec<u32>]) -> CrossSides {
+    let mut sides = Vec::new();
+    for l in loops {
+        for k in 0..l.len() {
+            let (a, b) = (pts[l[k] as usize], pts[l[(k + 1) % l.len()] as usize]);
+            let d = b - a;
+            if d.length_squared().is_nan() || d.length_squared() <= 0.0 {
+                continue;
+            }
+            // the side's direction as a 4-fold symmetric vector (cos 4θ, sin 4θ), weighted by
+            // its length
+            let th = 4.0 * d.y.atan2(d.x);
+            sides.push(rstar::primitives::GeomWithData::new(
+                rstar::primitives::Line::new([a.x, a.y], [b.x, b.y]),
+                DVec2::new(th.cos(), th.sin()) * d.length(),
+            ));
+        }
+    }
+    rstar::RTree::bulk_load(sides)
+}
+
+/// Recombine face `f`'s triangles into quads ([`recombine`]) in its flattening `uv`, with the
+/// loop sides and constraints of its boundary `b` locked and its boundary points fixed; the
+/// points the doublet removal drops are removed (later points renumbered), and every element
+/// takes the facet under its UV centroid as template.
+fn recombine_face(
+    input: &PartitionInput,
+    p: &Partitioned,
+    f: usize,
+    uv: &FaceUv,
+    b: &FaceBoundary2d,
+    m: &mut FaceMesh,
+    o: &QuadOptions,
+) {
+    let Some(vf) = p.partition.faces.get(f) else {
+        return;
+    };
+    let pos3 = &input.view.positions;
+    let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
+    let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
+    let n_fixed = m
+        .points
+        .iter()
+        .take_while(|q| matches!(q, FacePoint::Boundary(_)))
+        .count();
+    let locked = locked_sides(b);
+    let r = recombine(
+        &m.tris, &mut m.uv, &mut m.pos, n_fixed, &locked, &ix, lift3, o,
+    );
+    // drop the removed points
+    let mut new_id = vec![u32::MAX; m.points.len()];
+    let mut next = 0u32;
+    for (i, &k) in r.keep.iter().enumerate() {
+        if k {
+            new_id[i] = next;
+            next += 1;
+        }
+    }
+    if (next as usize) < m.points.len() {
+        retain_kept(&mut m.points, &r.keep);
+        retain_kept(&mut m.uv, &r.keep);
+        retain_kept(&mut m.pos, &r.keep);
+    }
+    let renum = |k: u32| new_id[k as usize];
+    m.tris = r.tris.iter().map(|t| t.map(renum)).collect();
+    m.quads = r.quads.iter().map(|q| q.map(renum)).collect();
+    let facet_at = |c: DVec2| {
+        let lt = ix.locate(c).map_or(0, |h| h.tri) as usize;
+        vf.facets.get(lt).copied().unwrap_or(0)
+    };
+    m.facet = m
+        .tris
+        .iter()
+        .map(|t| facet_at(t.iter().map(|&k| m.uv[k as usize]).sum::<DVec2>() / 3.0))
+        .collect();
+    m.quad_facet = m
+        .quads
+        .iter()
+        .map(|q| facet_at(q.iter().map(|&k| m.uv[k as usize]).sum::<DVec2>() / 4.0))
+        .collect();
+    m.report.scaled_jacobian = stat(
+        m.tris
+            .iter()
+            .map(|t| tri_scaled_jacobian(t.map(|k| m.pos[k as usize]))),
+    );
+    m.report.quad_scaled_jacobian = stat(
+        m.quads
+            .iter()
+            .map(|q| quad_scaled_jacobian(q.map(|k| m.pos[k as usize]))),
+    );
+    // elements whose 3D normal opposes their template facet's
+    let facet_normal = |f: u32| oriented_normal(p, f);
+    let x = |k: u32| m.pos[k as usize];
+    m.report.inverted = m
+        .tris
+        .iter()
+        .zip(&m.facet)
+        .filter(|(t, &f)| {
+            (x(t[1]) - x(t[0]))
+                .cross(x(t[2]) - x(t[0]))
+                .dot(facet_normal(f))
+                < 0.0
+        })
+        .count()
+        + m.quads
+            .iter()
+            .zip(&m.quad_facet)
+            .filter(|(q, &f)| {
+                (x(q[2]) - x(q[0]))
+                    .cross(x(q[3]) - x(q[1]))
+                    .dot(facet_normal(f))
+                    < 0.0
+            })
+            .count();
+    m.report.quad = Some(r.report);
+}
+
+/// The sides of a face's boundary that must stay edges: its loop sides and constraints, as
+/// `(min, max)` point pairs.
+fn locked_sides(b: &FaceBoundary2d) -> rustc_hash::FxHashSet<(u32, u32)> {
+    let mut locked: rustc_hash::FxHashSet<(u32, u32)> = Default::default();
+    let lk = |a: u32, b: u32| (a.min(b), a.max(b));
+    for l in &b.loops {
+        for k in 0..l.len() {
+            locked.insert(lk(l[k], l[(k + 1) % l.len()]));
+        }
+    }
+    for c in &b.constraints {
+        locked.insert(lk(c[0], c[1]));
+    }
+    locked
+}
+
+/// The unit normal of facet `f` as its face uses it (reversed where the face flips it; zero for
+/// a facet the partition does not have).
+fn oriented_normal(p: &Partitioned, f: u32) -> DVec3 {
+    let n = p
+        .facets
+        .normal
+        .get(f as usize)
+        .copied()
+        .unwrap_or(DVec3::ZERO);
+    if p.partition.flip.get(f as usize).copied().unwrap_or(false) {
+        -n
+    } else {
+        n
+    }
+}
+
+/// Keep the items whose flag is set.
+fn retain_kept<T>(v: &mut Vec<T>, keep: &[bool]) {
+    let mut i = 0;
+    v.retain(|_| {
+        i += 1;
+        keep.get(i - 1).copied().unwrap_or(true)
+    });
 }
 
 /// A new point closer than this fraction of the target size to a neighbour it shares an edge
@@ -1162,6 +1390,32 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         seconds: t.elapsed().as_secs_f64(),
         items: tris,
     });
+    if let Some(qo) = &o.quad {
+        let t = Instant::now();
+        let pr: &Partitioned = p;
+        faces.par_iter_mut().enumerate().for_each(|(f, fo)| {
+            let FaceOutcome::Meshed(m) = fo else { return };
+            let (Some(uv), Ok(b)) = (domains.faces.get(f), &discretized.faces[f]) else {
+                return;
+            };
+            let mut qo = qo.clone();
+            if doubled.get(f).copied().unwrap_or(false) {
+                // the copies must stay coincident: pair alike, move nothing
+                qo.smoothing_passes = 0;
+            }
+            recombine_face(input, pr, f, uv, b, m, &qo);
+        });
+        let quads: usize = faces
+            .iter()
+            .filter_map(|f| f.mesh())
+            .map(|m| m.quads.len())
+            .sum();
+        stages.push(StageTime {
+            name: "recombine, smooth quads".into(),
+            seconds: t.elapsed().as_secs_f64(),
+            items: quads,
+        });
+    }
     PatchRemesh {
         cut_moves,
         shared_chords_split: chords,
@@ -1351,19 +1605,7 @@ pub fn smooth_cut_points(
         );
         p.mesh.node_facets.get(lo..hi).unwrap_or(&[])
     };
-    let normal_of = |t: u32| {
-        let n = p
-            .facets
-            .normal
-            .get(t as usize)
-            .copied()
-            .unwrap_or(DVec3::ZERO);
-        if p.partition.flip.get(t as usize).copied().unwrap_or(false) {
-            -n
-        } else {
-            n
-        }
-    };
+    let normal_of = |t: u32| oriented_normal(p, t);
     // per face with cut points: point -> triangles
     let mut stars: FxHashMap<u32, FxHashMap<u32, SmallVec<[u32; 8]>>> = FxHashMap::default();
     for copies in at.values() {
@@ -1503,6 +1745,22 @@ pub fn smooth_cut_points(
 /// copies of them; or a facet on another facet)? Doubled faces are meshed alike, so their new
 /// nodes coincide and their chords are shared, as the input's were.
 pub fn doubled_faces(view: &crate::view::SurfaceView, p: &Partitioned) -> Vec<bool> {
+    let doubled = doubled_facets(view, p);
+    p.partition
+        .faces
+        .iter()
+        .map(|vf| {
+            vf.facets
+                .iter()
+                .all(|&f| doubled.get(f as usize).copied().unwrap_or(false))
+        })
+        .collect()
+}
+
+/// Per facet: does it lie on another element or facet of the patch (see [`doubled_faces`])? A
+/// face that only partly lies on another (two flanges on each other, on their own nodes) can get
+/// new nodes that coincide with the other's there.
+pub fn doubled_facets(view: &crate::view::SurfaceView, p: &Partitioned) -> Vec<bool> {
     let bits = |v: NodeIdx| {
         let x = view.positions[v.idx()];
         [
@@ -1530,23 +1788,17 @@ pub fn doubled_faces(view: &crate::view::SurfaceView, p: &Partitioned) -> Vec<bo
     for t in &p.facets.tris {
         *facet_count.entry(facet_key(t)).or_default() += 1;
     }
-    p.partition
-        .faces
-        .iter()
-        .map(|vf| {
-            vf.facets.iter().all(|&f| {
-                let by_elem = p.facets.elem.get(f as usize).is_some_and(|e| {
-                    elem_count
-                        .get(&elem_key(e.0 as usize))
-                        .is_some_and(|&c| c > 1)
-                });
-                let by_facet = p
-                    .facets
-                    .tris
-                    .get(f as usize)
-                    .is_some_and(|t| facet_count.get(&facet_key(t)).is_some_and(|&c| c > 1));
-                by_elem || by_facet
-            })
+    (0..p.facets.tris.len())
+        .map(|f| {
+            let by_elem = p.facets.elem.get(f).is_some_and(|e| {
+                elem_count
+                    .get(&elem_key(e.0 as usize))
+                    .is_some_and(|&c| c > 1)
+            });
+            let by_facet = facet_count
+                .get(&facet_key(&p.facets.tris[f]))
+                .is_some_and(|&c| c > 1);
+            by_elem || by_facet
         })
         .collect()
 }
@@ -1727,6 +1979,8 @@ pub struct PatchMesh {
     pub face: Vec<u32>,
     /// Per node: it lies on a virtual edge of three or more faces (a non-manifold feature line).
     pub on_non_manifold_line: Vec<bool>,
+    /// Per node: the face it is an interior point of (`u32::MAX` for boundary and kept nodes).
+    pub interior_of: Vec<u32>,
 }
 
 impl PatchMesh {
@@ -1797,30 +2051,34 @@ pub fn assemble(
                 Some(k) => *ids.entry(k).or_insert_with(|| {
                     out.nodes.push(node);
                     out.on_non_manifold_line.push(false);
+                    out.interior_of.push(u32::MAX);
                     (out.nodes.len() - 1) as u32
                 }),
                 None => {
                     out.nodes.push(node);
                     out.on_non_manifold_line.push(false);
+                    out.interior_of.push(f as u32);
                     (out.nodes.len() - 1) as u32
                 }
             };
             out.on_non_manifold_line[id as usize] |= nm;
             local.push(id);
         }
-        for (t, &facet) in m.tris.iter().zip(&m.facet) {
+        // triangles then quads, each oriented like its template (reversed where its facet is
+        // used flipped in the face)
+        let elems = (m.tris.iter().map(|t| &t[..]).zip(&m.facet))
+            .chain(m.quads.iter().map(|q| &q[..]).zip(&m.quad_facet));
+        for (corners, &facet) in elems {
             let flipped = p
                 .partition
                 .flip
                 .get(facet as usize)
                 .copied()
                 .unwrap_or(false);
-            let c = t.map(|k| local[k as usize]);
-            let c: SmallVec<[u32; 4]> = if flipped {
-                SmallVec::from_slice(&[c[0], c[2], c[1]])
-            } else {
-                SmallVec::from_slice(&c)
-            };
+            let mut c: SmallVec<[u32; 4]> = corners.iter().map(|&k| local[k as usize]).collect();
+            if flipped {
+                c[1..].reverse();
+            }
             out.elems.push(c);
             out.template.push(
                 p.facets
@@ -1869,6 +2127,8 @@ mod tests {
                 [4, 0, 5],
             ],
             facet: vec![10, 11, 12, 13, 14, 15],
+            quads: Vec::new(),
+            quad_facet: Vec::new(),
             report: Default::default(),
         };
         assert_eq!(collapse_coincident(&mut fm, 4, 1e-6), 1);

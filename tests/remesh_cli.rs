@@ -199,13 +199,13 @@ fn an_element_type_not_built_yet_is_refused_with_a_clear_error() {
         .arg(w1000())
         .arg("-o")
         .arg(dir.path().join("o.dat"))
-        .args(["--element", "quad", "--size", "5"])
+        .args(["--element", "quad-only", "--size", "5"])
         .output()
         .unwrap();
     assert_eq!(o.status.code(), Some(1));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
-        e.contains("element type `quad` is not available yet"),
+        e.contains("element type `quad-only` is not available yet"),
         "{e}"
     );
     assert!(!dir.path().join("o.dat").exists());

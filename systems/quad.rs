@@ -1,0 +1,1135 @@
+//! Issue 6, **quad recombination** of one face's triangle mesh (paper §7; Blossom-Quad,
+//! Remacle et al. 2012, with gmsh's greedy fallback made exact by augmenting paths).
+//!
+//! ```text
+//! FaceMesh (triangles, UV + 3D) ──candidate pairs──▶ greedy matching by 3D quality
+//!        │                       (interior, unlocked,      │
+//!        │                        convex in UV, exact)     ▼
+//!        │                  Edmonds augmenting paths between unmatched triangles (tiers of quality)
+//!        │                                                 │  ◀─ rounds: re-measure, re-pair
+//!        ▼                                                 ▼
+//! quads + triangles left ◀── worst-first moves ◀── doublets ◀── joins ◀── smoothing on the surface
+//! ```
+//!
+//! 1. **Candidates.** Two triangles of the face that share a side that is neither a loop side nor
+//!    a constraint make a candidate quad. It is kept only when it is strictly convex in UV
+//!    (exact `orient2d` at each of its four corners, so the quad is valid in the face's map) and
+//!    its 3D Verdict scaled Jacobian is at least [`QuadOptions::min_quality`].
+//! 2. **Greedy matching.** Candidates by descending quality (ties by triangle index): a pair
+//!    whose two triangles are both free becomes a quad.
+//! 3. **Augmenting paths.** From each unmatched triangle, Edmonds' search (with blossoms) for an
+//!    alternating path (candidate pair, matched pair, …) to another unmatched triangle; the
+//!    path's pairs are swapped, so both become quads. It runs in [`REPAIR_TIERS`] of falling
+//!    quality, so a path through good quads is taken before one that needs a poor quad, and each
+//!    search visits at most [`QuadOptions::repair_visits`] triangles (its arrays are reset only
+//!    where it went: linear in the face). With every triangle searched once this is a
+//!    maximum-cardinality matching of the candidate graph. A face with an odd number of
+//!    triangles (an odd number of boundary segments) keeps at least one: parity, which the
+//!    discretization evens out where it can.
+//! 4. **Smoothing** ([`QuadOptions::smoothing_passes`] Gauss–Seidel passes of the new points
+//!    only): each point moves towards the mean of its ideal positions in its elements, in UV (the
+//!    parallelogram completion `a + b − o` in a quad, the apex of the equilateral triangle on the
+//!    opposite side in a triangle: the isoparametric smoother), full step then halved twice. A
+//!    move is taken only when every element of its star stays strictly convex / counter-clockwise
+//!    in UV (exact), the point lifts onto the face without clamping, and the star's worst 3D
+//!    scaled Jacobian does not drop (or stays above [`GOOD_QUALITY`] while the star's mean rises).
+//!    Steps 1–4 run up to [`MATCH_ROUNDS`] times: candidates measured at the smoothed
+//!    positions can open paths the first round had not.
+//! 5. **Joins.** Two triangles at most [`JOIN_DEPTH`] quads apart: the union of the chain is an
+//!    even polygon, split anew into quads by new diagonals (the best worst scaled Jacobian over
+//!    all its quadrangulations), which no pairing of the fixed triangles can give.
+//! 6. **Doublets.** A new point with exactly two elements, both quads on two consecutive sides of
+//!    each (valence 2: the two quads fold onto each other), is removed and its two quads merged
+//!    into one, when that quad is convex in UV and no worse than the pair's worst.
+//! 7. **Worst-first moves.** Each new point whose star's worst is below [`OPTIMISE_BELOW`] tries
+//!    compass moves in UV and takes the one that raises the worst most.
+//!
+//! **Measured** (the shared decks at 0.5× and 1× their median edge, whole): 90–99 % quads, quad
+//! scaled Jacobian mean 0.87–0.96, min 0.25–0.56. The triangles left sit where fronts of
+//! different directions meet next to irregular boundary spacing (holes, short frozen segments):
+//! there the candidate graph itself has no perfect matching (deficiency of tens per thousand
+//! triangles, not parity), so they are not a failure of the search.
+//!
+//! Boundary, constraint and kept points never move. Everything is sequential in index order:
+//! the same face gives the same bytes.
+
+use glam::{DVec2, DVec3};
+use rustc_hash::{FxHashMap, FxHashSet};
+use serde::Serialize;
+use smallvec::SmallVec;
+
+use crate::quality::{quad_scaled_jacobian, tri_scaled_jacobian};
+use crate::uvmap::UvIndex;
+
+/// Default [`QuadOptions::min_quality`].
+pub const DEFAULT_MIN_QUALITY: f64 = 0.25;
+/// Default [`QuadOptions::smoothing_passes`].
+pub const DEFAULT_QUAD_SMOOTHING_PASSES: usize = 8;
+/// Default [`QuadOptions::repair_visits`].
+pub const DEFAULT_REPAIR_VISITS: usize = 4000;
+/// Rounds of matching and smoothing: each later round re-pairs around the triangles left, with
+/// the candidates measured at the smoothed positions.
+pub const MATCH_ROUNDS: usize = 3;
+/// Passes of `optimise_worst`.
+pub const OPTIMISE_PASSES: usize = 4;
+/// Stars whose worst scaled Jacobian is below this get `optimise_worst`.
+pub const OPTIMISE_BELOW: f64 = 0.6;
+/// Passes of `join_triangles`.
+pub const JOIN_PASSES: usize = 3;
+/// Quads at most between two triangles that `join_triangles` joins.
+pub const JOIN_DEPTH: usize = 3;
+/// Quality floors of the augmenting-path tiers (the last is [`QuadOptions::min_quality`]).
+pub const REPAIR_TIERS: [f64; 3] = [0.7, 0.5, 0.0];
+/// A smoothing move that lowers the star's worst scaled Jacobian is still taken when the worst
+/// stays at least this and the star's mean rises.
+pub const GOOD_QUALITY: f64 = 0.8;
+
+/// Options of the recombination. `Default` gives the documented defaults.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QuadOptions {
+    /// Smallest 3D scaled Jacobian (dimensionless, −1…1) of a quad made from two triangles;
+    /// pairs below it stay triangles. Default [`DEFAULT_MIN_QUALITY`].
+    pub min_quality: f64,
+    /// Gauss–Seidel smoothing passes after the matching. Default
+    /// [`DEFAULT_QUAD_SMOOTHING_PASSES`].
+    pub smoothing_passes: usize,
+    /// Triangles one augmenting-path search may visit. Default [`DEFAULT_REPAIR_VISITS`].
+    pub repair_visits: usize,
+}
+
+impl Default for QuadOptions {
+    fn default() -> Self {
+        QuadOptions {
+            min_quality: DEFAULT_MIN_QUALITY,
+            smoothing_passes: DEFAULT_QUAD_SMOOTHING_PASSES,
+            repair_visits: DEFAULT_REPAIR_VISITS,
+        }
+    }
+}
+
+/// Counts of one face's recombination.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct QuadReport {
+    /// Triangles given.
+    pub triangles_in: usize,
+    /// Quads made by the greedy matching.
+    pub greedy: usize,
+    /// Augmenting paths taken (each turns two triangles into one more quad).
+    pub augmented: usize,
+    /// Pairs of triangles joined through the quads between them ([`JOIN_DEPTH`]).
+    pub joined: usize,
+    /// Doublets removed.
+    pub doublets: usize,
+    /// Smoothing moves made.
+    pub moves: usize,
+    /// Quads in the result.
+    pub quads: usize,
+    /// Triangles left.
+    pub triangles: usize,
+}
+
+/// A face's mixed mesh: the input points (some new points may be removed by the doublet step:
+/// `keep[i]` says which) and its elements, counter-clockwise in UV.
+#[derive(Clone, Debug, Default)]
+pub struct Recombined {
+    /// Quads (indices into the face's points).
+    pub quads: Vec<[u32; 4]>,
+    /// Triangles left.
+    pub tris: Vec<[u32; 3]>,
+    /// Per point: still used.
+    pub keep: Vec<bool>,
+    /// Counts.
+    pub report: QuadReport,
+}
+
+fn orient(a: DVec2, b: DVec2, c: DVec2) -> f64 {
+    robust::orient2d(
+        robust::Coord { x: a.x, y: a.y },
+        robust::Coord { x: b.x, y: b.y },
+        robust::Coord { x: c.x, y: c.y },
+    )
+}
+
+fn convex(uv: &[DVec2], q: [u32; 4]) -> bool {
+    (0..4).all(|k| {
+        orient(
+            uv[q[(k + 3) % 4] as usize],
+            uv[q[k] as usize],
+            uv[q[(k + 1) % 4] as usize],
+        ) > 0.0
+    })
+}
+
+/// An element of the mixed mesh.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum El {
+    T([u32; 3]),
+    Q([u32; 4]),
+}
+
+impl El {
+    fn nodes(&self) -> &[u32] {
+        match self {
+            El::T(t) => t,
+            El::Q(q) => q,
+        }
+    }
+}
+
+fn el_quality(pos: &[DVec3], e: &El, v: usize, pv: DVec3) -> f64 {
+    let p = |k: u32| if k as usize == v { pv } else { pos[k as usize] };
+    match e {
+        El::T(t) => tri_scaled_jacobian(t.map(p)),
+        El::Q(q) => quad_scaled_jacobian(q.map(p)),
+    }
+}
+
+fn el_valid_uv(uv: &[DVec2], e: &El, v: usize, pv: DVec2) -> bool {
+    let p = |k: u32| if k as usize == v { pv } else { uv[k as usize] };
+    match e {
+        El::T(t) => orient(p(t[0]), p(t[1]), p(t[2])) > 0.0,
+        El::Q(q) => (0..4).all(|k| orient(p(q[(k + 3) % 4]), p(q[k]), p(q[(k + 1) % 4])) > 0.0),
+    }
+}
+
+/// The quad of triangles `t1 = [a, b, c]` and `t2` across side `a → b` (`t2 = [b, a, d]`):
+/// `[a, d, b, c]`, counter-clockwise like both.
+fn pair_quad(t1: [u32; 3], k: usize, t2: [u32; 3]) -> Option<[u32; 4]> {
+    let (a, b, c) = (t1[k], t1[(k + 1) % 3], t1[(k + 2) % 3]);
+    let d = *t2.iter().find(|&&x| x != a && x != b)?;
+    Some([a, d, b, c])
+}
+
+/// Recombine a face's triangles into quads (see the module docs). `uv` / `pos` are the points'
+/// UV and 3D positions (updated by the smoothing), `n_fixed` the points that never move (the
+/// boundary, constraint and hard points come first), `locked` the sides that must stay edges
+/// (loop sides, constraints; as `(min, max)`), `ix` the face's UV → 3D map with `lift3` the 3D
+/// position of its vertices.
+#[allow(clippy::too_many_arguments)]
+pub fn recombine(
+    tris: &[[u32; 3]],
+    uv: &mut [DVec2],
+    pos: &mut [DVec3],
+    n_fixed: usize,
+    locked: &FxHashSet<(u32, u32)>,
+    ix: &UvIndex,
+    lift3: impl Fn(u32) -> DVec3 + Copy,
+    o: &QuadOptions,
+) -> Recombined {
+    let nt = tris.len();
+    let mut report = QuadReport {
+        triangles_in: nt,
+        ..Default::default()
+    };
+    // triangle neighbours across each side
+    let mut side: FxHashMap<(u32, u32), (u32, u8)> = FxHashMap::default();
+    side.reserve(nt * 2);
+    let mut nbr = vec![[u32::MAX; 3]; nt];
+    for (t, tri) in tris.iter().enumerate() {
+        for k in 0..3 {
+            let (a, b) = (tri[k], tri[(k + 1) % 3]);
+            if let Some((u, j)) = side.remove(&(b, a)) {
+                nbr[t][k] = u;
+                nbr[u as usize][j as usize] = t as u32;
+            } else {
+                side.insert((a, b), (t as u32, k as u8));
+            }
+        }
+    }
+    let n = uv.len();
+    let mut keep = vec![true; n];
+    let mut mate = vec![u32::MAX; nt];
+    let mut ed = Edmonds::new(nt);
+    let mut els: Vec<El> = Vec::with_capacity(nt);
+    for round in 0..MATCH_ROUNDS {
+        // candidates at the current positions: (quality, t1, k, t2), t1 < t2
+        let mut cand_q = vec![[f64::NEG_INFINITY; 3]; nt];
+        let mut cands: Vec<(f64, u32, u8, u32)> = Vec::with_capacity(nt * 3 / 2);
+        for (t, tri) in tris.iter().enumerate() {
+            for k in 0..3 {
+                let u = nbr[t][k];
+                if u == u32::MAX || (u as usize) < t {
+                    continue;
+                }
+                let (a, b) = (tri[k], tri[(k + 1) % 3]);
+                if locked.contains(&(a.min(b), a.max(b))) {
+                    continue;
+                }
+                let Some(q) = pair_quad(*tri, k, tris[u as usize]) else {
+                    continue;
+                };
+                if !convex(uv, q) {
+                    continue;
+                }
+                let s = quad_scaled_jacobian(q.map(|i| pos[i as usize]));
+                if s.is_nan() || s < o.min_quality {
+                    continue;
+                }
+                cand_q[t][k] = s;
+                let j = (0..3)
+                    .find(|&j| nbr[u as usize][j] == t as u32)
+                    .unwrap_or(0);
+                cand_q[u as usize][j] = s;
+                cands.push((s, t as u32, k as u8, u));
+            }
+        }
+        if round == 0 {
+            cands.sort_by(|x, y| y.0.total_cmp(&x.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
+            for &(_, t, _, u) in &cands {
+                if mate[t as usize] == u32::MAX && mate[u as usize] == u32::MAX {
+                    mate[t as usize] = u;
+                    mate[u as usize] = t;
+                    report.greedy += 1;
+                }
+            }
+        }
+        // augmenting paths (Edmonds' blossoms), in tiers of quality
+        let mut found = 0;
+        for &floor in &REPAIR_TIERS {
+            let floor = floor.max(o.min_quality);
+            for s in 0..nt {
+                if mate[s] == u32::MAX
+                    && ed.augment(s as u32, &nbr, &cand_q, floor, &mut mate, o.repair_visits)
+                {
+                    found += 1;
+                }
+            }
+        }
+        report.augmented += found;
+        if round > 0 && found == 0 {
+            break;
+        }
+        // elements
+        els.clear();
+        for t in 0..nt {
+            let u = mate[t];
+            if u == u32::MAX {
+                els.push(El::T(tris[t]));
+            } else if (t as u32) < u {
+                let k = (0..3).find(|&k| nbr[t][k] == u).unwrap_or(0);
+                match pair_quad(tris[t], k, tris[u as usize]) {
+                    Some(q) => els.push(El::Q(q)),
+                    None => {
+                        els.push(El::T(tris[t]));
+                        els.push(El::T(tris[u as usize]));
+                    }
+                }
+            }
+        }
+        // smoothing; the next round re-pairs around the triangles left, at the smoothed
+        // positions
+        for _ in 0..o.smoothing_passes {
+            let m = smooth(&els, uv, pos, n_fixed, &keep, ix, lift3);
+            report.moves += m;
+            if m == 0 {
+                break;
+            }
+        }
+        if !els.iter().any(|e| matches!(e, El::T(_))) {
+            break;
+        }
+    }
+    // triangles a few quads apart: their union with the quads between is an even polygon,
+    // split anew into quads
+    let mut joined = 0;
+    for _ in 0..JOIN_PASSES {
+        let j = join_triangles(&mut els, uv, pos, locked, o.min_quality);
+        joined += j;
+        if j == 0 {
+            break;
+        }
+    }
+    report.joined = joined;
+    if joined > 0 {
+        for _ in 0..o.smoothing_passes {
+            let m = smooth(&els, uv, pos, n_fixed, &keep, ix, lift3);
+            report.moves += m;
+            if m == 0 {
+                break;
+            }
+        }
+    }
+    report.doublets = remove_doublets(&mut els, uv, pos, n_fixed, &mut keep);
+    for _ in 0..OPTIMISE_PASSES {
+        let m = optimise_worst(&els, uv, pos, n_fixed, &keep, ix, lift3);
+        report.moves += m;
+        if m == 0 {
+            break;
+        }
+    }
+    let mut out = Recombined {
+        keep,
+        ..Default::default()
+    };
+    for e in els {
+        match e {
+            El::T(t) => out.tris.push(t),
+            El::Q(q) => out.quads.push(q),
+        }
+    }
+    report.quads = out.quads.len();
+    report.triangles = out.tris.len();
+    out.report = report;
+    out
+}
+
+/// Augmenting-path search of Edmonds' blossom algorithm on the triangle adjacency graph (each
+/// triangle has at most three neighbours), with its arrays reset only where a search went, so
+/// each search costs what it visits.
+struct Edmonds {
+    base: Vec<u32>,
+    parent: Vec<u32>,
+    used: Vec<bool>,
+    blossom: Vec<bool>,
+    on_path: Vec<bool>,
+    touched: Vec<u32>,
+    queue: std::collections::VecDeque<u32>,
+}
+
+impl Edmonds {
+    fn new(n: usize) -> Self {
+        Edmonds {
+            base: (0..n as u32).collect(),
+            parent: vec![u32::MAX; n],
+            used: vec![false; n],
+            blossom: vec![false; n],
+            on_path: vec![false; n],
+            touched: Vec::new(),
+            queue: Default::default(),
+        }
+    }
+
+    fn touch(&mut self, v: u32) {
+        if !self.used[v as usize] && self.parent[v as usize] == u32::MAX {
+            self.touched.push(v);
+        }
+    }
+
+    fn reset(&mut self) {
+        for &v in &self.touched {
+            let v = v as usize;
+            self.base[v] = v as u32;
+            self.parent[v] = u32::MAX;
+            self.used[v] = false;
+            self.blossom[v] = false;
+        }
+        self.touched.clear();
+        self.queue.clear();
+    }
+
+    fn lca(&mut self, mut a: u32, mut b: u32, mate: &[u32]) -> u32 {
+        let mut path: SmallVec<[u32; 32]> = SmallVec::new();
+        loop {
+            a = self.base[a as usize];
+            self.on_path[a as usize] = true;
+            path.push(a);
+            if mate[a as usize] == u32::MAX {
+                break;
+            }
+            a = self.parent[mate[a as usize] as usize];
+        }
+        let r = loop {
+            b = self.base[b as usize];
+            if self.on_path[b as usize] {
+                break b;
+            }
+            b = self.parent[mate[b as usize] as usize];
+        };
+        for v in path {
+            self.on_path[v as usize] = false;
+        }
+        r
+    }
+
+    fn mark_path(&mut self, mut v: u32, b: u32, mut child: u32, mate: &[u32]) {
+        while self.base[v as usize] != b {
+            let m = mate[v as usize];
+            self.blossom[self.base[v as usize] as usize] = true;
+            self.blossom[self.base[m as usize] as usize] = true;
+            self.parent[v as usize] = child;
+            child = m;
+            v = self.parent[m as usize];
+        }
+    }
+
+    /// Search an augmenting path from the unmatched `root` along sides whose candidate quality
+    /// is at least `floor`; when found, flip it in `mate`. Gives up after `visits` triangles.
+    fn augment(
+        &mut self,
+        root: u32,
+        nbr: &[[u32; 3]],
+        cand_q: &[[f64; 3]],
+        floor: f64,
+        mate: &mut [u32],
+        visits: usize,
+    ) -> bool {
+        self.touch(root);
+        self.used[root as usize] = true;
+        self.queue.push_back(root);
+        let mut end = None;
+        'search: while let Some(v) = self.queue.pop_front() {
+            for k in 0..3 {
+                let to = nbr[v as usize][k];
+                if to == u32::MAX
+                    || cand_q[v as usize][k].is_nan()
+                    || cand_q[v as usize][k] < floor
+                    || self.base[v as usize] == self.base[to as usize]
+                    || mate[v as usize] == to
+                {
+                    continue;
+                }
+                let to_mate = mate[to as usize];
+                if to == root || (to_mate != u32::MAX && self.parent[to_mate as usize] != u32::MAX)
+                {
+                    let cur = self.lca(v, to, mate);
+                    self.mark_path(v, cur, to, mate);
+                    self.mark_path(to, cur, v, mate);
+                    for i in 0..self.touched.len() {
+                        let x = self.touched[i] as usize;
+                        if self.blossom[self.base[x] as usize] {
+                            self.base[x] = cur;
+                            if !self.used[x] {
+                                self.used[x] = true;
+                                self.queue.push_back(x as u32);
+                            }
+                        }
+                    }
+                    for i in 0..self.touched.len() {
+                        let x = self.touched[i] as usize;
+                        self.blossom[x] = false;
+                    }
+                } else if self.parent[to as usize] == u32::MAX {
+                    self.touch(to);
+                    self.parent[to as usize] = v;
+                    if to_mate == u32::MAX {
+                        end = Some(to);
+                        break 'search;
+                    }
+                    self.touch(to_mate);
+                    self.used[to_mate as usize] = true;
+                    self.queue.push_back(to_mate);
+                    if self.touched.len() > visits {
+                        break 'search;
+                    }
+                }
+            }
+        }
+        let found = end.is_some();
+        let mut v = end.unwrap_or(u32::MAX);
+        while v != u32::MAX {
+            let pv = self.parent[v as usize];
+            let ppv = mate[pv as usize];
+            mate[v as usize] = pv;
+            mate[pv as usize] = v;
+            v = ppv;
+        }
+        self.reset();
+        found
+    }
+}
+
+/// A chain of elements (indices), from one triangle to another.
+type Chain = SmallVec<[u32; 8]>;
+/// The quads of a polygon's quadrangulation.
+type Quads = SmallVec<[[u32; 4]; 4]>;
+/// Best quadrangulations of sub-polygons, by their first and last ring index.
+type Memo = FxHashMap<(usize, usize), Option<(f64, Quads)>>;
+
+/// Join pairs of triangles at most [`JOIN_DEPTH`] quads apart (a chain of elements, each sharing
+/// a side with the next, none of the sides locked): the chain's union is a polygon of an even
+/// number of corners, which is split anew into quads (the split with the best worst 3D scaled
+/// Jacobian among all quadrangulations by diagonals, each quad convex in UV), when its worst is
+/// at least `min_quality`. This reaches splits that no pairing of the fixed triangles has (the
+/// diagonals are new). Returns the pairs joined.
+fn join_triangles(
+    els: &mut Vec<El>,
+    uv: &[DVec2],
+    pos: &[DVec3],
+    locked: &FxHashSet<(u32, u32)>,
+    min_quality: f64,
+) -> usize {
+    // side -> elements
+    let mut side: FxHashMap<(u32, u32), SmallVec<[u32; 2]>> = FxHashMap::default();
+    for (i, e) in els.iter().enumerate() {
+        let n = e.nodes();
+        for k in 0..n.len() {
+            let (a, b) = (n[k], n[(k + 1) % n.len()]);
+            side.entry((a.min(b), a.max(b))).or_default().push(i as u32);
+        }
+    }
+    let across = |i: u32, k: usize, els: &[El]| -> Option<u32> {
+        let n = els[i as usize].nodes();
+        let (a, b) = (n[k], n[(k + 1) % n.len()]);
+        if locked.contains(&(a.min(b), a.max(b))) {
+            return None;
+        }
+        side.get(&(a.min(b), a.max(b)))
+            .and_then(|l| (l.len() == 2).then(|| if l[0] == i { l[1] } else { l[0] }))
+    };
+    let mut dirty = vec![false; els.len()];
+    let mut replaced: Vec<(Chain, Quads)> = Vec::new();
+    let mut joined = 0;
+    for t in 0..els.len() as u32 {
+        if dirty[t as usize] || !matches!(els[t as usize], El::T(_)) {
+            continue;
+        }
+        // breadth-first over quads, to the nearest other triangle
+        let mut prev: FxHashMap<u32, u32> = FxHashMap::default();
+        prev.insert(t, u32::MAX);
+        let mut layer = vec![t];
+        let mut best: Option<(f64, Chain, Quads)> = None;
+        for _depth in 0..=JOIN_DEPTH {
+            let mut next = Vec::new();
+            for &x in &layer {
+                let m = els[x as usize].nodes().len();
+                for k in 0..m {
+                    let Some(y) = across(x, k, els) else { continue };
+                    if dirty[y as usize] || prev.contains_key(&y) {
+                        continue;
+                    }
+                    prev.insert(y, x);
+                    match els[y as usize] {
+                        El::T(_) => {
+                            let mut chain: Chain = SmallVec::new();
+                            let mut c = y;
+                            while c != u32::MAX {
+                                chain.push(c);
+                                c = prev[&c];
+                            }
+                            if let Some((q, split)) = requad(&chain, els, uv, pos) {
+                                if q >= min_quality && best.as_ref().is_none_or(|b| q > b.0) {
+                                    best = Some((q, chain, split));
+                                }
+                            }
+                        }
+                        El::Q(_) => next.push(y),
+                    }
+                }
+            }
+            if best.is_some() || next.is_empty() {
+                break;
+            }
+            layer = next;
+        }
+        if let Some((_, chain, split)) = best {
+            for &c in &chain {
+                dirty[c as usize] = true;
+            }
+            replaced.push((chain, split));
+            joined += 1;
+        }
+    }
+    if joined > 0 {
+        let mut gone = vec![false; els.len()];
+        let mut add = Vec::new();
+        for (chain, split) in replaced {
+            for c in chain {
+                gone[c as usize] = true;
+            }
+            add.extend(split.into_iter().map(El::Q));
+        }
+        let mut out: Vec<El> = els
+            .iter()
+            .zip(&gone)
+            .filter(|(_, &g)| !g)
+            .map(|(e, _)| *e)
+            .collect();
+        out.extend(add);
+        *els = out;
+    }
+    joined
+}
+
+/// The best quadrangulation of the union of the element chain `chain` (its outline must be one
+/// simple loop through every corner of its elements, of an even count up to 10): the worst 3D
+/// scaled Jacobian and the quads (counter-clockwise).
+fn requad(chain: &[u32], els: &[El], uv: &[DVec2], pos: &[DVec3]) -> Option<(f64, Quads)> {
+    // outline: directed sides used once
+    let mut sides: SmallVec<[(u32, u32); 24]> = SmallVec::new();
+    let mut corners: SmallVec<[u32; 16]> = SmallVec::new();
+    for &c in chain {
+        let n = els[c as usize].nodes();
+        for k in 0..n.len() {
+            sides.push((n[k], n[(k + 1) % n.len()]));
+            if !corners.contains(&n[k]) {
+                corners.push(n[k]);
+            }
+        }
+    }
+    let outline: SmallVec<[(u32, u32); 24]> = sides
+        .iter()
+        .copied()
+        .filter(|&(a, b)| !sides.contains(&(b, a)))
+        .collect();
+    let m = outline.len();
+    if !m.is_multiple_of(2) || m > 10 || m != corners.len() {
+        return None;
+    }
+    let mut ring: SmallVec<[u32; 10]> = SmallVec::new();
+    let mut cur = outline[0].0;
+    for _ in 0..m {
+        ring.push(cur);
+        let nx = outline.iter().find(|s| s.0 == cur)?.1;
+        cur = nx;
+    }
+    if cur != ring[0] {
+        return None;
+    }
+    let mut memo: Memo = FxHashMap::default();
+    quadrangulate(&ring, 0, m - 1, uv, pos, &mut memo)
+}
+
+/// Best quadrangulation of the sub-polygon `ring[i..=j]` (closed by the side `j → i`).
+fn quadrangulate(
+    ring: &[u32],
+    i: usize,
+    j: usize,
+    uv: &[DVec2],
+    pos: &[DVec3],
+    memo: &mut Memo,
+) -> Option<(f64, Quads)> {
+    let n = j - i + 1;
+    if n < 4 || !n.is_multiple_of(2) {
+        return None;
+    }
+    if let Some(r) = memo.get(&(i, j)) {
+        return r.clone();
+    }
+    let quad_ok = |q: [u32; 4]| {
+        if !convex(uv, q) {
+            return None;
+        }
+        Some(quad_scaled_jacobian(q.map(|k| pos[k as usize])))
+    };
+    let mut best: Option<(f64, Quads)> = None;
+    if n == 4 {
+        best = quad_ok([ring[i], ring[i + 1], ring[i + 2], ring[i + 3]]).map(|q| {
+            (
+                q,
+                SmallVec::from_slice(&[[ring[i], ring[i + 1], ring[i + 2], ring[i + 3]]]),
+            )
+        });
+    } else {
+        // the quad on side j → i: [ring[i], ring[a], ring[b], ring[j]] with the pieces between
+        // of even corner counts (each piece includes its two ends)
+        for a in (i + 1..j).step_by(2) {
+            for b in (a + 1..j).step_by(2) {
+                let q = [ring[i], ring[a], ring[b], ring[j]];
+                let Some(s) = quad_ok(q) else { continue };
+                let mut worst = s;
+                let mut quads: Quads = SmallVec::from_slice(&[q]);
+                let mut ok = true;
+                for (x, y) in [(i, a), (a, b), (b, j)] {
+                    if y == x + 1 {
+                        continue;
+                    }
+                    match quadrangulate(ring, x, y, uv, pos, memo) {
+                        Some((w, qs)) => {
+                            worst = worst.min(w);
+                            quads.extend(qs);
+                        }
+                        None => {
+                            ok = false;
+                            break;
+                        }
+                    }
+                }
+                if ok && best.as_ref().is_none_or(|bq| worst > bq.0) {
+                    best = Some((worst, quads));
+                }
+            }
+        }
+    }
+    memo.insert((i, j), best.clone());
+    best
+}
+
+/// Worst-first local optimisation: each new point whose star's worst 3D scaled Jacobian is
+/// below [`OPTIMISE_BELOW`] tries compass moves in UV (8 directions, steps of 1/4, 1/8 and 1/16
+/// of its mean side) and takes the one that raises the star's worst the most (valid in UV,
+/// lifted without clamping). Returns the moves made.
+fn optimise_worst(
+    els: &[El],
+    uv: &mut [DVec2],
+    pos: &mut [DVec3],
+    n_fixed: usize,
+    keep: &[bool],
+    ix: &UvIndex,
+    lift3: impl Fn(u32) -> DVec3 + Copy,
+) -> usize {
+    let n = uv.len();
+    let (off, star) = stars(els, n);
+    let mut moves = 0;
+    let dirs: [DVec2; 8] = std::array::from_fn(|k| {
+        let a = k as f64 * std::f64::consts::FRAC_PI_4;
+        DVec2::new(a.cos(), a.sin())
+    });
+    for v in n_fixed..n {
+        if !keep[v] {
+            continue;
+        }
+        let st = &star[off[v] as usize..off[v + 1] as usize];
+        if st.is_empty() {
+            continue;
+        }
+        let worst = |pv: DVec3, pos: &[DVec3]| {
+            st.iter()
+                .map(|&e| el_quality(pos, &els[e as usize], v, pv))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let q0 = worst(pos[v], pos);
+        if q0 >= OPTIMISE_BELOW {
+            continue;
+        }
+        let (mut len, mut cnt) = (0.0, 0);
+        for &e in st {
+            for &k in els[e as usize].nodes() {
+                if k as usize != v {
+                    len += uv[k as usize].distance(uv[v]);
+                    cnt += 1;
+                }
+            }
+        }
+        let len = len / cnt.max(1) as f64;
+        let mut best = (q0, uv[v], pos[v]);
+        for frac in [0.25, 0.125, 0.0625] {
+            let center = best.1;
+            for d in &dirs {
+                let cand = center + *d * (frac * len);
+                if !st
+                    .iter()
+                    .all(|&e| el_valid_uv(uv, &els[e as usize], v, cand))
+                {
+                    continue;
+                }
+                let Some((x, h)) = ix.lift(cand, lift3) else {
+                    continue;
+                };
+                if h.clamped {
+                    continue;
+                }
+                let q = worst(x, pos);
+                if q > best.0 + 1e-9 {
+                    best = (q, cand, x);
+                }
+            }
+        }
+        if best.0 > q0 {
+            uv[v] = best.1;
+            pos[v] = best.2;
+            moves += 1;
+        }
+    }
+    moves
+}
+
+/// Vertex → elements (CSR over `n` points).
+fn stars(els: &[El], n: usize) -> (Vec<u32>, Vec<u32>) {
+    let mut off = vec![0u32; n + 1];
+    for e in els {
+        for &v in e.nodes() {
+            off[v as usize + 1] += 1;
+        }
+    }
+    for i in 0..n {
+        off[i + 1] += off[i];
+    }
+    let mut fill = off.clone();
+    let mut star = vec![0u32; off[n] as usize];
+    for (i, e) in els.iter().enumerate() {
+        for &v in e.nodes() {
+            star[fill[v as usize] as usize] = i as u32;
+            fill[v as usize] += 1;
+        }
+    }
+    (off, star)
+}
+
+fn remove_doublets(
+    els: &mut Vec<El>,
+    uv: &[DVec2],
+    pos: &[DVec3],
+    n_fixed: usize,
+    keep: &mut [bool],
+) -> usize {
+    let n = uv.len();
+    let mut removed = 0;
+    let mut gone = vec![false; els.len()];
+    let (off, star) = stars(els, n);
+    let mut merged: Vec<El> = Vec::new();
+    for v in n_fixed..n {
+        let st: SmallVec<[u32; 4]> = star[off[v] as usize..off[v + 1] as usize]
+            .iter()
+            .copied()
+            .filter(|&e| !gone[e as usize])
+            .collect();
+        if st.len() != 2 {
+            continue;
+        }
+        let (El::Q(q1), El::Q(q2)) = (els[st[0] as usize], els[st[1] as usize]) else {
+            continue;
+        };
+        // q1 = [v, a, x, b] rotated; q2 must be [v, b, y, a]
+        let r1 = (0..4).find(|&k| q1[k] as usize == v).unwrap_or(0);
+        let (a, x, b) = (q1[(r1 + 1) % 4], q1[(r1 + 2) % 4], q1[(r1 + 3) % 4]);
+        let r2 = (0..4).find(|&k| q2[k] as usize == v).unwrap_or(0);
+        if q2[(r2 + 1) % 4] != b || q2[(r2 + 3) % 4] != a {
+            continue;
+        }
+        let y = q2[(r2 + 2) % 4];
+        let q = [a, x, b, y];
+        if !convex(uv, q) {
+            continue;
+        }
+        let s = quad_scaled_jacobian(q.map(|i| pos[i as usize]));
+        let before = quad_scaled_jacobian(q1.map(|i| pos[i as usize]))
+            .min(quad_scaled_jacobian(q2.map(|i| pos[i as usize])));
+        if s < before {
+            continue;
+        }
+        gone[st[0] as usize] = true;
+        gone[st[1] as usize] = true;
+        merged.push(El::Q(q));
+        keep[v] = false;
+        removed += 1;
+    }
+    if removed > 0 {
+        let mut out: Vec<El> = els
+            .iter()
+            .zip(&gone)
+            .filter(|(_, &g)| !g)
+            .map(|(e, _)| *e)
+            .collect();
+        out.extend(merged);
+        *els = out;
+    }
+    removed
+}
+
+fn equilateral_apex(a: DVec2, b: DVec2) -> DVec2 {
+    // apex on the left of a → b
+    let m = (a + b) * 0.5;
+    let d = b - a;
+    m + DVec2::new(-d.y, d.x) * (3f64.sqrt() / 2.0)
+}
+
+fn smooth(
+    els: &[El],
+    uv: &mut [DVec2],
+    pos: &mut [DVec3],
+    n_fixed: usize,
+    keep: &[bool],
+    ix: &UvIndex,
+    lift3: impl Fn(u32) -> DVec3 + Copy,
+) -> usize {
+    let n = uv.len();
+    let (off, star) = stars(els, n);
+    let mut moves = 0;
+    for v in n_fixed..n {
+        if !keep[v] {
+            continue;
+        }
+        let st = &star[off[v] as usize..off[v + 1] as usize];
+        if st.is_empty() {
+            continue;
+        }
+        let mut target = DVec2::ZERO;
+        for &e in st {
+            let e = &els[e as usize];
+            let nodes = e.nodes();
+            let m = nodes.len();
+            let r = (0..m).find(|&k| nodes[k] as usize == v).unwrap_or(0);
+            let next = uv[nodes[(r + 1) % m] as usize];
+            let prev = uv[nodes[(r + m - 1) % m] as usize];
+            target += match e {
+                El::Q(_) => next + prev - uv[nodes[(r + 2) % 4] as usize],
+                // v, next, prev counter-clockwise: the apex on the left of prev → next
+                El::T(_) => equilateral_apex(next, prev),
+            };
+        }
+        target /= st.len() as f64;
+        let stat = |pv: DVec3| {
+            let (mut lo, mut sum) = (f64::INFINITY, 0.0);
+            for &e in st {
+                let q = el_quality(pos, &els[e as usize], v, pv);
+                lo = lo.min(q);
+                sum += q;
+            }
+            (lo, sum)
+        };
+        let (lo0, sum0) = stat(pos[v]);
+        let d = target - uv[v];
+        if !d.is_finite() {
+            continue;
+        }
+        let mut step = 1.0;
+        for _ in 0..3 {
+            let cand = uv[v] + d * step;
+            step *= 0.5;
+            if !st
+                .iter()
+                .all(|&e| el_valid_uv(uv, &els[e as usize], v, cand))
+            {
+                continue;
+            }
+            let Some((x, h)) = ix.lift(cand, lift3) else {
+                continue;
+            };
+            if h.clamped {
+                continue;
+            }
+            let (lo1, sum1) = stat(x);
+            if lo1 >= lo0 || (lo1 >= GOOD_QUALITY && sum1 > sum0) {
+                if (cand - uv[v]).length_squared() > 0.0 {
+                    moves += 1;
+                }
+                uv[v] = cand;
+                pos[v] = x;
+                break;
+            }
+        }
+    }
+    moves
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn grid(nx: usize, ny: usize) -> (Vec<DVec2>, Vec<[u32; 3]>) {
+        let mut p = Vec::new();
+        for j in 0..=ny {
+            for i in 0..=nx {
+                p.push(DVec2::new(i as f64, j as f64));
+            }
+        }
+        let id = |i: usize, j: usize| (j * (nx + 1) + i) as u32;
+        let mut t = Vec::new();
+        for j in 0..ny {
+            for i in 0..nx {
+                // alternate diagonals, so the greedy has to choose
+                if (i + j) % 2 == 0 {
+                    t.push([id(i, j), id(i + 1, j), id(i + 1, j + 1)]);
+                    t.push([id(i, j), id(i + 1, j + 1), id(i, j + 1)]);
+                } else {
+                    t.push([id(i, j), id(i + 1, j), id(i, j + 1)]);
+                    t.push([id(i + 1, j), id(i + 1, j + 1), id(i, j + 1)]);
+                }
+            }
+        }
+        (p, t)
+    }
+
+    #[test]
+    fn a_split_grid_recombines_into_its_squares() {
+        let (uv, tris) = grid(6, 4);
+        let mut uv2 = uv.clone();
+        let mut pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+        let ix = UvIndex::build(&uv, &tris, &Default::default());
+        let lift = |k: u32| uv[k as usize].extend(0.0);
+        // every point fixed: the matching alone
+        let r = recombine(
+            &tris,
+            &mut uv2,
+            &mut pos,
+            uv.len(),
+            &FxHashSet::default(),
+            &ix,
+            lift,
+            &QuadOptions::default(),
+        );
+        assert_eq!(r.report.quads, 24, "{:?}", r.report);
+        assert_eq!(r.tris.len(), 0);
+        for q in &r.quads {
+            let s = quad_scaled_jacobian(q.map(|i| pos[i as usize]));
+            assert!((s - 1.0).abs() < 1e-12, "{q:?} {s}");
+        }
+    }
+
+    #[test]
+    fn two_triangles_a_quad_apart_become_two_quads_of_their_hexagon() {
+        // a regular hexagon as triangle (0, 1, 2), quad (0, 2, 3, 5), triangle (3, 4, 5)
+        let uv: Vec<DVec2> = (0..6)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::FRAC_PI_3;
+                DVec2::new(a.cos(), a.sin())
+            })
+            .collect();
+        let pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+        let mut els = vec![El::T([0, 1, 2]), El::Q([0, 2, 3, 5]), El::T([3, 4, 5])];
+        assert_eq!(
+            join_triangles(&mut els, &uv, &pos, &FxHashSet::default(), 0.25),
+            1
+        );
+        assert_eq!(els.len(), 2);
+        for e in &els {
+            let El::Q(q) = e else {
+                panic!("{e:?} is not a quad")
+            };
+            let s = quad_scaled_jacobian(q.map(|i| pos[i as usize]));
+            assert!((s - 0.75f64.sqrt()).abs() < 1e-9, "{q:?} {s}");
+        }
+        // a locked side between them keeps them apart
+        let mut els = vec![El::T([0, 1, 2]), El::Q([0, 2, 3, 5]), El::T([3, 4, 5])];
+        let locked: FxHashSet<(u32, u32)> = [(0, 2)].into_iter().collect();
+        assert_eq!(join_triangles(&mut els, &uv, &pos, &locked, 0.25), 0);
+    }
+
+    #[test]
+    fn a_locked_side_is_never_crossed() {
+        let (uv, tris) = grid(1, 1);
+        let mut pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+        let ix = UvIndex::build(&uv, &tris, &Default::default());
+        let mut locked = FxHashSet::default();
+        locked.insert((0, 3));
+        let r = recombine(
+            &tris,
+            &mut uv.clone(),
+            &mut pos,
+            4,
+            &locked,
+            &ix,
+            |k| uv[k as usize].extend(0.0),
+            &QuadOptions::default(),
+        );
+        assert_eq!((r.quads.len(), r.tris.len()), (0, 2));
+    }
+
+    #[test]
+    fn an_augmenting_path_pairs_two_isolated_triangles() {
+        // a unit square split on its diagonal (t1, t2) between two flat triangles t0 (below)
+        // and t3 (above): the greedy takes the square first and leaves t0 and t3 alone; the
+        // path t0 → t1 = t2 → t3 re-pairs them into (t0, t1), (t2, t3)
+        let uv = vec![
+            DVec2::new(0.0, 0.0),
+            DVec2::new(1.0, 0.0),
+            DVec2::new(1.0, 1.0),
+            DVec2::new(0.0, 1.0),
+            DVec2::new(0.5, -0.3),
+            DVec2::new(0.5, 1.3),
+        ];
+        let tris = vec![[0, 4, 1], [0, 1, 2], [0, 2, 3], [3, 2, 5]];
+        let mut pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+        let ix = UvIndex::build(&uv, &tris, &Default::default());
+        let r = recombine(
+            &tris,
+            &mut uv.clone(),
+            &mut pos,
+            6,
+            &FxHashSet::default(),
+            &ix,
+            |k| uv[k as usize].extend(0.0),
+            &QuadOptions {
+                min_quality: -1.0,
+                ..Default::default()
+            },
+        );
+        assert_eq!((r.quads.len(), r.tris.len()), (2, 0), "{:?}", r.report);
+        assert_eq!(
+            (r.report.greedy, r.report.augmented),
+            (1, 1),
+            "{:?}",
+            r.report
+        );
+    }
+}
