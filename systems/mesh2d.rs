@@ -110,6 +110,9 @@ pub const DEFAULT_SMOOTHING_PASSES: usize = 6;
 pub const DEFAULT_IMPROVE_BELOW: f64 = 0.7;
 /// Default [`Mesh2dOptions::improve_rounds`] (rounds).
 pub const DEFAULT_IMPROVE_ROUNDS: usize = 4;
+/// A front edge whose L∞ length in the cross frame is more than this times its length runs
+/// along the field (within about 18°) and makes a square of its own side.
+pub const ALIGNED_COS: f64 = 0.95;
 /// Circumcentre sweeps after the front has emptied (each sweep visits every unaccepted triangle).
 pub const MAX_SWEEPS: usize = 4;
 
@@ -1114,7 +1117,6 @@ impl Mesher<'_> {
         for &(l, a, b) in fronts {
             let m = (a + b) * 0.5;
             let n = (b - a).perp() / l;
-            let h = self.h(m)?;
             let th = cross(m);
             if !th.is_finite() {
                 continue;
@@ -1122,6 +1124,15 @@ impl Mesher<'_> {
             let ex = DVec2::new(th.cos(), th.sin());
             let ey = ex.perp();
             let linf = |d: DVec2| d.dot(ex).abs().max(d.dot(ey).abs());
+            // an edge along the field makes a square of its own length (within a factor of
+            // the size), so a boundary spaced off the size still starts a row of squares
+            let hs = self.h(m)?;
+            let along = linf(b - a) / l > ALIGNED_COS;
+            let h = if along && l > 0.5 * hs && l < 2.0 * hs {
+                l
+            } else {
+                hs
+            };
             for base in [a, b] {
                 for u in [ex, ey, -ex, -ey] {
                     let x = base + u * h;

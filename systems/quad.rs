@@ -70,6 +70,9 @@ pub const DEFAULT_REPAIR_VISITS: usize = 4000;
 /// Rounds of matching and smoothing: each later round re-pairs around the triangles left, with
 /// the candidates measured at the smoothed positions.
 pub const MATCH_ROUNDS: usize = 3;
+/// A quad whose 3D scaled Jacobian is still below this at the end is split on a diagonal into
+/// two triangles, when the worse of them is better than the quad (gmsh's `quadsToTriangles`).
+pub const SPLIT_BELOW: f64 = 0.4;
 /// Passes of `optimise_worst`.
 pub const OPTIMISE_PASSES: usize = 4;
 /// Stars whose worst scaled Jacobian is below this get `optimise_worst`.
@@ -120,6 +123,8 @@ pub struct QuadReport {
     pub joined: usize,
     /// Doublets removed.
     pub doublets: usize,
+    /// Poor quads split into two better triangles ([`SPLIT_BELOW`]).
+    pub split: usize,
     /// Smoothing moves made.
     pub moves: usize,
     /// Quads in the result.
@@ -364,7 +369,13 @@ pub fn recombine(
     for e in els {
         match e {
             El::T(t) => out.tris.push(t),
-            El::Q(q) => out.quads.push(q),
+            El::Q(q) => match split_poor_quad(q, uv, pos) {
+                Some(ts) => {
+                    out.tris.extend(ts);
+                    report.split += 1;
+                }
+                None => out.quads.push(q),
+            },
         }
     }
     report.quads = out.quads.len();
@@ -821,6 +832,36 @@ fn optimise_worst(
         }
     }
     moves
+}
+
+/// The two triangles of quad `q` on its better diagonal, when `q` is below [`SPLIT_BELOW`] and
+/// both are counter-clockwise in UV with a worse 3D scaled Jacobian above the quad's.
+fn split_poor_quad(q: [u32; 4], uv: &[DVec2], pos: &[DVec3]) -> Option<[[u32; 3]; 2]> {
+    let sq = quad_scaled_jacobian(q.map(|k| pos[k as usize]));
+    if sq >= SPLIT_BELOW {
+        return None;
+    }
+    let mut best: Option<(f64, [[u32; 3]; 2])> = None;
+    for d in 0..2 {
+        let ts = [
+            [q[d], q[d + 1], q[(d + 2) % 4]],
+            [q[d], q[(d + 2) % 4], q[(d + 3) % 4]],
+        ];
+        if !ts
+            .iter()
+            .all(|t| orient(uv[t[0] as usize], uv[t[1] as usize], uv[t[2] as usize]) > 0.0)
+        {
+            continue;
+        }
+        let w = ts
+            .iter()
+            .map(|t| tri_scaled_jacobian(t.map(|k| pos[k as usize])))
+            .fold(f64::INFINITY, f64::min);
+        if w > sq && best.is_none_or(|b| w > b.0) {
+            best = Some((w, ts));
+        }
+    }
+    best.map(|b| b.1)
 }
 
 /// Vertex → elements (CSR over `n` points).
