@@ -444,6 +444,10 @@ impl Features {
             let e = facets.elem[h as usize / 3].0 as usize;
             view.parts.get(e).copied().unwrap_or(0)
         };
+        // both facets of the edge come from the same shell: a quad's split diagonal
+        let diagonal = |h: &[HalfEdge]| {
+            h.len() == 2 && facets.elem[h[0] as usize / 3] == facets.elem[h[1] as usize / 3]
+        };
         let mut is_clue = vec![false; ne];
         let mut clues_not_found = Vec::new();
         let node_of = |label: u64| {
@@ -476,6 +480,10 @@ impl Features {
                     EdgeClass::PartChange
                 } else if is_clue[k] {
                     EdgeClass::Clue
+                } else if diagonal(h) {
+                    // the split diagonal of one input quad is no edge of the input: a warped quad
+                    // is one bilinear element, not a crease
+                    EdgeClass::None
                 } else if dihedral[k] >= strong {
                     EdgeClass::UStrong
                 } else {
@@ -484,7 +492,12 @@ impl Features {
             })
             .collect();
         let candidate: Vec<bool> = (0..ne)
-            .map(|k| class[k] == EdgeClass::None && mesh.count(k) == 2 && dihedral[k] >= weak)
+            .map(|k| {
+                class[k] == EdgeClass::None
+                    && mesh.count(k) == 2
+                    && dihedral[k] >= weak
+                    && !diagonal(mesh.halves(k))
+            })
             .collect();
         let pos = &view.positions;
         let dir = |k: usize| {

@@ -133,6 +133,36 @@ pub struct QuadReport {
     pub triangles: usize,
 }
 
+/// The face's surface as the recombination sees it: the UV → 3D map (`ix` with `lift3`, the 3D
+/// position of its vertices) and `up`, the normal of the face's original facet under a UV point
+/// (oriented as the face is), so that no element may turn over on the surface although it is
+/// valid in UV (a point next to a cut edge whose 3D position was smoothed across the cut).
+pub struct FaceMap<'a> {
+    /// The face's UV index.
+    pub ix: &'a UvIndex,
+    /// 3D position of a vertex of the face's flattening.
+    pub lift3: &'a dyn Fn(u32) -> DVec3,
+    /// Oriented facet normal under a UV point (`None` off the face: not checked).
+    pub up: &'a dyn Fn(DVec2) -> Option<DVec3>,
+}
+
+impl FaceMap<'_> {
+    /// Whether the element with corners `p3` (3D) and UV centroid `c` faces the way its facet
+    /// does.
+    fn upright(&self, p3: &[DVec3], c: DVec2) -> bool {
+        let n = if p3.len() == 3 {
+            (p3[1] - p3[0]).cross(p3[2] - p3[0])
+        } else {
+            (p3[2] - p3[0]).cross(p3[3] - p3[1])
+        };
+        (self.up)(c).is_none_or(|u| n.dot(u) > 0.0)
+    }
+
+    fn lift(&self, q: DVec2) -> Option<(DVec3, crate::uvmap::UvHit)> {
+        self.ix.lift(q, |k| (self.lift3)(k))
+    }
+}
+
 /// A face's mixed mesh: the input points (some new points may be removed by the doublet step:
 /// `keep[i]` says which) and its elements, counter-clockwise in UV.
 #[derive(Clone, Debug, Default)]
@@ -153,6 +183,11 @@ fn orient(a: DVec2, b: DVec2, c: DVec2) -> f64 {
         robust::Coord { x: b.x, y: b.y },
         robust::Coord { x: c.x, y: c.y },
     )
+}
+
+fn quad_upright(q: [u32; 4], uv: &[DVec2], pos: &[DVec3], map: &FaceMap) -> bool {
+    let c = q.iter().map(|&k| uv[k as usize]).sum::<DVec2>() / 4.0;
+    map.upright(&q.map(|k| pos[k as usize]), c)
 }
 
 fn convex(uv: &[DVec2], q: [u32; 4]) -> bool {
@@ -189,12 +224,30 @@ fn el_quality(pos: &[DVec3], e: &El, v: usize, pv: DVec3) -> f64 {
     }
 }
 
-fn el_valid_uv(uv: &[DVec2], e: &El, v: usize, pv: DVec2) -> bool {
+/// Whether element `e` with point `v` at `pv` (UV) / `x` (3D) is valid: counter-clockwise
+/// (triangle) or strictly convex (quad) in UV, exact, and upright on the surface.
+#[allow(clippy::too_many_arguments)]
+fn el_valid(
+    uv: &[DVec2],
+    pos: &[DVec3],
+    e: &El,
+    v: usize,
+    pv: DVec2,
+    x: DVec3,
+    map: &FaceMap,
+) -> bool {
     let p = |k: u32| if k as usize == v { pv } else { uv[k as usize] };
-    match e {
+    let ok = match e {
         El::T(t) => orient(p(t[0]), p(t[1]), p(t[2])) > 0.0,
         El::Q(q) => (0..4).all(|k| orient(p(q[(k + 3) % 4]), p(q[k]), p(q[(k + 1) % 4])) > 0.0),
-    }
+    };
+    let n = e.nodes();
+    let c = n.iter().map(|&k| p(k)).sum::<DVec2>() / n.len() as f64;
+    let p3: SmallVec<[DVec3; 4]> = n
+        .iter()
+        .map(|&k| if k as usize == v { x } else { pos[k as usize] })
+        .collect();
+    ok && map.upright(&p3, c)
 }
 
 /// The quad of triangles `t1 = [a, b, c]` and `t2` across side `a → b` (`t2 = [b, a, d]`):
@@ -208,8 +261,7 @@ fn pair_quad(t1: [u32; 3], k: usize, t2: [u32; 3]) -> Option<[u32; 4]> {
 /// Recombine a face's triangles into quads (see the module docs). `uv` / `pos` are the points'
 /// UV and 3D positions (updated by the smoothing), `n_fixed` the points that never move (the
 /// boundary, constraint and hard points come first), `locked` the sides that must stay edges
-/// (loop sides, constraints; as `(min, max)`), `ix` the face's UV → 3D map with `lift3` the 3D
-/// position of its vertices.
+/// (loop sides, constraints; as `(min, max)`), `map` the face's surface.
 #[allow(clippy::too_many_arguments)]
 pub fn recombine(
     tris: &[[u32; 3]],
@@ -217,8 +269,7 @@ pub fn recombine(
     pos: &mut [DVec3],
     n_fixed: usize,
     locked: &FxHashSet<(u32, u32)>,
-    ix: &UvIndex,
-    lift3: impl Fn(u32) -> DVec3 + Copy,
+    map: &FaceMap,
     o: &QuadOptions,
 ) -> Recombined {
     let nt = tris.len();
@@ -263,7 +314,7 @@ pub fn recombine(
                 let Some(q) = pair_quad(*tri, k, tris[u as usize]) else {
                     continue;
                 };
-                if !convex(uv, q) {
+                if !convex(uv, q) || !quad_upright(q, uv, pos, map) {
                     continue;
                 }
                 let s = quad_scaled_jacobian(q.map(|i| pos[i as usize]));
@@ -324,7 +375,7 @@ pub fn recombine(
         // smoothing; the next round re-pairs around the triangles left, at the smoothed
         // positions
         for _ in 0..o.smoothing_passes {
-            let m = smooth(&els, uv, pos, n_fixed, &keep, ix, lift3);
+            let m = smooth(&els, uv, pos, n_fixed, &keep, map);
             report.moves += m;
             if m == 0 {
                 break;
@@ -338,7 +389,7 @@ pub fn recombine(
     // split anew into quads
     let mut joined = 0;
     for _ in 0..JOIN_PASSES {
-        let j = join_triangles(&mut els, uv, pos, locked, o.min_quality);
+        let j = join_triangles(&mut els, uv, pos, locked, o.min_quality, map);
         joined += j;
         if j == 0 {
             break;
@@ -347,7 +398,7 @@ pub fn recombine(
     report.joined = joined;
     if joined > 0 {
         for _ in 0..o.smoothing_passes {
-            let m = smooth(&els, uv, pos, n_fixed, &keep, ix, lift3);
+            let m = smooth(&els, uv, pos, n_fixed, &keep, map);
             report.moves += m;
             if m == 0 {
                 break;
@@ -356,7 +407,7 @@ pub fn recombine(
     }
     report.doublets = remove_doublets(&mut els, uv, pos, n_fixed, &mut keep);
     for _ in 0..OPTIMISE_PASSES {
-        let m = optimise_worst(&els, uv, pos, n_fixed, &keep, ix, lift3);
+        let m = optimise_worst(&els, uv, pos, n_fixed, &keep, map);
         report.moves += m;
         if m == 0 {
             break;
@@ -558,6 +609,7 @@ fn join_triangles(
     pos: &[DVec3],
     locked: &FxHashSet<(u32, u32)>,
     min_quality: f64,
+    map: &FaceMap,
 ) -> usize {
     // side -> elements
     let mut side: FxHashMap<(u32, u32), SmallVec<[u32; 2]>> = FxHashMap::default();
@@ -607,7 +659,7 @@ fn join_triangles(
                                 chain.push(c);
                                 c = prev[&c];
                             }
-                            if let Some((q, split)) = requad(&chain, els, uv, pos) {
+                            if let Some((q, split)) = requad(&chain, els, uv, pos, map) {
                                 if q >= min_quality && best.as_ref().is_none_or(|b| q > b.0) {
                                     best = Some((q, chain, split));
                                 }
@@ -654,7 +706,13 @@ fn join_triangles(
 /// The best quadrangulation of the union of the element chain `chain` (its outline must be one
 /// simple loop through every corner of its elements, of an even count up to 10): the worst 3D
 /// scaled Jacobian and the quads (counter-clockwise).
-fn requad(chain: &[u32], els: &[El], uv: &[DVec2], pos: &[DVec3]) -> Option<(f64, Quads)> {
+fn requad(
+    chain: &[u32],
+    els: &[El],
+    uv: &[DVec2],
+    pos: &[DVec3],
+    map: &FaceMap,
+) -> Option<(f64, Quads)> {
     // outline: directed sides used once
     let mut sides: SmallVec<[(u32, u32); 24]> = SmallVec::new();
     let mut corners: SmallVec<[u32; 16]> = SmallVec::new();
@@ -673,7 +731,14 @@ fn requad(chain: &[u32], els: &[El], uv: &[DVec2], pos: &[DVec3]) -> Option<(f64
         .filter(|&(a, b)| !sides.contains(&(b, a)))
         .collect();
     let m = outline.len();
-    if !m.is_multiple_of(2) || m > 10 || m != corners.len() {
+    // one simple loop through every corner: each corner starts exactly one outline side
+    if !m.is_multiple_of(2)
+        || m > 10
+        || m != corners.len()
+        || corners
+            .iter()
+            .any(|&c| outline.iter().filter(|s| s.0 == c).count() != 1)
+    {
         return None;
     }
     let mut ring: SmallVec<[u32; 10]> = SmallVec::new();
@@ -687,7 +752,7 @@ fn requad(chain: &[u32], els: &[El], uv: &[DVec2], pos: &[DVec3]) -> Option<(f64
         return None;
     }
     let mut memo: Memo = FxHashMap::default();
-    quadrangulate(&ring, 0, m - 1, uv, pos, &mut memo)
+    quadrangulate(&ring, 0, m - 1, uv, pos, map, &mut memo)
 }
 
 /// Best quadrangulation of the sub-polygon `ring[i..=j]` (closed by the side `j → i`).
@@ -697,6 +762,7 @@ fn quadrangulate(
     j: usize,
     uv: &[DVec2],
     pos: &[DVec3],
+    map: &FaceMap,
     memo: &mut Memo,
 ) -> Option<(f64, Quads)> {
     let n = j - i + 1;
@@ -707,7 +773,7 @@ fn quadrangulate(
         return r.clone();
     }
     let quad_ok = |q: [u32; 4]| {
-        if !convex(uv, q) {
+        if !convex(uv, q) || !quad_upright(q, uv, pos, map) {
             return None;
         }
         Some(quad_scaled_jacobian(q.map(|k| pos[k as usize])))
@@ -734,7 +800,7 @@ fn quadrangulate(
                     if y == x + 1 {
                         continue;
                     }
-                    match quadrangulate(ring, x, y, uv, pos, memo) {
+                    match quadrangulate(ring, x, y, uv, pos, map, memo) {
                         Some((w, qs)) => {
                             worst = worst.min(w);
                             quads.extend(qs);
@@ -765,8 +831,7 @@ fn optimise_worst(
     pos: &mut [DVec3],
     n_fixed: usize,
     keep: &[bool],
-    ix: &UvIndex,
-    lift3: impl Fn(u32) -> DVec3 + Copy,
+    map: &FaceMap,
 ) -> usize {
     let n = uv.len();
     let (off, star) = stars(els, n);
@@ -807,16 +872,14 @@ fn optimise_worst(
             let center = best.1;
             for d in &dirs {
                 let cand = center + *d * (frac * len);
-                if !st
-                    .iter()
-                    .all(|&e| el_valid_uv(uv, &els[e as usize], v, cand))
-                {
-                    continue;
-                }
-                let Some((x, h)) = ix.lift(cand, lift3) else {
+                let Some((x, h)) = map.lift(cand) else {
                     continue;
                 };
-                if h.clamped {
+                if h.clamped
+                    || !st
+                        .iter()
+                        .all(|&e| el_valid(uv, pos, &els[e as usize], v, cand, x, map))
+                {
                     continue;
                 }
                 let q = worst(x, pos);
@@ -960,8 +1023,7 @@ fn smooth(
     pos: &mut [DVec3],
     n_fixed: usize,
     keep: &[bool],
-    ix: &UvIndex,
-    lift3: impl Fn(u32) -> DVec3 + Copy,
+    map: &FaceMap,
 ) -> usize {
     let n = uv.len();
     let (off, star) = stars(els, n);
@@ -1007,16 +1069,14 @@ fn smooth(
         for _ in 0..3 {
             let cand = uv[v] + d * step;
             step *= 0.5;
-            if !st
-                .iter()
-                .all(|&e| el_valid_uv(uv, &els[e as usize], v, cand))
-            {
-                continue;
-            }
-            let Some((x, h)) = ix.lift(cand, lift3) else {
+            let Some((x, h)) = map.lift(cand) else {
                 continue;
             };
-            if h.clamped {
+            if h.clamped
+                || !st
+                    .iter()
+                    .all(|&e| el_valid(uv, pos, &els[e as usize], v, cand, x, map))
+            {
                 continue;
             }
             let (lo1, sum1) = stat(x);
@@ -1036,6 +1096,19 @@ fn smooth(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Facets facing +z everywhere.
+    fn up(_: DVec2) -> Option<DVec3> {
+        Some(DVec3::Z)
+    }
+
+    fn flat(ix: &UvIndex) -> FaceMap<'_> {
+        FaceMap {
+            ix,
+            lift3: &|_| DVec3::ZERO,
+            up: &up,
+        }
+    }
 
     fn grid(nx: usize, ny: usize) -> (Vec<DVec2>, Vec<[u32; 3]>) {
         let mut p = Vec::new();
@@ -1075,8 +1148,11 @@ mod tests {
             &mut pos,
             uv.len(),
             &FxHashSet::default(),
-            &ix,
-            lift,
+            &FaceMap {
+                ix: &ix,
+                lift3: &lift,
+                up: &up,
+            },
             &QuadOptions::default(),
         );
         assert_eq!(r.report.quads, 24, "{:?}", r.report);
@@ -1097,9 +1173,14 @@ mod tests {
             })
             .collect();
         let pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+        let ix = UvIndex::build(
+            &uv,
+            &[[0, 1, 2], [0, 2, 3], [0, 3, 5], [3, 4, 5]],
+            &Default::default(),
+        );
         let mut els = vec![El::T([0, 1, 2]), El::Q([0, 2, 3, 5]), El::T([3, 4, 5])];
         assert_eq!(
-            join_triangles(&mut els, &uv, &pos, &FxHashSet::default(), 0.25),
+            join_triangles(&mut els, &uv, &pos, &FxHashSet::default(), 0.25, &flat(&ix)),
             1
         );
         assert_eq!(els.len(), 2);
@@ -1113,7 +1194,32 @@ mod tests {
         // a locked side between them keeps them apart
         let mut els = vec![El::T([0, 1, 2]), El::Q([0, 2, 3, 5]), El::T([3, 4, 5])];
         let locked: FxHashSet<(u32, u32)> = [(0, 2)].into_iter().collect();
-        assert_eq!(join_triangles(&mut els, &uv, &pos, &locked, 0.25), 0);
+        assert_eq!(
+            join_triangles(&mut els, &uv, &pos, &locked, 0.25, &flat(&ix)),
+            0
+        );
+    }
+
+    #[test]
+    fn a_quad_that_would_face_against_its_facet_is_never_made() {
+        // the same split grid, its facets facing -z: every candidate pair is upside down
+        let (uv, tris) = grid(2, 2);
+        let mut pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+        let ix = UvIndex::build(&uv, &tris, &Default::default());
+        let r = recombine(
+            &tris,
+            &mut uv.clone(),
+            &mut pos,
+            uv.len(),
+            &FxHashSet::default(),
+            &FaceMap {
+                ix: &ix,
+                lift3: &|k| uv[k as usize].extend(0.0),
+                up: &|_| Some(-DVec3::Z),
+            },
+            &QuadOptions::default(),
+        );
+        assert_eq!((r.quads.len(), r.tris.len()), (0, 8), "{:?}", r.report);
     }
 
     #[test]
@@ -1129,8 +1235,11 @@ mod tests {
             &mut pos,
             4,
             &locked,
-            &ix,
-            |k| uv[k as usize].extend(0.0),
+            &FaceMap {
+                ix: &ix,
+                lift3: &|k| uv[k as usize].extend(0.0),
+                up: &up,
+            },
             &QuadOptions::default(),
         );
         assert_eq!((r.quads.len(), r.tris.len()), (0, 2));
@@ -1158,8 +1267,11 @@ mod tests {
             &mut pos,
             6,
             &FxHashSet::default(),
-            &ix,
-            |k| uv[k as usize].extend(0.0),
+            &FaceMap {
+                ix: &ix,
+                lift3: &|k| uv[k as usize].extend(0.0),
+                up: &up,
+            },
             &QuadOptions {
                 min_quality: -1.0,
                 ..Default::default()

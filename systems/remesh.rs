@@ -130,7 +130,7 @@ use crate::systems::mesh2d::{
     triangulate, triangulate_for_quads, Domain2d, Mesh2dOptions, Mesh2dReport,
 };
 use crate::systems::partition::{PartitionInput, PartitionOptions, Partitioned};
-use crate::systems::quad::{recombine, QuadOptions, QuadReport};
+use crate::systems::quad::{recombine, FaceMap, QuadOptions, QuadReport};
 use crate::uvmap::{UvIndex, UvIndexOptions};
 use crate::view::{ElemIdx, NodeIdx};
 
@@ -820,9 +820,17 @@ fn recombine_face(
         .take_while(|q| matches!(q, FacePoint::Boundary(_)))
         .count();
     let locked = locked_sides(b);
-    let r = recombine(
-        &m.tris, &mut m.uv, &mut m.pos, n_fixed, &locked, &ix, lift3, o,
-    );
+    let up = |q: DVec2| {
+        ix.locate(q)
+            .and_then(|h| vf.facets.get(h.tri as usize))
+            .map(|&f| oriented_normal(p, f))
+    };
+    let map = FaceMap {
+        ix: &ix,
+        lift3: &lift3,
+        up: &up,
+    };
+    let r = recombine(&m.tris, &mut m.uv, &mut m.pos, n_fixed, &locked, &map, o);
     // drop the removed points
     let mut new_id = vec![u32::MAX; m.points.len()];
     let mut next = 0u32;
