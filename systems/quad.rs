@@ -66,13 +66,16 @@ pub const DEFAULT_MIN_QUALITY: f64 = 0.25;
 /// Default [`QuadOptions::smoothing_passes`].
 pub const DEFAULT_QUAD_SMOOTHING_PASSES: usize = 8;
 /// Default [`QuadOptions::repair_visits`].
-pub const DEFAULT_REPAIR_VISITS: usize = 4000;
+pub const DEFAULT_REPAIR_VISITS: usize = 400;
 /// Rounds of matching and smoothing: each later round re-pairs around the triangles left, with
 /// the candidates measured at the smoothed positions.
 pub const MATCH_ROUNDS: usize = 3;
 /// A quad whose 3D scaled Jacobian is still below this at the end is split on a diagonal into
 /// two triangles, when the worse of them is better than the quad (gmsh's `quadsToTriangles`).
 pub const SPLIT_BELOW: f64 = 0.4;
+/// The smoothing leaves alone a point whose star's worst 3D scaled Jacobian is at least this:
+/// it is good already (most of a mesh along a straight boundary is).
+pub const SMOOTH_SKIP_ABOVE: f64 = 0.95;
 /// Passes of `optimise_worst`.
 pub const OPTIMISE_PASSES: usize = 4;
 /// Stars whose worst scaled Jacobian is below this get `optimise_worst`.
@@ -142,20 +145,26 @@ pub struct FaceMap<'a> {
     pub ix: &'a UvIndex,
     /// 3D position of a vertex of the face's flattening.
     pub lift3: &'a dyn Fn(u32) -> DVec3,
-    /// Oriented facet normal under a UV point (`None` off the face: not checked).
-    pub up: &'a dyn Fn(DVec2) -> Option<DVec3>,
+    /// Oriented normal of the original facet of a triangle of `ix`.
+    pub up: &'a dyn Fn(u32) -> DVec3,
+}
+
+/// An element's normal (3D corners in order): the cross product of its diagonals for a quad.
+fn normal_of(p3: &[DVec3]) -> DVec3 {
+    if p3.len() == 3 {
+        (p3[1] - p3[0]).cross(p3[2] - p3[0])
+    } else {
+        (p3[2] - p3[0]).cross(p3[3] - p3[1])
+    }
 }
 
 impl FaceMap<'_> {
-    /// Whether the element with corners `p3` (3D) and UV centroid `c` faces the way its facet
-    /// does.
+    /// Whether the element with corners `p3` (3D) and UV centroid `c` faces the way the facet
+    /// under `c` does (not checked off the face).
     fn upright(&self, p3: &[DVec3], c: DVec2) -> bool {
-        let n = if p3.len() == 3 {
-            (p3[1] - p3[0]).cross(p3[2] - p3[0])
-        } else {
-            (p3[2] - p3[0]).cross(p3[3] - p3[1])
-        };
-        (self.up)(c).is_none_or(|u| n.dot(u) > 0.0)
+        self.ix
+            .locate(c)
+            .is_none_or(|h| normal_of(p3).dot((self.up)(h.tri)) > 0.0)
     }
 
     fn lift(&self, q: DVec2) -> Option<(DVec3, crate::uvmap::UvHit)> {
@@ -225,29 +234,22 @@ fn el_quality(pos: &[DVec3], e: &El, v: usize, pv: DVec3) -> f64 {
 }
 
 /// Whether element `e` with point `v` at `pv` (UV) / `x` (3D) is valid: counter-clockwise
-/// (triangle) or strictly convex (quad) in UV, exact, and upright on the surface.
+/// (triangle) or strictly convex (quad) in UV, exact, and upright on the surface: its normal
+/// agrees with `up`, the normal of the facet under the moved point (one facet for the star: the
+/// check is against turning over, which a neighbouring facet's tilt does not hide).
 #[allow(clippy::too_many_arguments)]
-fn el_valid(
-    uv: &[DVec2],
-    pos: &[DVec3],
-    e: &El,
-    v: usize,
-    pv: DVec2,
-    x: DVec3,
-    map: &FaceMap,
-) -> bool {
+fn el_valid(uv: &[DVec2], pos: &[DVec3], e: &El, v: usize, pv: DVec2, x: DVec3, up: DVec3) -> bool {
     let p = |k: u32| if k as usize == v { pv } else { uv[k as usize] };
     let ok = match e {
         El::T(t) => orient(p(t[0]), p(t[1]), p(t[2])) > 0.0,
         El::Q(q) => (0..4).all(|k| orient(p(q[(k + 3) % 4]), p(q[k]), p(q[(k + 1) % 4])) > 0.0),
     };
-    let n = e.nodes();
-    let c = n.iter().map(|&k| p(k)).sum::<DVec2>() / n.len() as f64;
-    let p3: SmallVec<[DVec3; 4]> = n
+    let p3: SmallVec<[DVec3; 4]> = e
+        .nodes()
         .iter()
         .map(|&k| if k as usize == v { x } else { pos[k as usize] })
         .collect();
-    ok && map.upright(&p3, c)
+    ok && normal_of(&p3).dot(up) > 0.0
 }
 
 /// The quad of triangles `t1 = [a, b, c]` and `t2` across side `a → b` (`t2 = [b, a, d]`):
@@ -878,7 +880,7 @@ fn optimise_worst(
                 if h.clamped
                     || !st
                         .iter()
-                        .all(|&e| el_valid(uv, pos, &els[e as usize], v, cand, x, map))
+                        .all(|&e| el_valid(uv, pos, &els[e as usize], v, cand, x, (map.up)(h.tri)))
                 {
                     continue;
                 }
@@ -1036,6 +1038,19 @@ fn smooth(
         if st.is_empty() {
             continue;
         }
+        let stat = |pv: DVec3| {
+            let (mut lo, mut sum) = (f64::INFINITY, 0.0);
+            for &e in st {
+                let q = el_quality(pos, &els[e as usize], v, pv);
+                lo = lo.min(q);
+                sum += q;
+            }
+            (lo, sum)
+        };
+        let (lo0, sum0) = stat(pos[v]);
+        if lo0 >= SMOOTH_SKIP_ABOVE {
+            continue;
+        }
         let mut target = DVec2::ZERO;
         for &e in st {
             let e = &els[e as usize];
@@ -1051,16 +1066,7 @@ fn smooth(
             };
         }
         target /= st.len() as f64;
-        let stat = |pv: DVec3| {
-            let (mut lo, mut sum) = (f64::INFINITY, 0.0);
-            for &e in st {
-                let q = el_quality(pos, &els[e as usize], v, pv);
-                lo = lo.min(q);
-                sum += q;
-            }
-            (lo, sum)
-        };
-        let (lo0, sum0) = stat(pos[v]);
+
         let d = target - uv[v];
         if !d.is_finite() {
             continue;
@@ -1075,7 +1081,7 @@ fn smooth(
             if h.clamped
                 || !st
                     .iter()
-                    .all(|&e| el_valid(uv, pos, &els[e as usize], v, cand, x, map))
+                    .all(|&e| el_valid(uv, pos, &els[e as usize], v, cand, x, (map.up)(h.tri)))
             {
                 continue;
             }
@@ -1098,8 +1104,8 @@ mod tests {
     use super::*;
 
     /// Facets facing +z everywhere.
-    fn up(_: DVec2) -> Option<DVec3> {
-        Some(DVec3::Z)
+    fn up(_: u32) -> DVec3 {
+        DVec3::Z
     }
 
     fn flat(ix: &UvIndex) -> FaceMap<'_> {
@@ -1215,7 +1221,7 @@ mod tests {
             &FaceMap {
                 ix: &ix,
                 lift3: &|k| uv[k as usize].extend(0.0),
-                up: &|_| Some(-DVec3::Z),
+                up: &|_| -DVec3::Z,
             },
             &QuadOptions::default(),
         );

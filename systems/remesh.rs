@@ -820,10 +820,10 @@ fn recombine_face(
         .take_while(|q| matches!(q, FacePoint::Boundary(_)))
         .count();
     let locked = locked_sides(b);
-    let up = |q: DVec2| {
-        ix.locate(q)
-            .and_then(|h| vf.facets.get(h.tri as usize))
-            .map(|&f| oriented_normal(p, f))
+    let up = |t: u32| {
+        vf.facets
+            .get(t as usize)
+            .map_or(DVec3::ZERO, |&f| oriented_normal(p, f))
     };
     let map = FaceMap {
         ix: &ix,
