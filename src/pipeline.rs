@@ -344,22 +344,9 @@ pub fn remesh(
         ok(&group(p.partition.faces[f].part))
     });
     let doubled = &r.doubled;
-    // an element whose template lies on another element or facet (two flanges on each other)
-    // may have nodes that coincide with the other side's, as a doubled face's do
-    let mut on_doubled = vec![false; view.elems.len()];
-    for (f, &d) in crate::systems::remesh::doubled_facets(&view, &p)
-        .iter()
-        .enumerate()
-    {
-        if d {
-            if let Some(e) = p.facets.elem.get(f) {
-                on_doubled[e.0 as usize] = true;
-            }
-        }
-    }
     let mut may_coincide = vec![false; pm.nodes.len()];
-    for ((c, &f), t) in pm.elems.iter().zip(&pm.face).zip(&pm.template) {
-        if doubled[f as usize] || on_doubled[t.0 as usize] {
+    for (c, &f) in pm.elems.iter().zip(&pm.face) {
+        if doubled[f as usize] {
             for &k in c {
                 may_coincide[k as usize] = true;
             }

@@ -2286,6 +2286,54 @@ mod tests {
     }
 
     #[test]
+    fn points_for_quads_make_halves_of_squares_along_the_cross_field() {
+        // a 10 × 10 square, boundary spaced 1, size 1, the field along x
+        let mut points = Vec::new();
+        for k in 0..10 {
+            points.push(v(k as f64, 0.0));
+        }
+        for k in 0..10 {
+            points.push(v(10.0, k as f64));
+        }
+        for k in 0..10 {
+            points.push(v(10.0 - k as f64, 10.0));
+        }
+        for k in 0..10 {
+            points.push(v(0.0, 10.0 - k as f64));
+        }
+        let d = Domain2d {
+            loops: vec![(0..40).collect()],
+            points,
+            ..Default::default()
+        };
+        let o = Mesh2dOptions {
+            smoothing_passes: 0,
+            improve_rounds: 0,
+            ..Default::default()
+        };
+        let m = triangulate_for_quads(&d, &|_| 1.0, &|_| 0.0, &o).expect("mesh");
+        let right = m
+            .tris
+            .iter()
+            .filter(|t| {
+                let p = t.map(|i| m.points[i as usize]);
+                (0..3).any(|k| {
+                    let (a, b) = (p[(k + 1) % 3] - p[k], p[(k + 2) % 3] - p[k]);
+                    (a.dot(b) / (a.length() * b.length())).abs() < 0.02
+                        && (a.length() / b.length() - 1.0).abs() < 0.02
+                })
+            })
+            .count();
+        assert!(
+            right * 10 >= m.tris.len() * 9,
+            "{right} of {} triangles are right isosceles",
+            m.tris.len()
+        );
+        // the square grid itself: two triangles for each of the 100 unit squares
+        assert_eq!(m.tris.len(), 200);
+    }
+
+    #[test]
     fn a_domain_smaller_than_the_size_is_its_own_triangulation() {
         let d = Domain2d {
             points: vec![v(0.0, 0.0), v(1.0, 0.0), v(1.0, 1.0), v(0.0, 1.0)],

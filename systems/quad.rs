@@ -823,6 +823,34 @@ fn quadrangulate(
     best
 }
 
+/// Worst and sum of the 3D scaled Jacobian of the star `st` of point `v` with `v` at `pv`.
+fn star_quality(els: &[El], pos: &[DVec3], st: &[u32], v: usize, pv: DVec3) -> (f64, f64) {
+    st.iter()
+        .map(|&e| el_quality(pos, &els[e as usize], v, pv))
+        .fold((f64::INFINITY, 0.0), |(lo, sum), q| (lo.min(q), sum + q))
+}
+
+/// The 3D position of point `v` moved to `cand` in UV, when the move is allowed: the point lifts
+/// onto the face without clamping and every element of its star `st` stays valid
+/// ([`el_valid`]).
+fn checked_move(
+    els: &[El],
+    uv: &[DVec2],
+    pos: &[DVec3],
+    st: &[u32],
+    v: usize,
+    cand: DVec2,
+    map: &FaceMap,
+) -> Option<DVec3> {
+    let (x, h) = map.lift(cand)?;
+    let up = (map.up)(h.tri);
+    (!h.clamped
+        && st
+            .iter()
+            .all(|&e| el_valid(uv, pos, &els[e as usize], v, cand, x, up)))
+    .then_some(x)
+}
+
 /// Worst-first local optimisation: each new point whose star's worst 3D scaled Jacobian is
 /// below [`OPTIMISE_BELOW`] tries compass moves in UV (8 directions, steps of 1/4, 1/8 and 1/16
 /// of its mean side) and takes the one that raises the star's worst the most (valid in UV,
@@ -850,12 +878,7 @@ fn optimise_worst(
         if st.is_empty() {
             continue;
         }
-        let worst = |pv: DVec3, pos: &[DVec3]| {
-            st.iter()
-                .map(|&e| el_quality(pos, &els[e as usize], v, pv))
-                .fold(f64::INFINITY, f64::min)
-        };
-        let q0 = worst(pos[v], pos);
+        let q0 = star_quality(els, pos, st, v, pos[v]).0;
         if q0 >= OPTIMISE_BELOW {
             continue;
         }
@@ -874,17 +897,10 @@ fn optimise_worst(
             let center = best.1;
             for d in &dirs {
                 let cand = center + *d * (frac * len);
-                let Some((x, h)) = map.lift(cand) else {
+                let Some(x) = checked_move(els, uv, pos, st, v, cand, map) else {
                     continue;
                 };
-                if h.clamped
-                    || !st
-                        .iter()
-                        .all(|&e| el_valid(uv, pos, &els[e as usize], v, cand, x, (map.up)(h.tri)))
-                {
-                    continue;
-                }
-                let q = worst(x, pos);
+                let q = star_quality(els, pos, st, v, x).0;
                 if q > best.0 + 1e-9 {
                     best = (q, cand, x);
                 }
@@ -1038,16 +1054,7 @@ fn smooth(
         if st.is_empty() {
             continue;
         }
-        let stat = |pv: DVec3| {
-            let (mut lo, mut sum) = (f64::INFINITY, 0.0);
-            for &e in st {
-                let q = el_quality(pos, &els[e as usize], v, pv);
-                lo = lo.min(q);
-                sum += q;
-            }
-            (lo, sum)
-        };
-        let (lo0, sum0) = stat(pos[v]);
+        let (lo0, sum0) = star_quality(els, pos, st, v, pos[v]);
         if lo0 >= SMOOTH_SKIP_ABOVE {
             continue;
         }
@@ -1075,17 +1082,10 @@ fn smooth(
         for _ in 0..3 {
             let cand = uv[v] + d * step;
             step *= 0.5;
-            let Some((x, h)) = map.lift(cand) else {
+            let Some(x) = checked_move(els, uv, pos, st, v, cand, map) else {
                 continue;
             };
-            if h.clamped
-                || !st
-                    .iter()
-                    .all(|&e| el_valid(uv, pos, &els[e as usize], v, cand, x, (map.up)(h.tri)))
-            {
-                continue;
-            }
-            let (lo1, sum1) = stat(x);
+            let (lo1, sum1) = star_quality(els, pos, st, v, x);
             if lo1 >= lo0 || (lo1 >= GOOD_QUALITY && sum1 > sum0) {
                 if (cand - uv[v]).length_squared() > 0.0 {
                     moves += 1;

@@ -1765,10 +1765,8 @@ pub fn doubled_faces(view: &crate::view::SurfaceView, p: &Partitioned) -> Vec<bo
         .collect()
 }
 
-/// Per facet: does it lie on another element or facet of the patch (see [`doubled_faces`])? A
-/// face that only partly lies on another (two flanges on each other, on their own nodes) can get
-/// new nodes that coincide with the other's there.
-pub fn doubled_facets(view: &crate::view::SurfaceView, p: &Partitioned) -> Vec<bool> {
+/// Per facet: does it lie on another element or facet of the patch (see [`doubled_faces`])?
+fn doubled_facets(view: &crate::view::SurfaceView, p: &Partitioned) -> Vec<bool> {
     let bits = |v: NodeIdx| {
         let x = view.positions[v.idx()];
         [
