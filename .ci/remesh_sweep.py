@@ -1,10 +1,12 @@
 #!/usr/bin/env python3
 """Real-data remesh sweep: every mesh, coarser and finer, whole and by part, judged by the shared
 tools (not by our own report), optionally beside the peer (Gmsh's discrete remesh, tri mode); then
-the same in quad-dominant mode (`--element quad`) beside Gmsh's Blossom recombination.
+the same in quad-dominant mode (`--element quad`) beside Gmsh's Blossom recombination, and all-quad
+(`--element quad-only`) beside Gmsh's all-quad subdivision.
 
 usage: remesh_sweep.py BIN TOOLS_DIR OUT_DIR FILE... [--factors 2,0.5] [--quad-factors 1,0.5]
-                       [--peer] [--peer-timeout S] [--samples N] [--table OUT.json]
+                       [--quad-only-factors 1,0.5] [--peer] [--peer-timeout S] [--samples N]
+                       [--table OUT.json]
 
 For each file, H = factor x the input's median element edge length (mesh_quality's size hint), and
 for each of `whole` and `by part` (`--by-part`: part boundaries frozen):
@@ -27,6 +29,10 @@ the issue's table) and each mode, `orphan-remesh remesh ... --element quad`; a p
 invariants fail the sweep; the quad-dominant bars (>= 98 % quads, quad scaled Jacobian min >= 0.4
 and mean >= 0.9) and the comparison with the peer (`peer_gmsh.py --modes quad_blossom`) are
 reported in `bars`, not failed.
+
+All-quad section (third table; `--quad-only-factors ""` skips it): the same with `--element
+quad-only`, beside Gmsh's all-quad subdivision (`quad_subdiv`: Blossom at 2H, then every element
+split into quads); bars 100 % quads, quad scaled Jacobian min >= 0.3 and mean >= 0.85.
 """
 from __future__ import annotations
 
@@ -269,13 +275,21 @@ def tri_sweep(a, files, preps, factors, np, mq, read_mesh):
     return rows, fail
 
 
-def quad_sweep(a, files, preps, factors, np, mq, read_mesh):
+# per quad element type: its title, the peer's mode, and the bars (quad share, quad SJ min, mean)
+QUAD_KINDS = {
+    "quad": ("Quad-dominant remesh (`--element quad`)", "quad_blossom", (0.98, 0.4, 0.9)),
+    "quad-only": ("All-quad remesh (`--element quad-only`)", "quad_subdiv", (1.0, 0.3, 0.85)),
+}
+
+
+def quad_sweep(a, files, preps, factors, np, mq, read_mesh, element="quad"):
     rows, fail = [], False
+    title, peer_mode, (bar_qf, bar_min, bar_mean) = QUAD_KINDS[element]
     print()
-    print(f"Quad-dominant remesh (`--element quad`) at H = {' and '.join(f'{x:g}×' for x in factors)} the median "
+    print(f"{title} at H = {' and '.join(f'{x:g}×' for x in factors)} the median "
           f"edge length, whole and by part, judged by the shared tools"
-          f"{', beside the peer (Gmsh quad_blossom)' if a.peer else ''}; bars: >= 98 % quads, quad SJ "
-          f"min >= 0.4, mean >= 0.9 (reported, not failed)")
+          f"{f', beside the peer (Gmsh {peer_mode})' if a.peer else ''}; bars: >= {100 * bar_qf:g} % quads, "
+          f"quad SJ min >= {bar_min:g}, mean >= {bar_mean:g} (reported, not failed)")
     print()
     header = ("| file | H (×median) | mode | result | elements in → out | quads / triangles | quad % | "
               "quad SJ min / mean | tri SJ min / mean | quad warpage max | node dist / diag | "
@@ -292,16 +306,16 @@ def quad_sweep(a, files, preps, factors, np, mq, read_mesh):
         ext_out = ".obj" if ext.lower() in PLAIN_EXTS else ext   # STL holds no quads
         for fac in factors:
             h = fac * prep["median"]
-            peer = run_peer(a, f, name, h, fac, "quad_blossom")
+            peer = run_peer(a, f, name, h, fac, peer_mode)
             for mode in ("whole", "by part"):
-                tag = f"{name}.quad.h{fac:g}.{'whole' if mode == 'whole' else 'bypart'}"
+                tag = f"{name}.{element}.h{fac:g}.{'whole' if mode == 'whole' else 'bypart'}"
                 out = os.path.join(a.out, tag + ext_out)
                 rep = os.path.join(a.out, tag + ".report.json")
-                cmd = [a.bin, "remesh", f, "-o", out, "--size", f"{h:.6g}", "--element", "quad",
+                cmd = [a.bin, "remesh", f, "-o", out, "--size", f"{h:.6g}", "--element", element,
                        "--report", rep]
                 if mode == "by part":
                     cmd.append("--by-part")
-                row = {"element": "quad", "file": name, "fac": fac, "h": h, "mode": mode}
+                row = {"element": element, "file": name, "fac": fac, "h": h, "mode": mode}
                 got, problems, q = judge(a, f, prep, h, cmd, out, rep, tag, np, mq, read_mesh)
                 row.update(got)
                 dt = row["time"]
@@ -317,12 +331,12 @@ def quad_sweep(a, files, preps, factors, np, mq, read_mesh):
                     row["t_sj_min"], row["t_sj_mean"] = tsj.get("min"), tsj.get("mean")
                     bars = []
                     qf = row["quad_fraction"]
-                    if qf is None or qf < 0.98:
-                        bars.append("quads<98%")
-                    if row["q_sj_min"] is not None and row["q_sj_min"] < 0.4:
-                        bars.append("min<0.4")
-                    if row["q_sj_mean"] is not None and row["q_sj_mean"] < 0.9:
-                        bars.append("mean<0.9")
+                    if qf is None or qf < bar_qf:
+                        bars.append(f"quads<{100 * bar_qf:g}%")
+                    if row["q_sj_min"] is not None and row["q_sj_min"] < bar_min:
+                        bars.append(f"min<{bar_min:g}")
+                    if row["q_sj_mean"] is not None and row["q_sj_mean"] < bar_mean:
+                        bars.append(f"mean<{bar_mean:g}")
                     if peer and peer.get("min") is not None and row["q_sj_min"] is not None:
                         if row["q_sj_min"] < peer["min"] or row["q_sj_mean"] < peer["mean"]:
                             bars.append("below peer")
@@ -363,6 +377,8 @@ def main():
     ap.add_argument("--factors", default="2,0.5")
     ap.add_argument("--quad-factors", default="1,0.5",
                     help="size factors of the quad-dominant section (empty: no quad section)")
+    ap.add_argument("--quad-only-factors", default="1,0.5",
+                    help="size factors of the all-quad section (empty: no all-quad section)")
     ap.add_argument("--peer", action="store_true")
     ap.add_argument("--peer-timeout", type=float, default=120.0)
     ap.add_argument("--timeout", type=float, default=900.0)
@@ -377,6 +393,7 @@ def main():
     os.makedirs(a.out, exist_ok=True)
     factors = [float(x) for x in a.factors.split(",")]
     quad_factors = [float(x) for x in a.quad_factors.split(",") if x.strip()]
+    quad_only_factors = [float(x) for x in a.quad_only_factors.split(",") if x.strip()]
 
     class Preps(dict):
         """The inputs as the shared tools see them, read once for both sections."""
@@ -391,6 +408,10 @@ def main():
     if quad_factors:
         qrows, qfail = quad_sweep(a, a.files, preps, quad_factors, np, mq, read_mesh)
         rows += qrows
+    if quad_only_factors:
+        qrows, qofail = quad_sweep(a, a.files, preps, quad_only_factors, np, mq, read_mesh, "quad-only")
+        rows += qrows
+        qfail = qfail or qofail
     if a.table:
         with open(a.table, "w") as fh:
             json.dump(rows, fh, indent=1)

@@ -53,9 +53,10 @@ pub const DEFAULT_TRANSITION: f64 = 1.25;
 pub enum ElementKind {
     /// Triangles.
     Tri,
-    /// Quad-dominant (not built yet: the quad mesher is the next issue).
+    /// Quad-dominant: a triangle only where parity or geometry forces one.
     Quad,
-    /// All quads (not built yet).
+    /// All quads: the quad-dominant mesh with every triangle joined to another by a chord of
+    /// split quads ([`crate::systems::quad::QuadOptions::all_quad`]).
     QuadOnly,
 }
 

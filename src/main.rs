@@ -176,8 +176,9 @@ enum Cmd {
         /// (> 1, default 1.25).
         #[arg(long)]
         transition: Option<f64>,
-        /// Element type: tri, or quad (quad-dominant: triangles recombined into quads, a
-        /// triangle only where the matching leaves one); quad-only is not built yet. Default tri.
+        /// Element type: tri, quad (quad-dominant: triangles recombined into quads, a triangle
+        /// only where the matching leaves one) or quad-only (the triangles left joined by chords
+        /// of split quads; an odd frozen boundary keeps one). Default tri.
         #[arg(long)]
         element: Option<orphan_remesh::defs::ElementKind>,
         #[command(flatten)]

@@ -51,12 +51,6 @@ pub enum RemeshError {
     /// The definitions or the selection are wrong.
     #[error(transparent)]
     Partition(#[from] partition::PartitionError),
-    /// The element type is not built yet.
-    #[error(
-        "element type `{0}` is not available yet (all-quad meshing is not built); use --element \
-         quad (quad-dominant) or tri"
-    )]
-    ElementNotBuilt(ElementKind),
     /// The patch has no element edges to measure a size from.
     #[error("the patch has no element edges, so no size can be derived from it; give --size")]
     NoSize,
@@ -215,9 +209,13 @@ pub fn options_from(defs: &MeshDefinitions, median: f64) -> RemeshOptions {
         size: defs.target_size(median),
         transition: defs.transition,
         partition: partition::options_from(defs),
-        quad: (defs.element != ElementKind::Tri).then(QuadOptions::default),
+        quad: (defs.element != ElementKind::Tri).then(|| QuadOptions {
+            all_quad: defs.element == ElementKind::QuadOnly,
+            ..Default::default()
+        }),
         discretize: crate::systems::discretize::DiscretizeOptions {
             even_faces: defs.element != ElementKind::Tri,
+            even_doubled: defs.element == ElementKind::QuadOnly,
             ..Default::default()
         },
         ..Default::default()
@@ -288,9 +286,6 @@ pub fn remesh(
     defs: &MeshDefinitions,
     tune: impl FnOnce(&mut RemeshOptions),
 ) -> Result<RemeshReport, RemeshError> {
-    if defs.element == ElementKind::QuadOnly {
-        return Err(RemeshError::ElementNotBuilt(defs.element));
-    }
     let mut stages = Vec::new();
     let t = Instant::now();
     let popts = partition::options_from(defs);

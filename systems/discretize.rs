@@ -57,6 +57,7 @@
 use glam::{DVec2, DVec3};
 use rustc_hash::FxHashMap;
 use serde::Serialize;
+use smallvec::SmallVec;
 
 use crate::systems::faces::{NodeLoop, VEdge};
 use crate::systems::features::{EdgeClass, HalfEdge};
@@ -103,6 +104,12 @@ pub struct DiscretizeOptions {
     /// allow it (`even_faces`), so its triangles can all pair into quads. Default false (on for
     /// the quad modes).
     pub even_faces: bool,
+    /// With `even_faces`: treat the two copies of a doubled skin (faces with the same virtual
+    /// edges, joined by non-manifold edges of four faces) as one, so their edges can even them
+    /// out too. Default false (on for quad-only: there an odd face keeps a triangle; in
+    /// quad-dominant mode it is left off, because on needle faces, car6's one-facet slivers, an
+    /// even count leaves two triangles at the acute corner instead of one).
+    pub even_doubled: bool,
 }
 
 impl Default for DiscretizeOptions {
@@ -113,6 +120,7 @@ impl Default for DiscretizeOptions {
             max_segments: DEFAULT_MAX_SEGMENTS,
             max_refine_rounds: DEFAULT_MAX_REFINE_ROUNDS,
             even_faces: false,
+            even_doubled: false,
         }
     }
 }
@@ -640,6 +648,7 @@ fn discretize_refined(
             &p.partition.loops,
             p.partition.faces.len(),
             max,
+            o.even_doubled,
         );
     }
     let k = o.samples_per_edge.max(1) as usize;
@@ -658,24 +667,57 @@ fn discretize_refined(
 /// still unreached (in face order); leaves first, every odd face takes one more segment on the
 /// edge to its parent, which passes the odd parity up. So every face of a tree that reaches the
 /// ground ends even, and a tree without ground ends with at most its root odd (its frozen edges
-/// fix an odd total: quad mode keeps one triangle there). An edge that a face uses twice (a
-/// seam) or that has three or more faces is not used. Deterministic.
-fn even_faces(plans: &mut [Plan], vedges: &[VEdge], loops: &[NodeLoop], nfaces: usize, max: u32) {
+/// fix an odd total: quad mode keeps one triangle there). With `doubled`
+/// ([`DiscretizeOptions::even_doubled`]), faces with the same virtual edges (the two copies of a
+/// doubled skin, whose shared edges are non-manifold with four faces) have the same parity and
+/// are one node, so such an edge joins two nodes like a manifold one. An
+/// edge that a face uses twice (a seam) or whose faces fall in three or more nodes is not used.
+/// Deterministic.
+fn even_faces(
+    plans: &mut [Plan],
+    vedges: &[VEdge],
+    loops: &[NodeLoop],
+    nfaces: usize,
+    max: u32,
+    doubled: bool,
+) {
     let ground = nfaces;
+    // faces with the same virtual edges (a doubled skin's two copies) always have the same
+    // parity: one node of the forest, its first face
+    let mut edges_of: Vec<Vec<u32>> = vec![Vec::new(); nfaces];
+    for l in loops {
+        if let Some(e) = edges_of.get_mut(l.face as usize) {
+            e.extend(l.vedges.iter().map(|&(ve, _)| ve));
+        }
+    }
+    let mut class = vec![0u32; nfaces + 1];
+    class[ground] = ground as u32;
+    let mut first: FxHashMap<Vec<u32>, u32> = FxHashMap::default();
+    for (f, e) in edges_of.iter_mut().enumerate() {
+        e.sort_unstable();
+        class[f] = if doubled {
+            *first.entry(std::mem::take(e)).or_insert(f as u32)
+        } else {
+            f as u32
+        };
+    }
     let mut odd = vec![false; nfaces + 1];
     // occurrences of each virtual edge per face
     let mut uses: FxHashMap<(u32, u32), u32> = FxHashMap::default();
     for l in loops {
         for &(ve, _) in &l.vedges {
             if let (Some(pl), Some(v)) = (plans.get(ve as usize), vedges.get(ve as usize)) {
-                if (l.face as usize) < nfaces && pl.segments(v) % 2 == 1 {
+                if (l.face as usize) < nfaces
+                    && class[l.face as usize] == l.face
+                    && pl.segments(v) % 2 == 1
+                {
                     odd[l.face as usize] ^= true;
                 }
             }
             *uses.entry((ve, l.face)).or_default() += 1;
         }
     }
-    // usable edges: (vedge, face a, face b or ground)
+    // usable edges: (vedge, class a, class b or ground)
     let mut adj: Vec<Vec<(u32, u32)>> = vec![Vec::new(); nfaces + 1];
     for (ve, v) in vedges.iter().enumerate() {
         let resampled = plans[ve]
@@ -685,15 +727,22 @@ fn even_faces(plans: &mut [Plan], vedges: &[VEdge], loops: &[NodeLoop], nfaces: 
         if !resampled || v.class == EdgeClass::Frozen || v.interior {
             continue;
         }
-        let once = |f: u32| uses.get(&(ve as u32, f)).copied() == Some(1);
-        let (a, b) = match v.faces.as_slice() {
-            [a] if once(*a) => (*a, ground as u32),
-            [a, b] if once(*a) && once(*b) => (*a, *b),
-            _ => continue,
-        };
-        if a as usize >= nfaces || (b as usize >= nfaces && b as usize != ground) {
+        if v.faces.is_empty()
+            || v.faces
+                .iter()
+                .any(|&f| f as usize >= nfaces || uses.get(&(ve as u32, f)).copied() != Some(1))
+        {
             continue;
         }
+        // the classes on it, each once (every face of a class has the edge once)
+        let mut cs: SmallVec<[u32; 4]> = v.faces.iter().map(|&f| class[f as usize]).collect();
+        cs.sort_unstable();
+        cs.dedup();
+        let (a, b) = match cs.as_slice() {
+            [a] => (*a, ground as u32),
+            [a, b] => (*a, *b),
+            _ => continue,
+        };
         adj[a as usize].push((ve as u32, b));
         adj[b as usize].push((ve as u32, a));
     }
@@ -701,7 +750,7 @@ fn even_faces(plans: &mut [Plan], vedges: &[VEdge], loops: &[NodeLoop], nfaces: 
     let mut seen = vec![false; nfaces + 1];
     let mut order: Vec<u32> = Vec::with_capacity(nfaces + 1);
     for root in std::iter::once(ground).chain(0..nfaces) {
-        if seen[root] {
+        if seen[root] || class[root] as usize != root {
             continue;
         }
         seen[root] = true;

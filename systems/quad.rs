@@ -44,11 +44,31 @@
 //! 7. **Worst-first moves.** Each new point whose star's worst is below [`OPTIMISE_BELOW`] tries
 //!    compass moves in UV and takes the one that raises the worst most.
 //!
+//! 8. **All quads** ([`QuadOptions::all_quad`], `--element quad-only`). The quads below
+//!    [`SPLIT_BELOW`] are split into two better triangles first (as in quad-dominant mode), then
+//!    each triangle is joined to the nearest other one by a *chord*: the breadth-first path
+//!    through the quads between them (the straight way first), whose crossed sides get a new
+//!    midpoint. The chords' sides are summed modulo 2, so every triangle has one split side and
+//!    every quad 0, 2 or 4, and each has a quad template (a triangle becomes one quad with its
+//!    midpoint pushed out of it, [`CHORD_PUSH`]; a quad two, three or four). A chord whose
+//!    templates are not valid first tries a smaller push, then is dropped ([`CHORD_ROUNDS`]).
+//!    Smoothing and worst-first moves follow; if any element is then invalid, the face keeps its
+//!    quad-dominant mesh. Two neighbouring triangles left become a quad when it is valid and no
+//!    worse than they are ([`LAST_PAIR_FLOOR`]). A face with an odd number of boundary segments
+//!    keeps one triangle: no all-quad mesh has an odd boundary, and frozen segments never
+//!    change (the discretization evens every face it can, doubled skins included). This is
+//!    the chord (dual-cycle) insertion of quad-mesh cleanup, local to the triangles, so the rows
+//!    along the boundary stay.
+//!
 //! **Measured** (the shared decks at 0.5× and 1× their median edge, whole): 90–99 % quads, quad
 //! scaled Jacobian mean 0.87–0.96, min 0.25–0.56. The triangles left sit where fronts of
 //! different directions meet next to irregular boundary spacing (holes, short frozen segments):
 //! there the candidate graph itself has no perfect matching (deficiency of tens per thousand
 //! triangles, not parity), so they are not a failure of the search.
+//!
+//! All-quad (same decks): 99.5–100 % quads, quad scaled Jacobian mean 0.85–0.94 and min 0.29–0.52,
+//! except where the input has needle faces (car6: 0.05) or lever's thin ring (0.08–0.1). The
+//! triangles left are in odd faces or where two triangles sit in a pocket no chord reaches.
 //!
 //! Boundary, constraint and kept points never move. Everything is sequential in index order:
 //! the same face gives the same bytes.
@@ -60,6 +80,17 @@ use smallvec::SmallVec;
 
 use crate::quality::{quad_scaled_jacobian, tri_scaled_jacobian};
 use crate::uvmap::UvIndex;
+
+/// Elements one chord search ([`QuadOptions::all_quad`]) may visit before its triangle is left
+/// unpaired.
+pub const CHORD_VISITS: usize = 4000;
+/// How far a chord's midpoint on a triangle's side is pushed away from the triangle's opposite
+/// corner, as a fraction of that distance (0: on the side, where the triangle's quad would be
+/// flat).
+pub const CHORD_PUSH: f64 = 0.3;
+
+/// Smallest 3D scaled Jacobian of a quad made of two triangles the chords left.
+pub const LAST_PAIR_FLOOR: f64 = 0.1;
 
 /// Default [`QuadOptions::min_quality`].
 pub const DEFAULT_MIN_QUALITY: f64 = 0.25;
@@ -101,6 +132,11 @@ pub struct QuadOptions {
     pub smoothing_passes: usize,
     /// Triangles one augmenting-path search may visit. Default [`DEFAULT_REPAIR_VISITS`].
     pub repair_visits: usize,
+    /// All quads (`--element quad-only`): after the recombination, every triangle left is joined
+    /// to the nearest other one by a chord of split quads (see [`recombine`]), and no poor quad
+    /// is split into triangles. A face with an odd number of boundary segments keeps one
+    /// triangle (no all-quad mesh exists on its boundary). Default `false`.
+    pub all_quad: bool,
 }
 
 impl Default for QuadOptions {
@@ -109,6 +145,7 @@ impl Default for QuadOptions {
             min_quality: DEFAULT_MIN_QUALITY,
             smoothing_passes: DEFAULT_QUAD_SMOOTHING_PASSES,
             repair_visits: DEFAULT_REPAIR_VISITS,
+            all_quad: false,
         }
     }
 }
@@ -130,6 +167,18 @@ pub struct QuadReport {
     pub split: usize,
     /// Smoothing moves made.
     pub moves: usize,
+    /// All-quad mode: triangle pairs joined by a chord of split quads.
+    pub chords: usize,
+    /// All-quad mode: points the chords added.
+    pub chord_points: usize,
+    /// All-quad mode: triangles no chord reached (an odd face keeps one).
+    pub unpaired: usize,
+    /// All-quad mode: pairs of neighbouring triangles left after the chords made into a quad
+    /// below the usual quality floor.
+    pub last_pairs: usize,
+    /// All-quad mode: the chords were undone because an element stayed invalid after smoothing
+    /// (the face keeps its quad-dominant mesh).
+    pub chords_undone: bool,
     /// Quads in the result.
     pub quads: usize,
     /// Triangles left.
@@ -267,8 +316,8 @@ fn pair_quad(t1: [u32; 3], k: usize, t2: [u32; 3]) -> Option<[u32; 4]> {
 #[allow(clippy::too_many_arguments)]
 pub fn recombine(
     tris: &[[u32; 3]],
-    uv: &mut [DVec2],
-    pos: &mut [DVec3],
+    uv: &mut Vec<DVec2>,
+    pos: &mut Vec<DVec3>,
     n_fixed: usize,
     locked: &FxHashSet<(u32, u32)>,
     map: &FaceMap,
@@ -415,6 +464,59 @@ pub fn recombine(
             break;
         }
     }
+    if o.all_quad {
+        // poor quads split into two better triangles, which the chords turn into quads again
+        let mut split = Vec::with_capacity(els.len());
+        for e in &els {
+            match e {
+                El::Q(q) => match split_poor_quad(*q, uv, pos) {
+                    Some([a, b]) => {
+                        split.push(El::T(a));
+                        split.push(El::T(b));
+                        report.split += 1;
+                    }
+                    None => split.push(*e),
+                },
+                El::T(_) => split.push(*e),
+            }
+        }
+        els = split;
+    }
+    if o.all_quad && els.iter().any(|e| matches!(e, El::T(_))) {
+        let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
+        match chord_split(&mut els, uv, pos, &mut keep, locked, map) {
+            Some(c) => {
+                report.chords = c.paths;
+                report.chord_points = c.points;
+                report.unpaired = c.unpaired;
+                if c.paths > 0 {
+                    for _ in 0..o.smoothing_passes {
+                        let m = smooth(&els, uv, pos, n_fixed, &keep, map);
+                        report.moves += m;
+                        if m == 0 {
+                            break;
+                        }
+                    }
+                    for _ in 0..OPTIMISE_PASSES {
+                        let m = optimise_worst(&els, uv, pos, n_fixed, &keep, map);
+                        report.moves += m;
+                        if m == 0 {
+                            break;
+                        }
+                    }
+                }
+                if !all_valid(&els, uv, pos, map) {
+                    report.chords_undone = true;
+                }
+            }
+            None => report.chords_undone = true,
+        }
+        if report.chords_undone {
+            (els, *uv, *pos, keep) = saved;
+        }
+        // last resort: two triangles left side by side make a poorer quad ([`pair_any`])
+        report.last_pairs = pair_any(&mut els, uv, pos, locked, map);
+    }
     let mut out = Recombined {
         keep,
         ..Default::default()
@@ -422,6 +524,7 @@ pub fn recombine(
     for e in els {
         match e {
             El::T(t) => out.tris.push(t),
+            El::Q(q) if o.all_quad => out.quads.push(q),
             El::Q(q) => match split_poor_quad(q, uv, pos) {
                 Some(ts) => {
                     out.tris.extend(ts);
@@ -945,6 +1048,462 @@ fn split_poor_quad(q: [u32; 4], uv: &[DVec2], pos: &[DVec3]) -> Option<[[u32; 3]
     best.map(|b| b.1)
 }
 
+/// Result of [`chord_split`].
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+struct Chords {
+    /// Triangle pairs joined by a chord.
+    paths: usize,
+    /// Points added (side midpoints and element centres).
+    points: usize,
+    /// Triangles that found no partner within [`CHORD_VISITS`] elements, or whose chord was
+    /// dropped because it made an invalid element.
+    unpaired: usize,
+}
+
+/// Rounds of the all-quad chord split: chords that make an invalid element are dropped and the rest are
+/// split again, at most this many times.
+pub const CHORD_ROUNDS: usize = 8;
+
+/// Whether the element with corners `n` is valid: counter-clockwise (triangle) or strictly
+/// convex (quad) in UV, exact, and upright on the surface.
+fn el_ok(n: &[u32], p2: impl Fn(u32) -> DVec2, p3: impl Fn(u32) -> DVec3, map: &FaceMap) -> bool {
+    let m = n.len();
+    (0..m).all(|k| orient(p2(n[(k + m - 1) % m]), p2(n[k]), p2(n[(k + 1) % m])) > 0.0) && {
+        let x: SmallVec<[DVec3; 4]> = n.iter().map(|&k| p3(k)).collect();
+        let c = n.iter().map(|&k| p2(k)).sum::<DVec2>() / m as f64;
+        map.upright(&x, c)
+    }
+}
+
+/// All-quad conversion: every triangle is paired with the nearest other triangle through the
+/// quads between them (breadth-first over interior, unlocked sides, the straight way first), and
+/// the sides the path crosses get a new midpoint. The crossed sides of all paths are summed
+/// modulo 2, so each triangle ends with one split side and each quad with 0, 2 or 4, and every
+/// element has a quad template:
+///
+/// * a triangle `[a, b, c]` split on `a → b` at `m` becomes the quad `[a, m, b, c]`, its
+///   midpoint pushed away from `c` by [`CHORD_PUSH`] of the way (so the quad is convex and the
+///   half quads beyond it are not flat);
+/// * a quad split on two opposite sides becomes two quads (no new centre);
+/// * a quad split on two adjacent sides becomes three quads round a new centre;
+/// * a quad split on all four sides becomes four quads round a new centre.
+///
+/// New points are appended to `uv` / `pos` / `keep` (UV midpoints and centroids, lifted onto
+/// the face). A chord whose elements are not all valid ([`el_ok`]) is dropped and the rest split
+/// again ([`CHORD_ROUNDS`]); its two triangles stay. Returns `None`, with nothing changed, when
+/// the last round still has an invalid element.
+fn chord_split(
+    els: &mut Vec<El>,
+    uv: &mut Vec<DVec2>,
+    pos: &mut Vec<DVec3>,
+    keep: &mut Vec<bool>,
+    locked: &FxHashSet<(u32, u32)>,
+    map: &FaceMap,
+) -> Option<Chords> {
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let mut side: FxHashMap<(u32, u32), SmallVec<[u32; 2]>> = FxHashMap::default();
+    for (i, e) in els.iter().enumerate() {
+        let n = e.nodes();
+        for k in 0..n.len() {
+            side.entry(key(n[k], n[(k + 1) % n.len()]))
+                .or_default()
+                .push(i as u32);
+        }
+    }
+    // neighbour of element i across its side k (u32::MAX on a loop side, constraint or seam)
+    let nbr: Vec<[u32; 4]> = els
+        .iter()
+        .enumerate()
+        .map(|(i, e)| {
+            let n = e.nodes();
+            let mut r = [u32::MAX; 4];
+            for k in 0..n.len() {
+                let s = key(n[k], n[(k + 1) % n.len()]);
+                if locked.contains(&s) {
+                    continue;
+                }
+                if let Some(l) = side.get(&s).filter(|l| l.len() == 2) {
+                    r[k] = if l[0] == i as u32 { l[1] } else { l[0] };
+                }
+            }
+            r
+        })
+        .collect();
+    let ne = els.len();
+    let is_tri = |i: u32| matches!(els[i as usize], El::T(_));
+    let mut out = Chords::default();
+    let mut paired = vec![false; ne];
+    // each chord: the sides it crosses
+    let mut chords: Vec<SmallVec<[(u32, u32); 8]>> = Vec::new();
+    let mut seen = vec![u32::MAX; ne];
+    // (element, side of it the search came in by) per visited element
+    let mut from = vec![(u32::MAX, 0u8); ne];
+    let mut queue = std::collections::VecDeque::new();
+    for t in 0..ne as u32 {
+        if !is_tri(t) || paired[t as usize] {
+            continue;
+        }
+        queue.clear();
+        seen[t as usize] = t;
+        // quads next to t
+        for (k, &u) in nbr[t as usize].iter().take(3).enumerate() {
+            if u != u32::MAX && !is_tri(u) && seen[u as usize] != t {
+                seen[u as usize] = t;
+                from[u as usize] = (t, k as u8);
+                queue.push_back(u);
+            }
+        }
+        let mut found = None;
+        let mut visits = 0;
+        'search: while let Some(q) = queue.pop_front() {
+            visits += 1;
+            if visits > CHORD_VISITS {
+                break;
+            }
+            // the side it came in by, then the opposite one first
+            let (p, pk) = from[q as usize];
+            let back = (0..4)
+                .find(|&k| nbr[q as usize][k] == p)
+                .unwrap_or(pk as usize);
+            for d in [2, 1, 3] {
+                let k = (back + d) % 4;
+                let u = nbr[q as usize][k];
+                if u == u32::MAX || seen[u as usize] == t {
+                    continue;
+                }
+                seen[u as usize] = t;
+                from[u as usize] = (q, k as u8);
+                if is_tri(u) {
+                    if !paired[u as usize] {
+                        found = Some(u);
+                        break 'search;
+                    }
+                } else {
+                    queue.push_back(u);
+                }
+            }
+        }
+        let Some(u) = found else {
+            out.unpaired += 1;
+            continue;
+        };
+        paired[t as usize] = true;
+        paired[u as usize] = true;
+        let mut sides = SmallVec::new();
+        let mut c = u;
+        while c != t {
+            let (p, k) = from[c as usize];
+            let n = els[p as usize].nodes();
+            sides.push(key(n[k as usize], n[(k as usize + 1) % n.len()]));
+            c = p;
+        }
+        chords.push(sides);
+    }
+    let mut active = vec![true; chords.len()];
+    // the sides of triangles (their midpoints are pushed) and the push of each eased one
+    let tri_side: FxHashSet<(u32, u32)> = els
+        .iter()
+        .filter_map(|e| match e {
+            El::T(t) => Some(t),
+            El::Q(_) => None,
+        })
+        .flat_map(|t| (0..3).map(move |k| key(t[k], t[(k + 1) % 3])))
+        .collect();
+    let mut push: FxHashMap<(u32, u32), f64> = FxHashMap::default();
+    for round in 0..CHORD_ROUNDS {
+        let live = active.iter().filter(|&&a| a).count();
+        if live == 0 {
+            out.unpaired += 2 * chords.len();
+            return Some(out);
+        }
+        // the sides crossed an odd number of times, and which chords cross each
+        let mut split: FxHashMap<(u32, u32), SmallVec<[u32; 2]>> = FxHashMap::default();
+        for (c, sides) in chords.iter().enumerate().filter(|(c, _)| active[*c]) {
+            for s in sides {
+                split.entry(*s).or_default().push(c as u32);
+            }
+        }
+        split.retain(|_, cs| cs.len() % 2 == 1);
+        let t = template(els, uv, pos, &split, &push, map)?;
+        // an invalid element next to a triangle's pushed midpoint first tries a smaller push;
+        // otherwise its chords are dropped
+        let mut bad: FxHashSet<u32> = FxHashSet::default();
+        for &e in &t.bad {
+            let n = els[e as usize].nodes();
+            let mut eased = false;
+            for k in 0..n.len() {
+                let s = key(n[k], n[(k + 1) % n.len()]);
+                if !split.contains_key(&s) || !tri_side.contains(&s) {
+                    continue;
+                }
+                let p = push.entry(s).or_insert(CHORD_PUSH);
+                if *p > CHORD_PUSH / 8.0 {
+                    *p *= 0.5;
+                    eased = true;
+                }
+            }
+            if !eased {
+                for k in 0..n.len() {
+                    if let Some(cs) = split.get(&key(n[k], n[(k + 1) % n.len()])) {
+                        bad.extend(cs.iter().copied());
+                    }
+                }
+            }
+        }
+        if t.bad.is_empty() {
+            out.paths = live;
+            out.unpaired += 2 * (chords.len() - live);
+            out.points = t.uv.len();
+            uv.extend(t.uv);
+            pos.extend(t.pos);
+            keep.resize(uv.len(), true);
+            *els = t.els;
+            return Some(out);
+        }
+        if round + 1 == CHORD_ROUNDS {
+            break;
+        }
+        for c in bad {
+            active[c as usize] = false;
+        }
+    }
+    None
+}
+
+/// The elements of [`chord_split`] for the split sides `split`: the new elements, the new
+/// points (UV, 3D; numbered after `uv`'s), and the old elements whose split is not valid.
+struct Templated {
+    els: Vec<El>,
+    uv: Vec<DVec2>,
+    pos: Vec<DVec3>,
+    bad: Vec<u32>,
+}
+
+fn template<V>(
+    els: &[El],
+    uv: &[DVec2],
+    pos: &[DVec3],
+    split: &FxHashMap<(u32, u32), V>,
+    push: &FxHashMap<(u32, u32), f64>,
+    map: &FaceMap,
+) -> Option<Templated> {
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let n0 = uv.len();
+    let mut t = Templated {
+        els: Vec::with_capacity(els.len() + split.len() * 2),
+        uv: Vec::new(),
+        pos: Vec::new(),
+        bad: Vec::new(),
+    };
+    let add = |q: DVec2, t: &mut Templated| {
+        let (x, _) = map.lift(q)?;
+        t.uv.push(q);
+        t.pos.push(x);
+        Some((n0 + t.uv.len() - 1) as u32)
+    };
+    // midpoints, triangles' first (those are pushed), in element and side order
+    let mut mid: FxHashMap<(u32, u32), u32> = FxHashMap::default();
+    let tris_first = els
+        .iter()
+        .filter(|e| matches!(e, El::T(_)))
+        .chain(els.iter().filter(|e| matches!(e, El::Q(_))));
+    for e in tris_first {
+        let n = e.nodes();
+        let m = n.len();
+        for k in 0..m {
+            let s = key(n[k], n[(k + 1) % m]);
+            if !split.contains_key(&s) || mid.contains_key(&s) {
+                continue;
+            }
+            let (a, b) = (uv[n[k] as usize], uv[n[(k + 1) % m] as usize]);
+            let mut q = (a + b) * 0.5;
+            if m == 3 {
+                // away from the opposite corner, square to the side, by a part of the height
+                let d = b - a;
+                let out = DVec2::new(d.y, -d.x) / d.length_squared().max(f64::MIN_POSITIVE);
+                let h = (uv[n[(k + 2) % 3] as usize] - a).perp_dot(d).abs();
+                q += out * (h * push.get(&s).copied().unwrap_or(CHORD_PUSH));
+            }
+            mid.insert(s, add(q, &mut t)?);
+        }
+    }
+    for (i, e) in els.iter().enumerate() {
+        let n = e.nodes();
+        let m = n.len();
+        let ms: SmallVec<[Option<u32>; 4]> = (0..m)
+            .map(|k| mid.get(&key(n[k], n[(k + 1) % m])).copied())
+            .collect();
+        let cnt = ms.iter().filter(|x| x.is_some()).count();
+        if cnt == 0 {
+            t.els.push(*e);
+            continue;
+        }
+        let from = t.els.len();
+        let centre = |t: &mut Templated, c: DVec2| add(c, t);
+        let centroid = n.iter().map(|&k| uv[k as usize]).sum::<DVec2>() / m as f64;
+        match (m, cnt) {
+            (3, 1) => {
+                let k = (0..3).find(|&k| ms[k].is_some())?;
+                let (a, b, c) = (n[k], n[(k + 1) % 3], n[(k + 2) % 3]);
+                t.els.push(El::Q([a, ms[k]?, b, c]));
+            }
+            (4, 2) if ms[0].is_some() == ms[2].is_some() => {
+                let k = if ms[0].is_some() { 0 } else { 1 };
+                let v = |j: usize| n[(k + j) % 4];
+                let (m0, m2) = (ms[k]?, ms[(k + 2) % 4]?);
+                t.els.push(El::Q([v(0), m0, m2, v(3)]));
+                t.els.push(El::Q([m0, v(1), v(2), m2]));
+            }
+            (4, 2) => {
+                // sides k and k + 1 split
+                let k = (0..4).find(|&k| ms[k].is_some() && ms[(k + 1) % 4].is_some())?;
+                let v = |j: usize| n[(k + j) % 4];
+                let (m0, m1) = (ms[k]?, ms[(k + 1) % 4]?);
+                // the centre: the first of a few places that makes the three quads convex
+                let p = |j: u32| {
+                    if (j as usize) < n0 {
+                        uv[j as usize]
+                    } else {
+                        t.uv[j as usize - n0]
+                    }
+                };
+                let (pm0, pm1, p1, p3) = (p(m0), p(m1), p(v(1)), p(v(3)));
+                let cands = [
+                    centroid,
+                    pm0 + pm1 - p1,
+                    (pm0 + pm1 + p3) / 3.0,
+                    (pm0 + pm1) * 0.25 + p3 * 0.5,
+                ];
+                let convex_at = |o: DVec2| {
+                    [
+                        [pm0, p1, pm1, o],
+                        [o, pm1, p(v(2)), p3],
+                        [p(v(0)), pm0, o, p3],
+                    ]
+                    .iter()
+                    .all(|q| (0..4).all(|j| orient(q[(j + 3) % 4], q[j], q[(j + 1) % 4]) > 0.0))
+                };
+                let c = cands
+                    .iter()
+                    .copied()
+                    .find(|&o| convex_at(o))
+                    .unwrap_or(centroid);
+                let o = centre(&mut t, c)?;
+                t.els.push(El::Q([m0, v(1), m1, o]));
+                t.els.push(El::Q([o, m1, v(2), v(3)]));
+                t.els.push(El::Q([v(0), m0, o, v(3)]));
+            }
+            (4, 4) => {
+                let o = centre(&mut t, centroid)?;
+                for k in 0..4 {
+                    t.els.push(El::Q([n[k], ms[k]?, o, ms[(k + 3) % 4]?]));
+                }
+            }
+            _ => {
+                t.bad.push(i as u32);
+                continue;
+            }
+        }
+        let p2 = |k: u32| {
+            if (k as usize) < n0 {
+                uv[k as usize]
+            } else {
+                t.uv[k as usize - n0]
+            }
+        };
+        let p3 = |k: u32| {
+            if (k as usize) < n0 {
+                pos[k as usize]
+            } else {
+                t.pos[k as usize - n0]
+            }
+        };
+        if !t.els[from..].iter().all(|x| el_ok(x.nodes(), p2, p3, map)) {
+            t.bad.push(i as u32);
+        }
+    }
+    Some(t)
+}
+
+/// Pair neighbouring triangles into quads below [`QuadOptions::min_quality`] when the quad is
+/// valid (convex in UV, exact, and upright), no worse than the worse of the two triangles and
+/// at least [`LAST_PAIR_FLOOR`], best first. Returns the quads made.
+fn pair_any(
+    els: &mut Vec<El>,
+    uv: &[DVec2],
+    pos: &[DVec3],
+    locked: &FxHashSet<(u32, u32)>,
+    map: &FaceMap,
+) -> usize {
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let mut side: FxHashMap<(u32, u32), SmallVec<[u32; 2]>> = FxHashMap::default();
+    for (i, e) in els.iter().enumerate() {
+        if let El::T(t) = e {
+            for k in 0..3 {
+                side.entry(key(t[k], t[(k + 1) % 3]))
+                    .or_default()
+                    .push(i as u32);
+            }
+        }
+    }
+    let mut cands: Vec<(f64, u32, u32, [u32; 4])> = Vec::new();
+    for (i, e) in els.iter().enumerate() {
+        let El::T(t) = e else { continue };
+        for k in 0..3 {
+            let s = key(t[k], t[(k + 1) % 3]);
+            if locked.contains(&s) {
+                continue;
+            }
+            let Some(l) = side.get(&s).filter(|l| l.len() == 2) else {
+                continue;
+            };
+            let j = if l[0] == i as u32 { l[1] } else { l[0] };
+            if (j as usize) < i {
+                continue;
+            }
+            let El::T(u) = els[j as usize] else { continue };
+            let Some(q) = pair_quad(*t, k, u) else {
+                continue;
+            };
+            let sj = quad_scaled_jacobian(q.map(|k| pos[k as usize]));
+            let worst = tri_scaled_jacobian(t.map(|k| pos[k as usize]))
+                .min(tri_scaled_jacobian(u.map(|k| pos[k as usize])));
+            if sj >= worst.max(LAST_PAIR_FLOOR)
+                && el_ok(&q, |k| uv[k as usize], |k| pos[k as usize], map)
+            {
+                cands.push((sj, i as u32, j, q));
+            }
+        }
+    }
+    cands.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let mut used = vec![false; els.len()];
+    let mut made = 0;
+    for (_, i, j, q) in cands {
+        if used[i as usize] || used[j as usize] {
+            continue;
+        }
+        used[i as usize] = true;
+        used[j as usize] = true;
+        els[i as usize] = El::Q(q);
+        made += 1;
+    }
+    if made > 0 {
+        let mut k = 0;
+        els.retain(|e| {
+            k += 1;
+            !(used[k - 1] && matches!(e, El::T(_)))
+        });
+    }
+    made
+}
+
+/// Whether every element is valid: counter-clockwise (triangle) or strictly convex (quad) in UV,
+/// exact, and upright on the surface.
+fn all_valid(els: &[El], uv: &[DVec2], pos: &[DVec3], map: &FaceMap) -> bool {
+    els.iter()
+        .all(|e| el_ok(e.nodes(), |k| uv[k as usize], |k| pos[k as usize], map))
+}
+
 /// Vertex → elements (CSR over `n` points).
 fn stars(els: &[El], n: usize) -> (Vec<u32>, Vec<u32>) {
     let mut off = vec![0u32; n + 1];
@@ -1249,6 +1808,50 @@ mod tests {
             &QuadOptions::default(),
         );
         assert_eq!((r.quads.len(), r.tris.len()), (0, 2));
+    }
+
+    #[test]
+    fn a_chord_through_a_quad_turns_two_triangles_into_four_quads() {
+        // the hexagon of the join test: triangle (0, 1, 2), rectangle (0, 2, 3, 5), triangle
+        // (3, 4, 5); the chord crosses sides (0, 2) and (3, 5)
+        let mut uv: Vec<DVec2> = (0..6)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::FRAC_PI_3;
+                DVec2::new(a.cos(), a.sin())
+            })
+            .collect();
+        let mut pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+        let base = uv.clone();
+        let ix = UvIndex::build(
+            &uv,
+            &[[0, 1, 2], [0, 2, 3], [0, 3, 5], [3, 4, 5]],
+            &Default::default(),
+        );
+        let lift = |k: u32| base[k as usize].extend(0.0);
+        let map = FaceMap {
+            ix: &ix,
+            lift3: &lift,
+            up: &up,
+        };
+        let mut keep = vec![true; 6];
+        let mut split = |els: &mut Vec<El>, uv: &mut Vec<DVec2>, pos: &mut Vec<DVec3>| {
+            chord_split(els, uv, pos, &mut keep, &FxHashSet::default(), &map).unwrap()
+        };
+        let mut els = vec![El::T([0, 1, 2]), El::Q([0, 2, 3, 5]), El::T([3, 4, 5])];
+        let c = split(&mut els, &mut uv, &mut pos);
+        assert_eq!((c.paths, c.points, c.unpaired), (1, 2, 0));
+        assert_eq!(els.len(), 4);
+        assert!(els.iter().all(|e| matches!(e, El::Q(_))), "{els:?}");
+        assert!(all_valid(&els, &uv, &pos, &map));
+        // the two midpoints are pushed off their sides into the rectangle, towards each other
+        assert!((uv[6].length() - uv[7].length()).abs() < 1e-12);
+        assert!(uv[6].length() < 0.75f64.sqrt() * 0.5 + 1e-12, "{:?}", uv[6]);
+        assert_eq!(uv.len(), 8);
+        // a triangle with no other triangle to reach stays
+        let mut els = vec![El::T([0, 1, 2]), El::Q([0, 2, 3, 5])];
+        let c = split(&mut els, &mut uv, &mut pos);
+        assert_eq!((c.paths, c.unpaired), (0, 1));
+        assert_eq!(els.len(), 2);
     }
 
     #[test]

@@ -831,6 +831,8 @@ fn recombine_face(
         up: &up,
     };
     let r = recombine(&m.tris, &mut m.uv, &mut m.pos, n_fixed, &locked, &map, o);
+    // points the all-quad chords added are the face's own
+    m.points.resize(m.uv.len(), FacePoint::Interior);
     // drop the removed points
     let mut new_id = vec![u32::MAX; m.points.len()];
     let mut next = 0u32;

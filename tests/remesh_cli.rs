@@ -192,20 +192,20 @@ fn the_remeshed_deck_is_the_same_bytes_with_one_and_two_threads() {
 }
 
 #[test]
-fn an_element_type_not_built_yet_is_refused_with_a_clear_error() {
+fn an_unknown_element_type_is_refused_with_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let o = bin()
         .arg("remesh")
         .arg(w1000())
         .arg("-o")
         .arg(dir.path().join("o.dat"))
-        .args(["--element", "quad-only", "--size", "5"])
+        .args(["--element", "hex", "--size", "5"])
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
-        e.contains("element type `quad-only` is not available yet"),
+        e.contains("unknown element type `hex`; give tri, quad (quad-dominant) or quad-only"),
         "{e}"
     );
     assert!(!dir.path().join("o.dat").exists());
