@@ -44,31 +44,38 @@
 //! 7. **Worst-first moves.** Each new point whose star's worst is below [`OPTIMISE_BELOW`] tries
 //!    compass moves in UV and takes the one that raises the worst most.
 //!
-//! 8. **All quads** ([`QuadOptions::all_quad`], `--element quad-only`). The quads below
-//!    [`SPLIT_BELOW`] are split into two better triangles first (as in quad-dominant mode), then
-//!    each triangle is joined to the nearest other one by a *chord*: the breadth-first path
-//!    through the quads between them (the straight way first), whose crossed sides get a new
-//!    midpoint. The chords' sides are summed modulo 2, so every triangle has one split side and
-//!    every quad 0, 2 or 4, and each has a quad template (a triangle becomes one quad with its
-//!    midpoint pushed out of it, [`CHORD_PUSH`]; a quad two, three or four). A chord whose
-//!    templates are not valid first tries a smaller push, then is dropped ([`CHORD_ROUNDS`]).
-//!    Smoothing and worst-first moves follow; if any element is then invalid, the face keeps its
-//!    quad-dominant mesh. Two neighbouring triangles left become a quad when it is valid and no
-//!    worse than they are ([`LAST_PAIR_FLOOR`]). A face with an odd number of boundary segments
-//!    keeps one triangle: no all-quad mesh has an odd boundary, and frozen segments never
-//!    change (the discretization evens every face it can, doubled skins included). This is
-//!    the chord (dual-cycle) insertion of quad-mesh cleanup, local to the triangles, so the rows
-//!    along the boundary stay.
+//! 8. **Chords** ([`QuadOptions::chords`] in quad-dominant mode, always for
+//!    [`QuadOptions::all_quad`], `--element quad-only`). The quads below [`SPLIT_BELOW`] are
+//!    split into two better triangles first, then each triangle is joined to the nearest other
+//!    one by a *chord*: the breadth-first path through the quads between them (the straight way
+//!    first; in a second search, also through triangles already paired), whose crossed sides get
+//!    a new midpoint. The chords' sides are summed modulo 2, so every triangle has one or three
+//!    split sides and every quad 0, 2 or 4, and each has a quad template (a triangle split once
+//!    becomes one quad with its midpoint pushed out of it, [`CHORD_PUSH`]; three times, three
+//!    quads; a quad two, three or four). A chord whose templates are not valid first tries a
+//!    smaller push, then is dropped ([`CHORD_ROUNDS`]); in quad-dominant mode a chord is also
+//!    dropped when a new quad is below [`QuadOptions::chord_quality`] as first placed.
+//!    Smoothing and worst-first moves follow, and a second pass ([`CHORD_PASSES`]) takes the
+//!    triangles whose chords were dropped; if any element is then invalid, the face keeps the
+//!    mesh of the pass before. All-quad mode then pairs two neighbouring triangles left when
+//!    their quad is valid and no worse than they are ([`LAST_PAIR_FLOOR`]), and splits no quad;
+//!    quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 9). A face with an
+//!    odd number of boundary segments keeps one triangle: no all-quad mesh has an odd boundary,
+//!    and frozen segments never change (for quad-only the discretization evens doubled skins
+//!    too). This is the chord (dual-cycle) insertion of quad-mesh cleanup, local to the
+//!    triangles, so the rows along the boundary stay.
+//! 9. **Poor quads** (quad-dominant): a quad below [`SPLIT_BELOW`] becomes two triangles when
+//!    both are better.
 //!
-//! **Measured** (the shared decks at 0.5× and 1× their median edge, whole): 90–99 % quads, quad
-//! scaled Jacobian mean 0.87–0.96, min 0.25–0.56. The triangles left sit where fronts of
-//! different directions meet next to irregular boundary spacing (holes, short frozen segments):
-//! there the candidate graph itself has no perfect matching (deficiency of tens per thousand
-//! triangles, not parity), so they are not a failure of the search.
-//!
-//! All-quad (same decks): 99.5–100 % quads, quad scaled Jacobian mean 0.85–0.94 and min 0.29–0.52,
-//! except where the input has needle faces (car6: 0.05) or lever's thin ring (0.08–0.1). The
-//! triangles left are in odd faces or where two triangles sit in a pocket no chord reaches.
+//! **Measured** (the shared decks at 0.5× and 1× their median edge, whole). Quad-dominant:
+//! 94–99.9 % quads (97–99.9 % without lever's thin ring), quad scaled Jacobian mean 0.82–0.94,
+//! min 0.25–0.56; before the chords it was 90–99 % quads. The triangles the matching leaves sit
+//! where fronts of different directions meet next to irregular boundary spacing (holes, short
+//! frozen segments): there the candidate graph itself has no perfect matching (deficiency of
+//! tens per thousand triangles, not parity), which is what the chords are for. All-quad:
+//! 99.8–100 % quads (lever 97–99 %), quad scaled Jacobian mean 0.85–0.94 and min 0.29–0.53,
+//! except where the input has needle faces (car6: 0.05) or lever's thin ring (0.06–0.1). The
+//! triangles left are in odd faces or in pockets no chord reaches.
 //!
 //! Boundary, constraint and kept points never move. Everything is sequential in index order:
 //! the same face gives the same bytes.
@@ -88,6 +95,11 @@ pub const CHORD_VISITS: usize = 4000;
 /// corner, as a fraction of that distance (0: on the side, where the triangle's quad would be
 /// flat).
 pub const CHORD_PUSH: f64 = 0.3;
+
+/// Default [`QuadOptions::chord_quality`]: measured on the shared decks at 0.35, 0.4 and 0.5,
+/// the lowest gave the most cells meeting all three quad-dominant bars (98 % quads, min 0.4,
+/// mean 0.9) with the most quads.
+pub const DEFAULT_CHORD_QUALITY: f64 = 0.35;
 
 /// Smallest 3D scaled Jacobian of a quad made of two triangles the chords left.
 pub const LAST_PAIR_FLOOR: f64 = 0.1;
@@ -137,6 +149,12 @@ pub struct QuadOptions {
     /// is split into triangles. A face with an odd number of boundary segments keeps one
     /// triangle (no all-quad mesh exists on its boundary). Default `false`.
     pub all_quad: bool,
+    /// Quad-dominant mode: join triangles by chords too (as [`QuadOptions::all_quad`] does),
+    /// keeping only chords whose new quads, as first placed, all have a 3D scaled Jacobian of at
+    /// least [`QuadOptions::chord_quality`]. Default `true`.
+    pub chords: bool,
+    /// See [`QuadOptions::chords`] (dimensionless, −1…1). Default [`DEFAULT_CHORD_QUALITY`].
+    pub chord_quality: f64,
 }
 
 impl Default for QuadOptions {
@@ -146,6 +164,8 @@ impl Default for QuadOptions {
             smoothing_passes: DEFAULT_QUAD_SMOOTHING_PASSES,
             repair_visits: DEFAULT_REPAIR_VISITS,
             all_quad: false,
+            chords: true,
+            chord_quality: DEFAULT_CHORD_QUALITY,
         }
     }
 }
@@ -171,13 +191,14 @@ pub struct QuadReport {
     pub chords: usize,
     /// All-quad mode: points the chords added.
     pub chord_points: usize,
-    /// All-quad mode: triangles no chord reached (an odd face keeps one).
+    /// All-quad mode: triangles left, that no chord reached or whose chord was dropped (an
+    /// odd face keeps one).
     pub unpaired: usize,
     /// All-quad mode: pairs of neighbouring triangles left after the chords made into a quad
     /// below the usual quality floor.
     pub last_pairs: usize,
-    /// All-quad mode: the chords were undone because an element stayed invalid after smoothing
-    /// (the face keeps its quad-dominant mesh).
+    /// All-quad mode: a pass of chords was undone because an element stayed invalid after
+    /// smoothing (the face keeps the mesh of the pass before).
     pub chords_undone: bool,
     /// Quads in the result.
     pub quads: usize,
@@ -464,7 +485,8 @@ pub fn recombine(
             break;
         }
     }
-    if o.all_quad {
+    let chords = o.all_quad || o.chords;
+    if chords {
         // poor quads split into two better triangles, which the chords turn into quads again
         let mut split = Vec::with_capacity(els.len());
         for e in &els {
@@ -482,40 +504,55 @@ pub fn recombine(
         }
         els = split;
     }
-    if o.all_quad && els.iter().any(|e| matches!(e, El::T(_))) {
-        let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
-        match chord_split(&mut els, uv, pos, &mut keep, locked, map) {
-            Some(c) => {
-                report.chords = c.paths;
-                report.chord_points = c.points;
-                report.unpaired = c.unpaired;
-                if c.paths > 0 {
-                    for _ in 0..o.smoothing_passes {
-                        let m = smooth(&els, uv, pos, n_fixed, &keep, map);
-                        report.moves += m;
-                        if m == 0 {
-                            break;
-                        }
-                    }
-                    for _ in 0..OPTIMISE_PASSES {
-                        let m = optimise_worst(&els, uv, pos, n_fixed, &keep, map);
-                        report.moves += m;
-                        if m == 0 {
-                            break;
-                        }
-                    }
-                }
-                if !all_valid(&els, uv, pos, map) {
-                    report.chords_undone = true;
+    if chords {
+        // chords, then smoothing; a second pass takes the triangles whose chords were dropped
+        // (the mesh around them has changed)
+        for _ in 0..CHORD_PASSES {
+            if !els.iter().any(|e| matches!(e, El::T(_))) {
+                break;
+            }
+            let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
+            // every valid chord for all quads; in quad-dominant mode only good ones
+            let floor = if o.all_quad {
+                f64::NEG_INFINITY
+            } else {
+                o.chord_quality
+            };
+            let Some(c) = chord_split(&mut els, uv, pos, &mut keep, locked, floor, map) else {
+                report.chords_undone = true;
+                break;
+            };
+            report.chords += c.paths;
+            report.chord_points += c.points;
+            report.unpaired = c.unpaired;
+            if c.paths == 0 {
+                break;
+            }
+            for _ in 0..o.smoothing_passes {
+                let m = smooth(&els, uv, pos, n_fixed, &keep, map);
+                report.moves += m;
+                if m == 0 {
+                    break;
                 }
             }
-            None => report.chords_undone = true,
-        }
-        if report.chords_undone {
-            (els, *uv, *pos, keep) = saved;
+            for _ in 0..OPTIMISE_PASSES {
+                let m = optimise_worst(&els, uv, pos, n_fixed, &keep, map);
+                report.moves += m;
+                if m == 0 {
+                    break;
+                }
+            }
+            if !all_valid(&els, uv, pos, map) {
+                report.chords_undone = true;
+                (els, *uv, *pos, keep) = saved;
+                break;
+            }
         }
         // last resort: two triangles left side by side make a poorer quad ([`pair_any`])
-        report.last_pairs = pair_any(&mut els, uv, pos, locked, map);
+        if o.all_quad {
+            report.last_pairs = pair_any(&mut els, uv, pos, locked, map);
+        }
+        report.unpaired = els.iter().filter(|e| matches!(e, El::T(_))).count();
     }
     let mut out = Recombined {
         keep,
@@ -1064,6 +1101,9 @@ struct Chords {
 /// split again, at most this many times.
 pub const CHORD_ROUNDS: usize = 8;
 
+/// Passes of chords and smoothing in all-quad mode.
+pub const CHORD_PASSES: usize = 2;
+
 /// Whether the element with corners `n` is valid: counter-clockwise (triangle) or strictly
 /// convex (quad) in UV, exact, and upright on the surface.
 fn el_ok(n: &[u32], p2: impl Fn(u32) -> DVec2, p3: impl Fn(u32) -> DVec3, map: &FaceMap) -> bool {
@@ -1098,6 +1138,7 @@ fn chord_split(
     pos: &mut Vec<DVec3>,
     keep: &mut Vec<bool>,
     locked: &FxHashSet<(u32, u32)>,
+    floor: f64,
     map: &FaceMap,
 ) -> Option<Chords> {
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
@@ -1139,65 +1180,77 @@ fn chord_split(
     // (element, side of it the search came in by) per visited element
     let mut from = vec![(u32::MAX, 0u8); ne];
     let mut queue = std::collections::VecDeque::new();
-    for t in 0..ne as u32 {
-        if !is_tri(t) || paired[t as usize] {
-            continue;
-        }
-        queue.clear();
-        seen[t as usize] = t;
-        // quads next to t
-        for (k, &u) in nbr[t as usize].iter().take(3).enumerate() {
-            if u != u32::MAX && !is_tri(u) && seen[u as usize] != t {
-                seen[u as usize] = t;
-                from[u as usize] = (t, k as u8);
-                queue.push_back(u);
+    // first through quads only; then the triangles still alone may cross triangles already
+    // paired (whose sides then sum to one or three splits)
+    for cross in [false, true] {
+        for t in 0..ne as u32 {
+            if !is_tri(t) || paired[t as usize] {
+                continue;
             }
-        }
-        let mut found = None;
-        let mut visits = 0;
-        'search: while let Some(q) = queue.pop_front() {
-            visits += 1;
-            if visits > CHORD_VISITS {
-                break;
-            }
-            // the side it came in by, then the opposite one first
-            let (p, pk) = from[q as usize];
-            let back = (0..4)
-                .find(|&k| nbr[q as usize][k] == p)
-                .unwrap_or(pk as usize);
-            for d in [2, 1, 3] {
-                let k = (back + d) % 4;
-                let u = nbr[q as usize][k];
-                if u == u32::MAX || seen[u as usize] == t {
-                    continue;
-                }
-                seen[u as usize] = t;
-                from[u as usize] = (q, k as u8);
-                if is_tri(u) {
-                    if !paired[u as usize] {
-                        found = Some(u);
-                        break 'search;
-                    }
-                } else {
+            queue.clear();
+            let stamp = 2 * t + cross as u32;
+            seen[t as usize] = stamp;
+            // quads (and triangles already paired) next to t
+            for (k, &u) in nbr[t as usize].iter().take(3).enumerate() {
+                if u != u32::MAX
+                    && (!is_tri(u) || (cross && paired[u as usize]))
+                    && seen[u as usize] != stamp
+                {
+                    seen[u as usize] = stamp;
+                    from[u as usize] = (t, k as u8);
                     queue.push_back(u);
                 }
             }
+            let mut found = None;
+            let mut visits = 0;
+            'search: while let Some(q) = queue.pop_front() {
+                visits += 1;
+                if visits > CHORD_VISITS {
+                    break;
+                }
+                // the side it came in by, then (in a quad) the opposite one first; a triangle
+                // already paired is crossed too (its sides then sum to one or three splits)
+                let (p, pk) = from[q as usize];
+                let m = if is_tri(q) { 3 } else { 4 };
+                let back = (0..m)
+                    .find(|&k| nbr[q as usize][k] == p)
+                    .unwrap_or(pk as usize);
+                let order: &[usize] = if m == 4 { &[2, 1, 3] } else { &[1, 2] };
+                for &d in order {
+                    let k = (back + d) % m;
+                    let u = nbr[q as usize][k];
+                    if u == u32::MAX || seen[u as usize] == stamp {
+                        continue;
+                    }
+                    seen[u as usize] = stamp;
+                    from[u as usize] = (q, k as u8);
+                    if is_tri(u) && !paired[u as usize] {
+                        found = Some(u);
+                        break 'search;
+                    }
+                    if !is_tri(u) || cross {
+                        queue.push_back(u);
+                    }
+                }
+            }
+            let Some(u) = found else {
+                if cross {
+                    out.unpaired += 1;
+                }
+                continue;
+            };
+            paired[t as usize] = true;
+            paired[u as usize] = true;
+            let mut sides = SmallVec::new();
+            let mut c = u;
+            while c != t {
+                let (p, k) = from[c as usize];
+                let n = els[p as usize].nodes();
+                sides.push(key(n[k as usize], n[(k as usize + 1) % n.len()]));
+                c = p;
+            }
+            chords.push(sides);
         }
-        let Some(u) = found else {
-            out.unpaired += 1;
-            continue;
-        };
-        paired[t as usize] = true;
-        paired[u as usize] = true;
-        let mut sides = SmallVec::new();
-        let mut c = u;
-        while c != t {
-            let (p, k) = from[c as usize];
-            let n = els[p as usize].nodes();
-            sides.push(key(n[k as usize], n[(k as usize + 1) % n.len()]));
-            c = p;
-        }
-        chords.push(sides);
     }
     let mut active = vec![true; chords.len()];
     // the sides of triangles (their midpoints are pushed) and the push of each eased one
@@ -1224,7 +1277,7 @@ fn chord_split(
             }
         }
         split.retain(|_, cs| cs.len() % 2 == 1);
-        let t = template(els, uv, pos, &split, &push, map)?;
+        let t = template(els, uv, pos, &split, &push, floor, map)?;
         // an invalid element next to a triangle's pushed midpoint first tries a smaller push;
         // otherwise its chords are dropped
         let mut bad: FxHashSet<u32> = FxHashSet::default();
@@ -1285,6 +1338,7 @@ fn template<V>(
     pos: &[DVec3],
     split: &FxHashMap<(u32, u32), V>,
     push: &FxHashMap<(u32, u32), f64>,
+    floor: f64,
     map: &FaceMap,
 ) -> Option<Templated> {
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
@@ -1393,6 +1447,12 @@ fn template<V>(
                 t.els.push(El::Q([o, m1, v(2), v(3)]));
                 t.els.push(El::Q([v(0), m0, o, v(3)]));
             }
+            (3, 3) => {
+                let o = centre(&mut t, centroid)?;
+                for k in 0..3 {
+                    t.els.push(El::Q([n[k], ms[k]?, o, ms[(k + 2) % 3]?]));
+                }
+            }
             (4, 4) => {
                 let o = centre(&mut t, centroid)?;
                 for k in 0..4 {
@@ -1418,7 +1478,13 @@ fn template<V>(
                 t.pos[k as usize - n0]
             }
         };
-        if !t.els[from..].iter().all(|x| el_ok(x.nodes(), p2, p3, map)) {
+        if !t.els[from..].iter().all(|x| {
+            el_ok(x.nodes(), p2, p3, map)
+                && match x {
+                    El::Q(q) => quad_scaled_jacobian(q.map(p3)) >= floor,
+                    El::T(_) => true,
+                }
+        }) {
             t.bad.push(i as u32);
         }
     }
@@ -1835,7 +1901,16 @@ mod tests {
         };
         let mut keep = vec![true; 6];
         let mut split = |els: &mut Vec<El>, uv: &mut Vec<DVec2>, pos: &mut Vec<DVec3>| {
-            chord_split(els, uv, pos, &mut keep, &FxHashSet::default(), &map).unwrap()
+            chord_split(
+                els,
+                uv,
+                pos,
+                &mut keep,
+                &FxHashSet::default(),
+                f64::NEG_INFINITY,
+                &map,
+            )
+            .unwrap()
         };
         let mut els = vec![El::T([0, 1, 2]), El::Q([0, 2, 3, 5]), El::T([3, 4, 5])];
         let c = split(&mut els, &mut uv, &mut pos);

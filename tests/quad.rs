@@ -199,8 +199,8 @@ fn quad_dominant_remesh_of_the_real_decks_is_mostly_good_quads_on_the_input_surf
         );
         let share = r.quads as f64 / (r.quads + r.tris) as f64;
         // floors of what the method gives today (the bars are 98 %, 0.4, 0.9)
-        assert!(share >= 0.92, "{file} at {size}: {:.3} quads", share);
-        assert!(r.sj_min > 0.2, "{file} at {size}: quad SJ min {}", r.sj_min);
+        assert!(share >= 0.97, "{file} at {size}: {:.3} quads", share);
+        assert!(r.sj_min > 0.35, "{file} at {size}: quad SJ min {}", r.sj_min);
         assert!(
             r.sj_mean >= 0.86,
             "{file} at {size}: quad SJ mean {}",
@@ -289,7 +289,7 @@ fn quad_only_remesh_of_the_real_decks_is_all_quads_but_where_no_chord_reaches() 
         let share = r.quads as f64 / (r.quads + r.tris) as f64;
         // floors of what the method gives today (the bars: 100 %, min 0.3, mean 0.85)
         assert!(share >= 0.995, "{file} at {size}: {:.4} quads", share);
-        assert!(r.sj_min > 0.2, "{file} at {size}: quad SJ min {}", r.sj_min);
+        assert!(r.sj_min > 0.25, "{file} at {size}: quad SJ min {}", r.sj_min);
         assert!(
             r.sj_mean >= 0.84,
             "{file} at {size}: quad SJ mean {}",
