@@ -299,7 +299,15 @@ fn el_quality(pos: &[DVec3], e: &El, v: usize, pv: DVec3) -> f64 {
     let p = |k: u32| if k as usize == v { pv } else { pos[k as usize] };
     match e {
         El::T(t) => tri_scaled_jacobian(t.map(p)),
-        El::Q(q) => quad_scaled_jacobian(q.map(p)),
+        El::Q(q) => {
+            let c = q.map(p);
+            let (lo, hi) = (0..4)
+                .map(|k| c[k].distance_squared(c[(k + 1) % 4]))
+                .fold((f64::INFINITY, 0.0f64), |(a, b), l| (a.min(l), b.max(l)));
+            // the scaled Jacobian does not see a side shrinking to nothing (its corners can
+            // stay square): a side below SHORT_SIDE of the longest counts against it
+            quad_scaled_jacobian(c).min((lo / hi).sqrt() / SHORT_SIDE)
+        }
     }
 }
 
@@ -1096,6 +1104,11 @@ struct Chords {
     /// dropped because it made an invalid element.
     unpaired: usize,
 }
+
+/// In the smoothing's measure of a quad, a side shorter than this part of the longest caps the
+/// quad's quality at the ratio over this (the scaled Jacobian alone lets a side shrink to
+/// nothing with square corners).
+pub const SHORT_SIDE: f64 = 0.25;
 
 /// Rounds of the all-quad chord split: chords that make an invalid element are dropped and the rest are
 /// split again, at most this many times.

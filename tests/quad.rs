@@ -82,6 +82,8 @@ struct Run {
     sj_mean: f64,
     /// Histogram of the quads' scaled Jacobian: < 0.3, < 0.5, < 0.7, < 0.9, >= 0.9.
     hist: [usize; 5],
+    /// Shortest element side over the size.
+    side_min: f64,
     dist: f64,
     diag: f64,
 }
@@ -103,11 +105,16 @@ fn run_as(file: &str, element: ElementKind, size: f64) -> Run {
     let after = SurfaceView::build(&deck, |_| true);
     let (mut quads, mut ntri, mut sum, mut min) = (0, 0, 0.0, f64::INFINITY);
     let mut hist = [0usize; 5];
+    let mut side_min = f64::INFINITY;
     let mut used = vec![false; after.positions.len()];
     for f in &after.elems {
         let c = f.corners();
         for n in c {
             used[n.idx()] = true;
+        }
+        for k in 0..c.len() {
+            let (a, b) = (c[k], c[(k + 1) % c.len()]);
+            side_min = side_min.min(after.positions[a.idx()].distance(after.positions[b.idx()]));
         }
         if c.len() == 4 {
             let s = quad_scaled_jacobian([0, 1, 2, 3].map(|k| after.positions[c[k].idx()]));
@@ -134,13 +141,19 @@ fn run_as(file: &str, element: ElementKind, size: f64) -> Run {
         sj_min: min,
         sj_mean: sum / quads.max(1) as f64,
         hist,
+        side_min: side_min / size,
         dist: max_distance(&pts, &tris, 2.0 * size),
         diag: (hi - lo).length(),
     }
 }
 
-/// Frozen and hard nodes kept, every node on the input surface.
+/// Frozen and hard nodes kept, every node on the input surface, no side collapsed.
 fn assert_guarantees(file: &str, size: f64, r: &Run) {
+    assert!(
+        r.side_min >= 0.02,
+        "{file} at {size}: a side of {:.3} H",
+        r.side_min
+    );
     assert_eq!(r.report.frozen_nodes.kept, r.report.frozen_nodes.total);
     assert_eq!(r.report.hard_nodes.kept, r.report.hard_nodes.total);
     assert!(
@@ -160,7 +173,7 @@ fn summary(name: &str, r: &Run) -> String {
         .filter(|q| q.triangles_in % 2 == 1)
         .count();
     format!(
-        "{name}: result {}, size {:.2}\n  elements {} -> {} quads + {} triangles ({:.0} % quads)\n  quad SJ min {:.1} mean {:.2}; histogram <0.3 {} <0.5 {} <0.7 {} <0.9 {} >=0.9 {}\n  frozen {}/{} hard {}/{}; faces not ok {failed}; faces with an odd triangle count {odd}\n",
+        "{name}: result {}, size {:.2}\n  elements {} -> {} quads + {} triangles ({:.0} % quads)\n  quad SJ min {:.1} mean {:.2}; histogram <0.3 {} <0.5 {} <0.7 {} <0.9 {} >=0.9 {}\n  shortest side / H >= {:.2}\n  frozen {}/{} hard {}/{}; faces not ok {failed}; faces with an odd triangle count {odd}\n",
         r.report.result,
         r.report.size,
         r.report.counts.patch_elements,
@@ -175,6 +188,7 @@ fn summary(name: &str, r: &Run) -> String {
         r.hist[2],
         r.hist[3],
         r.hist[4],
+        (r.side_min * 100.0).floor() / 100.0,
         r.report.frozen_nodes.kept,
         r.report.frozen_nodes.total,
         r.report.hard_nodes.kept,
@@ -200,7 +214,11 @@ fn quad_dominant_remesh_of_the_real_decks_is_mostly_good_quads_on_the_input_surf
         let share = r.quads as f64 / (r.quads + r.tris) as f64;
         // floors of what the method gives today (the bars are 98 %, 0.4, 0.9)
         assert!(share >= 0.97, "{file} at {size}: {:.3} quads", share);
-        assert!(r.sj_min > 0.35, "{file} at {size}: quad SJ min {}", r.sj_min);
+        assert!(
+            r.sj_min > 0.35,
+            "{file} at {size}: quad SJ min {}",
+            r.sj_min
+        );
         assert!(
             r.sj_mean >= 0.86,
             "{file} at {size}: quad SJ mean {}",
@@ -289,7 +307,11 @@ fn quad_only_remesh_of_the_real_decks_is_all_quads_but_where_no_chord_reaches() 
         let share = r.quads as f64 / (r.quads + r.tris) as f64;
         // floors of what the method gives today (the bars: 100 %, min 0.3, mean 0.85)
         assert!(share >= 0.995, "{file} at {size}: {:.4} quads", share);
-        assert!(r.sj_min > 0.25, "{file} at {size}: quad SJ min {}", r.sj_min);
+        assert!(
+            r.sj_min > 0.25,
+            "{file} at {size}: quad SJ min {}",
+            r.sj_min
+        );
         assert!(
             r.sj_mean >= 0.84,
             "{file} at {size}: quad SJ mean {}",
