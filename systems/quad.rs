@@ -1128,23 +1128,26 @@ fn el_ok(n: &[u32], p2: impl Fn(u32) -> DVec2, p3: impl Fn(u32) -> DVec3, map: &
     }
 }
 
-/// All-quad conversion: every triangle is paired with the nearest other triangle through the
-/// quads between them (breadth-first over interior, unlocked sides, the straight way first), and
-/// the sides the path crosses get a new midpoint. The crossed sides of all paths are summed
-/// modulo 2, so each triangle ends with one split side and each quad with 0, 2 or 4, and every
-/// element has a quad template:
+/// Chords (module docs, step 8): every triangle is paired with the nearest other triangle
+/// through the quads between them (breadth-first over interior, unlocked sides, the straight way
+/// first; a second search for the triangles still alone may also cross triangles already
+/// paired), and the sides the path crosses get a new midpoint. The crossed sides of all paths
+/// are summed modulo 2, so each triangle ends with one or three split sides and each quad with
+/// 0, 2 or 4, and every element has a quad template:
 ///
 /// * a triangle `[a, b, c]` split on `a → b` at `m` becomes the quad `[a, m, b, c]`, its
-///   midpoint pushed away from `c` by [`CHORD_PUSH`] of the way (so the quad is convex and the
-///   half quads beyond it are not flat);
+///   midpoint pushed away from `c`, square to the side, by [`CHORD_PUSH`] of the triangle's
+///   height (so the quad is convex and the half quads beyond it are not flat);
+/// * a triangle split on all three sides becomes three quads round its centroid;
 /// * a quad split on two opposite sides becomes two quads (no new centre);
 /// * a quad split on two adjacent sides becomes three quads round a new centre;
 /// * a quad split on all four sides becomes four quads round a new centre.
 ///
-/// New points are appended to `uv` / `pos` / `keep` (UV midpoints and centroids, lifted onto
-/// the face). A chord whose elements are not all valid ([`el_ok`]) is dropped and the rest split
-/// again ([`CHORD_ROUNDS`]); its two triangles stay. Returns `None`, with nothing changed, when
-/// the last round still has an invalid element.
+/// New points are appended to `uv` / `pos` / `keep` (UV midpoints and centres, lifted onto the
+/// face). An element whose templates are not all valid ([`el_ok`]) or, with `floor`, has a new
+/// quad below it first halves the push of its triangles' midpoints; otherwise its chords are
+/// dropped and the rest split again ([`CHORD_ROUNDS`]); their triangles stay. Returns `None`,
+/// with nothing changed, when the last round still has an invalid element.
 fn chord_split(
     els: &mut Vec<El>,
     uv: &mut Vec<DVec2>,
@@ -1406,7 +1409,6 @@ fn template<V>(
             continue;
         }
         let from = t.els.len();
-        let centre = |t: &mut Templated, c: DVec2| add(c, t);
         let centroid = n.iter().map(|&k| uv[k as usize]).sum::<DVec2>() / m as f64;
         match (m, cnt) {
             (3, 1) => {
@@ -1455,19 +1457,19 @@ fn template<V>(
                     .copied()
                     .find(|&o| convex_at(o))
                     .unwrap_or(centroid);
-                let o = centre(&mut t, c)?;
+                let o = add(c, &mut t)?;
                 t.els.push(El::Q([m0, v(1), m1, o]));
                 t.els.push(El::Q([o, m1, v(2), v(3)]));
                 t.els.push(El::Q([v(0), m0, o, v(3)]));
             }
             (3, 3) => {
-                let o = centre(&mut t, centroid)?;
+                let o = add(centroid, &mut t)?;
                 for k in 0..3 {
                     t.els.push(El::Q([n[k], ms[k]?, o, ms[(k + 2) % 3]?]));
                 }
             }
             (4, 4) => {
-                let o = centre(&mut t, centroid)?;
+                let o = add(centroid, &mut t)?;
                 for k in 0..4 {
                     t.els.push(El::Q([n[k], ms[k]?, o, ms[(k + 3) % 4]?]));
                 }
