@@ -88,12 +88,12 @@ use smallvec::SmallVec;
 use crate::quality::{quad_scaled_jacobian, tri_scaled_jacobian};
 use crate::uvmap::UvIndex;
 
-/// Elements one chord search ([`QuadOptions::all_quad`]) may visit before its triangle is left
+/// Elements one chord search (module docs, step 8) may visit before its triangle is left
 /// unpaired.
 pub const CHORD_VISITS: usize = 4000;
-/// How far a chord's midpoint on a triangle's side is pushed away from the triangle's opposite
-/// corner, as a fraction of that distance (0: on the side, where the triangle's quad would be
-/// flat).
+/// How far a chord's midpoint on a triangle's side is pushed out of the triangle, square to the
+/// side, as a fraction of the triangle's height over it (0: on the side, where the triangle's
+/// quad would be flat).
 pub const CHORD_PUSH: f64 = 0.3;
 
 /// Default [`QuadOptions::chord_quality`]: measured on the shared decks at 0.35, 0.4 and 0.5,
@@ -145,7 +145,7 @@ pub struct QuadOptions {
     /// Triangles one augmenting-path search may visit. Default [`DEFAULT_REPAIR_VISITS`].
     pub repair_visits: usize,
     /// All quads (`--element quad-only`): after the recombination, every triangle left is joined
-    /// to the nearest other one by a chord of split quads (see [`recombine`]), and no poor quad
+    /// to the nearest other one by a chord of split quads (module docs, step 8), and no poor quad
     /// is split into triangles. A face with an odd number of boundary segments keeps one
     /// triangle (no all-quad mesh exists on its boundary). Default `false`.
     pub all_quad: bool,
@@ -187,17 +187,17 @@ pub struct QuadReport {
     pub split: usize,
     /// Smoothing moves made.
     pub moves: usize,
-    /// All-quad mode: triangle pairs joined by a chord of split quads.
+    /// Chords: triangle pairs joined by a chord of split quads.
     pub chords: usize,
-    /// All-quad mode: points the chords added.
+    /// Chords: points they added.
     pub chord_points: usize,
-    /// All-quad mode: triangles left, that no chord reached or whose chord was dropped (an
-    /// odd face keeps one).
+    /// Chords: triangles left after them, that no chord reached or whose chord was dropped
+    /// (an odd face keeps one; before the final split of poor quads in quad-dominant mode).
     pub unpaired: usize,
     /// All-quad mode: pairs of neighbouring triangles left after the chords made into a quad
     /// below the usual quality floor.
     pub last_pairs: usize,
-    /// All-quad mode: a pass of chords was undone because an element stayed invalid after
+    /// Chords: a pass was undone because an element stayed invalid after
     /// smoothing (the face keeps the mesh of the pass before).
     pub chords_undone: bool,
     /// Quads in the result.
@@ -454,13 +454,9 @@ pub fn recombine(
         }
         // smoothing; the next round re-pairs around the triangles left, at the smoothed
         // positions
-        for _ in 0..o.smoothing_passes {
-            let m = smooth(&els, uv, pos, n_fixed, &keep, map);
-            report.moves += m;
-            if m == 0 {
-                break;
-            }
-        }
+        report.moves += repeat(o.smoothing_passes, || {
+            smooth(&els, uv, pos, n_fixed, &keep, map)
+        });
         if !els.iter().any(|e| matches!(e, El::T(_))) {
             break;
         }
@@ -477,40 +473,18 @@ pub fn recombine(
     }
     report.joined = joined;
     if joined > 0 {
-        for _ in 0..o.smoothing_passes {
-            let m = smooth(&els, uv, pos, n_fixed, &keep, map);
-            report.moves += m;
-            if m == 0 {
-                break;
-            }
-        }
+        report.moves += repeat(o.smoothing_passes, || {
+            smooth(&els, uv, pos, n_fixed, &keep, map)
+        });
     }
     report.doublets = remove_doublets(&mut els, uv, pos, n_fixed, &mut keep);
-    for _ in 0..OPTIMISE_PASSES {
-        let m = optimise_worst(&els, uv, pos, n_fixed, &keep, map);
-        report.moves += m;
-        if m == 0 {
-            break;
-        }
-    }
+    report.moves += repeat(OPTIMISE_PASSES, || {
+        optimise_worst(&els, uv, pos, n_fixed, &keep, map)
+    });
     let chords = o.all_quad || o.chords;
     if chords {
         // poor quads split into two better triangles, which the chords turn into quads again
-        let mut split = Vec::with_capacity(els.len());
-        for e in &els {
-            match e {
-                El::Q(q) => match split_poor_quad(*q, uv, pos) {
-                    Some([a, b]) => {
-                        split.push(El::T(a));
-                        split.push(El::T(b));
-                        report.split += 1;
-                    }
-                    None => split.push(*e),
-                },
-                El::T(_) => split.push(*e),
-            }
-        }
-        els = split;
+        report.split += split_poor_quads(&mut els, uv, pos);
     }
     if chords {
         // chords, then smoothing; a second pass takes the triangles whose chords were dropped
@@ -532,24 +506,15 @@ pub fn recombine(
             };
             report.chords += c.paths;
             report.chord_points += c.points;
-            report.unpaired = c.unpaired;
             if c.paths == 0 {
                 break;
             }
-            for _ in 0..o.smoothing_passes {
-                let m = smooth(&els, uv, pos, n_fixed, &keep, map);
-                report.moves += m;
-                if m == 0 {
-                    break;
-                }
-            }
-            for _ in 0..OPTIMISE_PASSES {
-                let m = optimise_worst(&els, uv, pos, n_fixed, &keep, map);
-                report.moves += m;
-                if m == 0 {
-                    break;
-                }
-            }
+            report.moves += repeat(o.smoothing_passes, || {
+                smooth(&els, uv, pos, n_fixed, &keep, map)
+            });
+            report.moves += repeat(OPTIMISE_PASSES, || {
+                optimise_worst(&els, uv, pos, n_fixed, &keep, map)
+            });
             if !all_valid(&els, uv, pos, map) {
                 report.chords_undone = true;
                 (els, *uv, *pos, keep) = saved;
@@ -566,17 +531,13 @@ pub fn recombine(
         keep,
         ..Default::default()
     };
+    if !o.all_quad {
+        report.split += split_poor_quads(&mut els, uv, pos);
+    }
     for e in els {
         match e {
             El::T(t) => out.tris.push(t),
-            El::Q(q) if o.all_quad => out.quads.push(q),
-            El::Q(q) => match split_poor_quad(q, uv, pos) {
-                Some(ts) => {
-                    out.tris.extend(ts);
-                    report.split += 1;
-                }
-                None => out.quads.push(q),
-            },
+            El::Q(q) => out.quads.push(q),
         }
     }
     report.quads = out.quads.len();
@@ -761,15 +722,7 @@ fn join_triangles(
     min_quality: f64,
     map: &FaceMap,
 ) -> usize {
-    // side -> elements
-    let mut side: FxHashMap<(u32, u32), SmallVec<[u32; 2]>> = FxHashMap::default();
-    for (i, e) in els.iter().enumerate() {
-        let n = e.nodes();
-        for k in 0..n.len() {
-            let (a, b) = (n[k], n[(k + 1) % n.len()]);
-            side.entry((a.min(b), a.max(b))).or_default().push(i as u32);
-        }
-    }
+    let side = side_map(els);
     let across = |i: u32, k: usize, els: &[El]| -> Option<u32> {
         let n = els[i as usize].nodes();
         let (a, b) = (n[k], n[(k + 1) % n.len()]);
@@ -1110,12 +1063,60 @@ struct Chords {
 /// nothing with square corners).
 pub const SHORT_SIDE: f64 = 0.25;
 
-/// Rounds of the all-quad chord split: chords that make an invalid element are dropped and the rest are
-/// split again, at most this many times.
+/// Rounds of one chord split: the pushes next to an invalid element are eased or its chords
+/// dropped, and the rest split again, at most this many times.
 pub const CHORD_ROUNDS: usize = 8;
 
-/// Passes of chords and smoothing in all-quad mode.
+/// Passes of chords and smoothing (both quad modes).
 pub const CHORD_PASSES: usize = 2;
+
+/// Run `step` up to `passes` times, until it changes nothing; the changes it made in all.
+fn repeat(passes: usize, mut step: impl FnMut() -> usize) -> usize {
+    let mut all = 0;
+    for _ in 0..passes {
+        let m = step();
+        all += m;
+        if m == 0 {
+            break;
+        }
+    }
+    all
+}
+
+/// Split every quad of `els` that [`split_poor_quad`] would, in place (its two triangles take
+/// its place in the order). Returns the quads split.
+fn split_poor_quads(els: &mut Vec<El>, uv: &[DVec2], pos: &[DVec3]) -> usize {
+    let mut split = 0;
+    let mut out = Vec::with_capacity(els.len());
+    for e in els.iter() {
+        match e {
+            El::Q(q) => match split_poor_quad(*q, uv, pos) {
+                Some([a, b]) => {
+                    out.push(El::T(a));
+                    out.push(El::T(b));
+                    split += 1;
+                }
+                None => out.push(*e),
+            },
+            El::T(_) => out.push(*e),
+        }
+    }
+    *els = out;
+    split
+}
+
+/// Side (as `(min, max)`) → the elements that have it.
+fn side_map(els: &[El]) -> FxHashMap<(u32, u32), SmallVec<[u32; 2]>> {
+    let mut side: FxHashMap<(u32, u32), SmallVec<[u32; 2]>> = FxHashMap::default();
+    for (i, e) in els.iter().enumerate() {
+        let n = e.nodes();
+        for k in 0..n.len() {
+            let (a, b) = (n[k], n[(k + 1) % n.len()]);
+            side.entry((a.min(b), a.max(b))).or_default().push(i as u32);
+        }
+    }
+    side
+}
 
 /// Whether the element with corners `n` is valid: counter-clockwise (triangle) or strictly
 /// convex (quad) in UV, exact, and upright on the surface.
@@ -1158,15 +1159,7 @@ fn chord_split(
     map: &FaceMap,
 ) -> Option<Chords> {
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
-    let mut side: FxHashMap<(u32, u32), SmallVec<[u32; 2]>> = FxHashMap::default();
-    for (i, e) in els.iter().enumerate() {
-        let n = e.nodes();
-        for k in 0..n.len() {
-            side.entry(key(n[k], n[(k + 1) % n.len()]))
-                .or_default()
-                .push(i as u32);
-        }
-    }
+    let side = side_map(els);
     // neighbour of element i across its side k (u32::MAX on a loop side, constraint or seam)
     let nbr: Vec<[u32; 4]> = els
         .iter()
@@ -1517,16 +1510,8 @@ fn pair_any(
     map: &FaceMap,
 ) -> usize {
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
-    let mut side: FxHashMap<(u32, u32), SmallVec<[u32; 2]>> = FxHashMap::default();
-    for (i, e) in els.iter().enumerate() {
-        if let El::T(t) = e {
-            for k in 0..3 {
-                side.entry(key(t[k], t[(k + 1) % 3]))
-                    .or_default()
-                    .push(i as u32);
-            }
-        }
-    }
+    // a side of two triangles (a quad on the other side fails the match below)
+    let side = side_map(els);
     let mut cands: Vec<(f64, u32, u32, [u32; 4])> = Vec::new();
     for (i, e) in els.iter().enumerate() {
         let El::T(t) = e else { continue };
