@@ -37,5 +37,6 @@ pub mod partition;
 pub mod patch;
 pub mod quad;
 pub mod remesh;
+pub mod slide;
 pub mod stitch;
 pub mod topology;

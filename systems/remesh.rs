@@ -98,7 +98,10 @@
 //! [`smooth_cut_points`]: the points of **cut** edges (no feature: where a tube was opened
 //! to flatten it) are smoothed over both sides of the cut and projected onto the input's
 //! facets there, since a cut along mesh edges can zigzag through the input's facets and its
-//! points are boundary points, fixed, for each face's own smoothing.
+//! points are boundary points, fixed, for each face's own smoothing; then, for triangles, the
+//! **boundary sliding** ([`crate::systems::slide`]): the new points of free and feature edges
+//! slide along their polylines over every face that holds them (the two sides of a narrow face
+//! stop facing each other), and the faces whose points moved are flipped and smoothed again.
 //!
 //! ## Assembly ([`assemble`])
 //! One node per global point: kept view nodes ([`MeshNode::Keep`]: corners, frozen, hard,
@@ -131,6 +134,7 @@ use crate::systems::mesh2d::{
 };
 use crate::systems::partition::{PartitionInput, PartitionOptions, Partitioned};
 use crate::systems::quad::{recombine, FaceMap, QuadOptions, QuadReport};
+use crate::systems::slide::{slide_edge_points, SlideReport};
 use crate::uvmap::{UvIndex, UvIndexOptions};
 use crate::view::{ElemIdx, NodeIdx};
 
@@ -159,6 +163,10 @@ pub struct RemeshOptions {
     /// Rounds of 3D-measured edge flips and smoothing after the lift. Default
     /// [`DEFAULT_SMOOTHING_PASSES`].
     pub smoothing_passes: usize,
+    /// Gauss–Seidel passes of the boundary sliding across faces (triangle mode; 0: the points
+    /// of free and feature edges stay where the discretizer put them). Default
+    /// [`crate::systems::slide::SLIDE_PASSES`].
+    pub slide_passes: usize,
     /// Partitioner options (used again when a face is recut for the flattening).
     pub partition: PartitionOptions,
     /// Flattening options.
@@ -178,6 +186,7 @@ impl Default for RemeshOptions {
             size: 1.0,
             transition: DEFAULT_TRANSITION,
             smoothing_passes: DEFAULT_SMOOTHING_PASSES,
+            slide_passes: crate::systems::slide::SLIDE_PASSES,
             partition: PartitionOptions::default(),
             flatten: FlattenOptions::default(),
             discretize: DiscretizeOptions::default(),
@@ -524,7 +533,7 @@ fn stat(v: impl Iterator<Item = f64>) -> Stat {
     }
 }
 
-fn orient(a: DVec2, b: DVec2, c: DVec2) -> f64 {
+pub(crate) fn orient(a: DVec2, b: DVec2, c: DVec2) -> f64 {
     robust::orient2d(
         robust::Coord { x: a.x, y: a.y },
         robust::Coord { x: b.x, y: b.y },
@@ -714,31 +723,73 @@ pub fn mesh_face(
         }
     }
     fm.report.scaled_jacobian = stat(fm.tris.iter().map(|t| sj(&fm, t)));
-    // templates and orientation
+    set_templates(p, &vf.facets, &ix, &mut fm);
+    Ok(fm)
+}
+
+/// Each triangle's template (the original facet under its UV centroid; its element gives the
+/// part and properties) and the count of triangles whose 3D normal opposes it.
+fn set_templates(p: &Partitioned, facets: &[u32], ix: &UvIndex, fm: &mut FaceMesh) {
     let mut facet = Vec::with_capacity(fm.tris.len());
     let mut inverted = 0;
-    for t in fm.tris.iter_mut() {
+    for t in fm.tris.iter() {
         let c = (fm.uv[t[0] as usize] + fm.uv[t[1] as usize] + fm.uv[t[2] as usize]) / 3.0;
         let lt = ix.locate(c).map_or(0, |h| h.tri) as usize;
-        let f = vf.facets[lt];
-        let flipped = p.partition.flip.get(f as usize).copied().unwrap_or(false);
+        let f = facets[lt];
         let n3 = (fm.pos[t[1] as usize] - fm.pos[t[0] as usize])
             .cross(fm.pos[t[2] as usize] - fm.pos[t[0] as usize]);
-        let fnorm = p
-            .facets
-            .normal
-            .get(f as usize)
-            .copied()
-            .unwrap_or(DVec3::ZERO);
-        let face_normal = if flipped { -fnorm } else { fnorm };
-        if n3.dot(face_normal) < 0.0 {
+        if n3.dot(oriented_normal(p, f)) < 0.0 {
             inverted += 1;
         }
         facet.push(f);
     }
     fm.report.inverted = inverted;
     fm.facet = facet;
-    Ok(fm)
+}
+
+/// Flip and smooth a face's new points again (step 3 of [`mesh_face`], `passes` rounds) after
+/// its boundary points slid ([`crate::systems::slide`]), then set its templates again.
+fn resmooth_face(
+    input: &PartitionInput,
+    p: &Partitioned,
+    face: usize,
+    uv: &FaceUv,
+    b: &FaceBoundary2d,
+    fm: &mut FaceMesh,
+    passes: usize,
+) {
+    let Some(vf) = p.partition.faces.get(face) else {
+        return;
+    };
+    let pos3 = &input.view.positions;
+    let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
+    let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
+    let n_in = fm
+        .points
+        .iter()
+        .take_while(|q| matches!(q, FacePoint::Boundary(_)))
+        .count();
+    let mut hit_tri: Vec<u32> = fm
+        .uv
+        .iter()
+        .map(|&q| ix.locate(q).map_or(u32::MAX, |h| h.tri))
+        .collect();
+    let locked = locked_sides(b);
+    for _ in 0..passes {
+        let f = flip_pass(fm, &locked);
+        let mv = smooth_pass(fm, n_in, &ix, &uv.uv, &uv.tris, lift3, &mut hit_tri);
+        fm.report.flips += f;
+        fm.report.moves += mv;
+        if f == 0 && mv == 0 {
+            break;
+        }
+    }
+    fm.report.scaled_jacobian = stat(
+        fm.tris
+            .iter()
+            .map(|t| tri_scaled_jacobian(t.map(|k| fm.pos[k as usize]))),
+    );
+    set_templates(p, &vf.facets, &ix, fm);
 }
 
 type CrossSides =
@@ -919,7 +970,7 @@ fn locked_sides(b: &FaceBoundary2d) -> rustc_hash::FxHashSet<(u32, u32)> {
 
 /// The unit normal of facet `f` as its face uses it (reversed where the face flips it; zero for
 /// a facet the partition does not have).
-fn oriented_normal(p: &Partitioned, f: u32) -> DVec3 {
+pub(crate) fn oriented_normal(p: &Partitioned, f: u32) -> DVec3 {
     let n = p
         .facets
         .normal
@@ -1273,6 +1324,8 @@ pub struct PatchRemesh {
     pub cut_moves: usize,
     /// Per face of the (recut) partition: doubled ([`doubled_faces`]).
     pub doubled: Vec<bool>,
+    /// The boundary sliding ([`slide_edge_points`]; empty in quad mode).
+    pub slide: SlideReport,
 }
 
 /// Run the remesh stages on a partitioned patch (see the module docs). `p` is updated when the
@@ -1308,7 +1361,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
     // faces are meshed in includes the sources of both discretizations
     let mut sources = Vec::new();
     short_segment_sources(p, &discretized, &size, &mut sources);
-    let discretized = if sources.is_empty() {
+    let mut discretized = if sources.is_empty() {
         discretized
     } else {
         let size = SizeField::build_with(input, p, o.size, o.transition, &sources);
@@ -1390,6 +1443,34 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         &mut faces,
         CUT_SMOOTHING_PASSES,
     );
+    // the points of free and feature edges slide along their polylines over both sides, and the
+    // faces whose points moved are smoothed again (triangles only: for quads the halves of
+    // squares are smoothed as quads after the recombination)
+    let slide = if o.quad.is_none() && o.slide_passes > 0 {
+        let s = slide_edge_points(
+            input,
+            p,
+            &domains.faces,
+            &mut discretized.edges,
+            &doubled,
+            &mut faces,
+            o.slide_passes,
+        );
+        let pr: &Partitioned = p;
+        faces.par_iter_mut().enumerate().for_each(|(f, fo)| {
+            let FaceOutcome::Meshed(m) = fo else { return };
+            if !s.touched.get(f).copied().unwrap_or(false) {
+                return;
+            }
+            let (Some(uv), Ok(b)) = (domains.faces.get(f), &discretized.faces[f]) else {
+                return;
+            };
+            resmooth_face(input, pr, f, uv, b, m, o.smoothing_passes);
+        });
+        s
+    } else {
+        SlideReport::default()
+    };
     let tris: usize = faces
         .iter()
         .filter_map(|f| f.mesh())
@@ -1427,6 +1508,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         });
     }
     PatchRemesh {
+        slide,
         cut_moves,
         shared_chords_split: chords,
         doubled,

@@ -382,3 +382,78 @@ fn a_hard_point_near_the_boundary_refines_the_size_field_around_it() {
         "the far corner keeps H"
     );
 }
+
+/// The new points of free and feature edges slide along their polylines across the faces on
+/// both sides: on the wingbox at twice its size, whose stringer flanges are one element wide,
+/// the points of the two sides of a flange stop facing each other (fans of slivers) and
+/// stagger. Every point stays on its virtual edge's mesh edge, at its parameter, bit for bit,
+/// and every face holding it has it there.
+#[test]
+fn edge_points_slide_along_their_polylines_and_mend_narrow_faces() {
+    use orphan_remesh::systems::discretize::{EdgePoint, PointRef};
+    use orphan_remesh::systems::features::EdgeClass;
+    use orphan_remesh::systems::remesh::FacePoint;
+    let deck = orphan_remesh::io::read(&common::fixture("real/wingbox_stitched_together-000.bdf"))
+        .unwrap();
+    let view = SurfaceView::of_deck(&deck);
+    let input = PartitionInput::whole(&view);
+    let run = |slide_passes: usize| {
+        let mut p = partition(&input, &PartitionOptions::default());
+        let o = RemeshOptions {
+            size: 6.0,
+            slide_passes,
+            ..Default::default()
+        };
+        let r = remesh_faces(&input, &mut p, &o);
+        let pm = assemble(&p, &r.discretized.edges, &r.faces, |_| true);
+        let sj: Vec<f64> = pm
+            .elems
+            .iter()
+            .map(|e| {
+                tri_scaled_jacobian([0, 1, 2].map(|k| pm.position(e[k] as usize, &view.positions)))
+            })
+            .collect();
+        let min = sj.iter().copied().fold(f64::INFINITY, f64::min);
+        let mean = sj.iter().sum::<f64>() / sj.len() as f64;
+        (p, r, min, mean)
+    };
+    let (_, off, min0, mean0) = run(0);
+    let (p, on, min1, mean1) = run(orphan_remesh::systems::slide::SLIDE_PASSES);
+    assert_eq!(off.slide.moves, 0);
+    assert!(on.slide.moves > 100, "{:?}", on.slide.moves);
+    assert!(
+        min1 >= min0 + 0.05 && mean1 >= mean0 + 0.02,
+        "sliding: SJ min {min0:.3} -> {min1:.3}, mean {mean0:.3} -> {mean1:.3}"
+    );
+    let pos = &view.positions;
+    for (ve, d) in on.discretized.edges.iter().enumerate() {
+        let v = &p.partition.vedges[ve];
+        for (i, pt) in d.points.iter().enumerate() {
+            if let EdgePoint::OnEdge { edge, t } = *pt {
+                assert!(
+                    v.edges.contains(&edge),
+                    "vedge {ve} point {i} left its polyline"
+                );
+                assert!((0.0..=1.0).contains(&t));
+                let [a, b] = p.mesh.edges[edge as usize];
+                assert_eq!(d.pos[i], pos[a.idx()].lerp(pos[b.idx()], t));
+            }
+        }
+    }
+    for fo in &on.faces {
+        let FaceOutcome::Meshed(m) = fo else { continue };
+        assert_eq!(m.report.inverted, 0);
+        for (k, q) in m.points.iter().enumerate() {
+            if let FacePoint::Boundary(PointRef::EdgePoint { vedge, index }) = *q {
+                // (the points of cut edges are smoothed off their polyline, across the cut)
+                if p.partition.vedges[vedge as usize].class != EdgeClass::Cut {
+                    assert_eq!(
+                        m.pos[k],
+                        on.discretized.edges[vedge as usize].pos[index as usize]
+                    );
+                }
+            }
+        }
+    }
+    eprintln!("sliding: SJ min {min0:.3} -> {min1:.3}, mean {mean0:.3} -> {mean1:.3}");
+}

@@ -1,0 +1,358 @@
+//! **Boundary sliding**: the new points of free and feature edges slide along their virtual
+//! edge's polyline, across every face that holds them, to raise the worst 3D scaled Jacobian of
+//! their triangles.
+//!
+//! Each face is meshed with its boundary points fixed, so two sides of a narrow face (a stringer
+//! flange one or two elements wide at twice the input's size) are sampled independently: where
+//! their points fall opposite each other, the triangles across are fans of right-angled and
+//! obtuse slivers (wingbox at H = 6: scaled Jacobian mean 0.67 on its flanges), and no face's
+//! own smoothing can mend that, since it never moves a boundary point. A point on an edge is
+//! shared by the faces on both sides (two, or more at a non-manifold edge), so it moves once
+//! for all of them, here, after every face is meshed.
+//!
+//! A point moves only along its virtual edge, between its two neighbours on it, so it stays on
+//! the input's feature polyline (a mesh edge at a parameter, as the discretizer placed it,
+//! [`EdgePoint::OnEdge`]) and on the input surface; kept nodes (corners, frozen, hard) never
+//! move. The positions tried are [`SLIDE_SAMPLES`] evenly spaced ones between the neighbours,
+//! then the same number around the best of them at a quarter of the spacing; a move is taken
+//! when the smallest scaled Jacobian over the point's triangles in every face rises, every
+//! triangle stays counter-clockwise in its face's UV (exact `orient2d`) and none turns against
+//! its template facet. Points of cut edges (their own smoothing, off the polyline) and of doubled
+//! faces (whose copies must stay coincident) stay. Points in (virtual edge, index) order,
+//! Gauss–Seidel, so the result does not depend on threads.
+
+use std::collections::BTreeMap;
+
+use glam::{DVec2, DVec3};
+use smallvec::SmallVec;
+
+use crate::quality::tri_scaled_jacobian;
+use crate::systems::discretize::{EdgeDiscretization, EdgePoint, PointRef};
+use crate::systems::features::EdgeClass;
+use crate::systems::flatten::FaceUv;
+use crate::systems::partition::{PartitionInput, Partitioned};
+use crate::systems::remesh::{FaceOutcome, FacePoint, IMPROVE_ABOVE};
+
+/// Positions tried per point and level (evenly spaced between its neighbours on the edge, then
+/// around the best at a quarter of that spacing).
+pub const SLIDE_SAMPLES: usize = 8;
+/// Default Gauss–Seidel passes of [`slide_edge_points`].
+pub const SLIDE_PASSES: usize = 4;
+/// A point keeps at least this fraction of the distance to each neighbour on its edge.
+const SLIDE_MARGIN: f64 = 0.1;
+
+/// One copy of a slid point: the face that holds it and its index in that face's mesh.
+struct Holder {
+    face: u32,
+    point: u32,
+}
+
+/// A position tried: worst scaled Jacobian, mesh edge, parameter, 3D position, UV per copy.
+type Trial = (f64, u32, f64, DVec3, SmallVec<[DVec2; 2]>);
+
+/// What [`slide_edge_points`] did.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct SlideReport {
+    /// Points that could slide (new points of free and feature edges outside doubled faces).
+    pub points: usize,
+    /// Moves made over all passes.
+    pub moves: usize,
+    /// Per face: did one of its points move (its interior wants smoothing again).
+    pub touched: Vec<bool>,
+}
+
+/// The UV in face `f` of the point at parameter `t` on mesh edge `e` (from its first node), or
+/// `None` where the face does not hold the edge or holds it twice at different UVs (a cut).
+fn uv_on_edge(p: &Partitioned, uv: &FaceUv, f: u32, e: u32, t: f64) -> Option<DVec2> {
+    let mesh = &p.mesh;
+    let lo = *mesh.offsets.get(e as usize)? as usize;
+    let hi = *mesh.offsets.get(e as usize + 1)? as usize;
+    let [n0, n1] = *mesh.edges.get(e as usize)?;
+    let vf = p.partition.faces.get(f as usize)?;
+    let mut found: Option<DVec2> = None;
+    for &h in mesh.half.get(lo..hi)? {
+        let facet = h / 3;
+        if p.partition.facet_face.get(facet as usize) != Some(&f) {
+            continue;
+        }
+        let li = vf.facets.binary_search(&facet).ok()?;
+        let tri = uv.tris.get(li)?;
+        let local = |n| {
+            tri.iter()
+                .copied()
+                .find(|&c| uv.nodes.get(c as usize) == Some(&n))
+        };
+        let (c0, c1) = (local(n0)?, local(n1)?);
+        let q = uv.uv.get(c0 as usize)?.lerp(*uv.uv.get(c1 as usize)?, t);
+        match found {
+            None => found = Some(q),
+            Some(r) if r == q => {}
+            Some(_) => return None,
+        }
+    }
+    found.filter(|q| q.is_finite())
+}
+
+/// Slide the new points of free and feature edges along their polylines (see the module docs):
+/// `edges` are updated with the points' new mesh edge, parameter and position, and so are the
+/// points' UV and 3D positions in every face mesh of `faces` that holds them. `uvs` are the
+/// faces' flattenings, `doubled` the faces whose points must stay. Returns what moved.
+pub fn slide_edge_points(
+    input: &PartitionInput,
+    p: &Partitioned,
+    uvs: &[FaceUv],
+    edges: &mut [EdgeDiscretization],
+    doubled: &[bool],
+    faces: &mut [FaceOutcome],
+    passes: usize,
+) -> SlideReport {
+    let pos = &input.view.positions;
+    let mut report = SlideReport {
+        touched: vec![false; faces.len()],
+        ..Default::default()
+    };
+    let slidable = |ve: u32| {
+        p.partition
+            .vedges
+            .get(ve as usize)
+            .is_some_and(|v| v.class != EdgeClass::Cut && v.nodes.len() == v.edges.len() + 1)
+    };
+    // (vedge, index) -> copies
+    let mut at: BTreeMap<(u32, u32), SmallVec<[Holder; 2]>> = BTreeMap::new();
+    for (f, fo) in faces.iter().enumerate() {
+        let FaceOutcome::Meshed(m) = fo else { continue };
+        for (i, q) in m.points.iter().enumerate() {
+            if let FacePoint::Boundary(PointRef::EdgePoint { vedge, index }) = *q {
+                let new_point = matches!(
+                    edges
+                        .get(vedge as usize)
+                        .and_then(|e| e.points.get(index as usize)),
+                    Some(EdgePoint::OnEdge { .. })
+                );
+                if new_point && slidable(vedge) {
+                    at.entry((vedge, index)).or_default().push(Holder {
+                        face: f as u32,
+                        point: i as u32,
+                    });
+                }
+            }
+        }
+    }
+    at.retain(|_, copies| {
+        copies
+            .iter()
+            .all(|c| !doubled.get(c.face as usize).copied().unwrap_or(false))
+    });
+    report.points = at.len();
+    if at.is_empty() || passes == 0 {
+        return report;
+    }
+    // per face: point -> its triangles
+    let mut stars: Vec<rustc_hash::FxHashMap<u32, SmallVec<[u32; 8]>>> =
+        (0..faces.len()).map(|_| Default::default()).collect();
+    for copies in at.values() {
+        for c in copies {
+            stars[c.face as usize].insert(c.point, SmallVec::new());
+        }
+    }
+    for (f, st) in stars.iter_mut().enumerate() {
+        if st.is_empty() {
+            continue;
+        }
+        let Some(m) = faces[f].mesh() else { continue };
+        for (t, tri) in m.tris.iter().enumerate() {
+            for &k in tri {
+                if let Some(list) = st.get_mut(&k) {
+                    list.push(t as u32);
+                }
+            }
+        }
+    }
+    // per vedge: cumulative arc length along its nodes
+    let mut cum: rustc_hash::FxHashMap<u32, Vec<f64>> = Default::default();
+    for &(ve, _) in at.keys() {
+        cum.entry(ve).or_insert_with(|| {
+            let v = &p.partition.vedges[ve as usize];
+            let mut c = Vec::with_capacity(v.nodes.len());
+            let mut s = 0.0;
+            c.push(0.0);
+            for w in v.nodes.windows(2) {
+                s += pos[w[0].idx()].distance(pos[w[1].idx()]);
+                c.push(s);
+            }
+            c
+        });
+    }
+    // the arc-length parameter of point `idx` of vedge `ve`
+    let param = |edges: &[EdgeDiscretization], ve: u32, idx: usize| -> Option<f64> {
+        let v = &p.partition.vedges[ve as usize];
+        let c = &cum[&ve];
+        match *edges[ve as usize].points.get(idx)? {
+            EdgePoint::Node(n) => {
+                // the node's first occurrence from the point's neighbours' side is enough: a
+                // closed edge's start is its end (handled by the caller)
+                let i = v.nodes.iter().position(|&x| x == n)?;
+                Some(c[i])
+            }
+            EdgePoint::OnEdge { edge, t } => {
+                let j = v.edges.iter().position(|&x| x == edge)?;
+                let [e0, _] = p.mesh.edges[edge as usize];
+                let along = if e0 == v.nodes[j] { t } else { 1.0 - t };
+                Some(c[j] + along * (c[j + 1] - c[j]))
+            }
+        }
+    };
+    let normal_of = |t: u32| crate::systems::remesh::oriented_normal(p, t);
+    for _ in 0..passes {
+        let mut moved = 0;
+        for (&(ve, idx), copies) in &at {
+            let v = &p.partition.vedges[ve as usize];
+            let c = &cum[&ve];
+            let total = *c.last().unwrap_or(&0.0);
+            let npts = edges[ve as usize].points.len();
+            let closes = v.nodes.first() == v.nodes.last() && v.nodes.len() > 1;
+            let idx = idx as usize;
+            if idx == 0 {
+                continue;
+            }
+            let (Some(s_prev), Some(s0)) = (param(edges, ve, idx - 1), param(edges, ve, idx))
+            else {
+                continue;
+            };
+            let s_next = if idx + 1 < npts {
+                match param(edges, ve, idx + 1) {
+                    Some(s) => s,
+                    None => continue,
+                }
+            } else if closes {
+                total
+            } else {
+                continue;
+            };
+            if !(s_prev < s0 && s0 < s_next) {
+                continue;
+            }
+            // the point at parameter s: (mesh edge, t, 3D position)
+            let at_param = |s: f64| -> Option<(u32, f64, DVec3)> {
+                let j = c.partition_point(|&x| x <= s).saturating_sub(1);
+                let j = j.min(v.edges.len().checked_sub(1)?);
+                let len = c[j + 1] - c[j];
+                let along = if len > 0.0 {
+                    ((s - c[j]) / len).clamp(0.0, 1.0)
+                } else {
+                    0.5
+                };
+                let e = v.edges[j];
+                let [e0, e1] = p.mesh.edges[e as usize];
+                let t = if e0 == v.nodes[j] { along } else { 1.0 - along };
+                Some((e, t, pos[e0.idx()].lerp(pos[e1.idx()], t)))
+            };
+            // the worst scaled Jacobian of the point's triangles at (x, UV per copy), or None
+            // where one is invalid
+            let eval = |faces: &[FaceOutcome], x: DVec3, uvq: &[DVec2]| -> Option<f64> {
+                let mut q = f64::INFINITY;
+                for (ci, cp) in copies.iter().enumerate() {
+                    let m = faces[cp.face as usize].mesh()?;
+                    for &t in stars[cp.face as usize].get(&cp.point)? {
+                        let tri = m.tris[t as usize];
+                        let x3 = tri.map(|k| if k == cp.point { x } else { m.pos[k as usize] });
+                        let u2 = tri.map(|k| {
+                            if k == cp.point {
+                                uvq[ci]
+                            } else {
+                                m.uv[k as usize]
+                            }
+                        });
+                        if crate::systems::remesh::orient(u2[0], u2[1], u2[2]) <= 0.0 {
+                            return None;
+                        }
+                        let n = (x3[1] - x3[0]).cross(x3[2] - x3[0]);
+                        let tmpl = m.facet.get(t as usize).copied().unwrap_or(0);
+                        if n.dot(normal_of(tmpl)) <= 0.0 {
+                            return None;
+                        }
+                        q = q.min(tri_scaled_jacobian(x3));
+                    }
+                }
+                Some(q)
+            };
+            let Some(m0) = faces[copies[0].face as usize].mesh() else {
+                continue;
+            };
+            let x0 = m0.pos[copies[0].point as usize];
+            let uv0: SmallVec<[DVec2; 2]> = copies
+                .iter()
+                .map(|cp| {
+                    faces[cp.face as usize]
+                        .mesh()
+                        .map_or(DVec2::NAN, |m| m.uv[cp.point as usize])
+                })
+                .collect();
+            let Some(q0) = eval(faces, x0, &uv0) else {
+                continue;
+            };
+            if q0 >= IMPROVE_ABOVE {
+                continue;
+            }
+            let lo = s_prev + SLIDE_MARGIN * (s_next - s_prev);
+            let hi = s_next - SLIDE_MARGIN * (s_next - s_prev);
+            if hi <= lo {
+                continue;
+            }
+            let try_at = |s: f64| -> Option<Trial> {
+                let (e, t, x) = at_param(s)?;
+                let mut uvq: SmallVec<[DVec2; 2]> = SmallVec::new();
+                for cp in copies {
+                    uvq.push(uv_on_edge(p, uvs.get(cp.face as usize)?, cp.face, e, t)?);
+                }
+                let q = eval(faces, x, &uvq)?;
+                Some((q, e, t, x, uvq))
+            };
+            let step = (hi - lo) / (SLIDE_SAMPLES - 1) as f64;
+            let mut best: Option<Trial> = None;
+            let mut best_s = s0;
+            let consider = |s: f64, best: &mut Option<Trial>, best_s: &mut f64| {
+                if let Some(r) = try_at(s) {
+                    let better = match best {
+                        None => r.0 > q0 + 1e-9,
+                        Some((bq, ..)) => r.0 > *bq,
+                    };
+                    if better {
+                        *best = Some(r);
+                        *best_s = s;
+                    }
+                }
+            };
+            for k in 0..SLIDE_SAMPLES {
+                consider(lo + step * k as f64, &mut best, &mut best_s);
+            }
+            let centre = if best.is_some() { best_s } else { s0 };
+            let fine = step / 4.0;
+            for k in 0..SLIDE_SAMPLES {
+                let s = centre + fine * (k as f64 - (SLIDE_SAMPLES as f64 - 1.0) / 2.0);
+                if s > lo && s < hi {
+                    consider(s, &mut best, &mut best_s);
+                }
+            }
+            let Some((_, e, t, x, uvq)) = best else {
+                continue;
+            };
+            for (ci, cp) in copies.iter().enumerate() {
+                if let FaceOutcome::Meshed(m) = &mut faces[cp.face as usize] {
+                    m.pos[cp.point as usize] = x;
+                    m.uv[cp.point as usize] = uvq[ci];
+                }
+                report.touched[cp.face as usize] = true;
+            }
+            let d = &mut edges[ve as usize];
+            d.points[idx] = EdgePoint::OnEdge { edge: e, t };
+            d.pos[idx] = x;
+            moved += 1;
+        }
+        report.moves += moved;
+        if moved == 0 {
+            break;
+        }
+    }
+    report
+}
