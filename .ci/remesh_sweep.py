@@ -391,7 +391,7 @@ def main():
     from surfmesh_io import read_mesh
 
     os.makedirs(a.out, exist_ok=True)
-    factors = [float(x) for x in a.factors.split(",")]
+    factors = [float(x) for x in a.factors.split(",") if x.strip()]
     quad_factors = [float(x) for x in a.quad_factors.split(",") if x.strip()]
     quad_only_factors = [float(x) for x in a.quad_only_factors.split(",") if x.strip()]
 

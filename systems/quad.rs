@@ -299,16 +299,42 @@ fn el_quality(pos: &[DVec3], e: &El, v: usize, pv: DVec3) -> f64 {
     let p = |k: u32| if k as usize == v { pv } else { pos[k as usize] };
     match e {
         El::T(t) => tri_scaled_jacobian(t.map(p)),
-        El::Q(q) => {
-            let c = q.map(p);
-            let (lo, hi) = (0..4)
-                .map(|k| c[k].distance_squared(c[(k + 1) % 4]))
-                .fold((f64::INFINITY, 0.0f64), |(a, b), l| (a.min(l), b.max(l)));
-            // the scaled Jacobian does not see a side shrinking to nothing (its corners can
-            // stay square): a side below SHORT_SIDE of the longest counts against it
-            quad_scaled_jacobian(c).min((lo / hi).sqrt() / SHORT_SIDE)
-        }
+        El::Q(q) => quad_quality(q.map(p)),
     }
+}
+
+/// The quality the quad smoothers measure: the 3D scaled Jacobian, capped at the shortest
+/// side over the longest divided by [`SHORT_SIDE`] (the scaled Jacobian does not see a side
+/// shrinking to nothing: its corners can stay square).
+pub(crate) fn quad_quality(c: [DVec3; 4]) -> f64 {
+    let (lo, hi) = (0..4)
+        .map(|k| c[k].distance_squared(c[(k + 1) % 4]))
+        .fold((f64::INFINITY, 0.0f64), |(a, b), l| (a.min(l), b.max(l)));
+    quad_scaled_jacobian(c).min((lo / hi).sqrt() / SHORT_SIDE)
+}
+
+/// Smooth a recombined face's new points again (index `>= n_fixed`; `passes` rounds of the
+/// smoothing, then the worst-first moves, as in [`recombine`]) after its boundary points moved
+/// ([`crate::systems::slide`]). Returns the moves made.
+pub(crate) fn resmooth(
+    tris: &[[u32; 3]],
+    quads: &[[u32; 4]],
+    uv: &mut [DVec2],
+    pos: &mut [DVec3],
+    n_fixed: usize,
+    map: &FaceMap,
+    passes: usize,
+) -> usize {
+    let els: Vec<El> = tris
+        .iter()
+        .map(|&t| El::T(t))
+        .chain(quads.iter().map(|&q| El::Q(q)))
+        .collect();
+    let keep = vec![true; uv.len()];
+    repeat(passes, || smooth(&els, uv, pos, n_fixed, &keep, map))
+        + repeat(OPTIMISE_PASSES, || {
+            optimise_worst(&els, uv, pos, n_fixed, &keep, map)
+        })
 }
 
 /// Whether element `e` with point `v` at `pv` (UV) / `x` (3D) is valid: counter-clockwise

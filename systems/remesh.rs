@@ -84,7 +84,9 @@
 //!    flips and smoothing of step 3 are skipped (they pull towards equilateral triangles), the
 //!    discretization gives every face an even boundary where it can
 //!    ([`DiscretizeOptions::even_faces`]), and after the cross-face steps below each face is
-//!    recombined ([`crate::systems::quad`]).
+//!    recombined ([`crate::systems::quad`]); then the boundary sliding runs on the recombined
+//!    faces (measured on their quads and triangles, a quad never traded for a triangle nor a
+//!    triangle for a quad) and the faces whose points moved get the quad smoothing again.
 //! 5. **Template**: each triangle takes the original facet under its UV centroid (its element gives
 //!    the part and properties), and is oriented like that element (reversed where the facet is used
 //!    flipped in the face).
@@ -163,8 +165,9 @@ pub struct RemeshOptions {
     /// Rounds of 3D-measured edge flips and smoothing after the lift. Default
     /// [`DEFAULT_SMOOTHING_PASSES`].
     pub smoothing_passes: usize,
-    /// Gauss–Seidel passes of the boundary sliding across faces (triangle mode; 0: the points
-    /// of free and feature edges stay where the discretizer put them). Default
+    /// Gauss–Seidel passes of the boundary sliding across faces (after the smoothing for
+    /// triangles, after the recombination for quads; 0: the points of free and feature edges
+    /// stay where the discretizer put them). Default
     /// [`crate::systems::slide::SLIDE_PASSES`].
     pub slide_passes: usize,
     /// Partitioner options (used again when a face is recut for the flattening).
@@ -764,11 +767,7 @@ fn resmooth_face(
     let pos3 = &input.view.positions;
     let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
     let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
-    let n_in = fm
-        .points
-        .iter()
-        .take_while(|q| matches!(q, FacePoint::Boundary(_)))
-        .count();
+    let n_in = boundary_points(fm);
     let mut hit_tri: Vec<u32> = fm
         .uv
         .iter()
@@ -865,11 +864,7 @@ fn recombine_face(
     let pos3 = &input.view.positions;
     let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
     let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
-    let n_fixed = m
-        .points
-        .iter()
-        .take_while(|q| matches!(q, FacePoint::Boundary(_)))
-        .count();
+    let n_fixed = boundary_points(m);
     let locked = locked_sides(b);
     let up = |t: u32| {
         vf.facets
@@ -901,9 +896,16 @@ fn recombine_face(
     let renum = |k: u32| new_id[k as usize];
     m.tris = r.tris.iter().map(|t| t.map(renum)).collect();
     m.quads = r.quads.iter().map(|q| q.map(renum)).collect();
+    finish_recombined(p, &vf.facets, &ix, m);
+    m.report.quad = Some(r.report);
+}
+
+/// A recombined face's templates (the original facet under each element's UV centroid), its
+/// triangles' and quads' 3D scaled Jacobian and its count of inverted elements.
+fn finish_recombined(p: &Partitioned, facets: &[u32], ix: &UvIndex, m: &mut FaceMesh) {
     let facet_at = |c: DVec2| {
         let lt = ix.locate(c).map_or(0, |h| h.tri) as usize;
-        vf.facets.get(lt).copied().unwrap_or(0)
+        facets.get(lt).copied().unwrap_or(0)
     };
     m.facet = m
         .tris
@@ -949,7 +951,43 @@ fn recombine_face(
                     < 0.0
             })
             .count();
-    m.report.quad = Some(r.report);
+}
+
+/// Smooth a recombined face's new points again ([`crate::systems::quad`]'s smoothing, `passes`
+/// rounds) after its boundary points slid ([`crate::systems::slide`]), then set its templates
+/// and quality again.
+fn resmooth_recombined(
+    input: &PartitionInput,
+    p: &Partitioned,
+    face: usize,
+    uv: &FaceUv,
+    m: &mut FaceMesh,
+    passes: usize,
+) {
+    let Some(vf) = p.partition.faces.get(face) else {
+        return;
+    };
+    let pos3 = &input.view.positions;
+    let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
+    let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
+    let n_fixed = boundary_points(m);
+    let up = |t: u32| {
+        vf.facets
+            .get(t as usize)
+            .map_or(DVec3::ZERO, |&f| oriented_normal(p, f))
+    };
+    let map = FaceMap {
+        ix: &ix,
+        lift3: &lift3,
+        up: &up,
+    };
+    let moves = crate::systems::quad::resmooth(
+        &m.tris, &m.quads, &mut m.uv, &mut m.pos, n_fixed, &map, passes,
+    );
+    if let Some(q) = m.report.quad.as_mut() {
+        q.moves += moves;
+    }
+    finish_recombined(p, &vf.facets, &ix, m);
 }
 
 /// The sides of a face's boundary that must stay edges: its loop sides and constraints, as
@@ -982,6 +1020,14 @@ pub(crate) fn oriented_normal(p: &Partitioned, f: u32) -> DVec3 {
     } else {
         n
     }
+}
+
+/// The number of a face mesh's boundary points (they come first).
+fn boundary_points(m: &FaceMesh) -> usize {
+    m.points
+        .iter()
+        .take_while(|q| matches!(q, FacePoint::Boundary(_)))
+        .count()
 }
 
 /// Keep the items whose flag is set.
@@ -1324,7 +1370,7 @@ pub struct PatchRemesh {
     pub cut_moves: usize,
     /// Per face of the (recut) partition: doubled ([`doubled_faces`]).
     pub doubled: Vec<bool>,
-    /// The boundary sliding ([`slide_edge_points`]; empty in quad mode).
+    /// The boundary sliding ([`slide_edge_points`]).
     pub slide: SlideReport,
 }
 
@@ -1419,11 +1465,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
     // final
     for f in faces.iter_mut() {
         if let FaceOutcome::Meshed(m) = f {
-            let n_in = m
-                .points
-                .iter()
-                .take_while(|q| matches!(q, FacePoint::Boundary(_)))
-                .count();
+            let n_in = boundary_points(m);
             let c = collapse_coincident(m, n_in, COINCIDENT_RATIO * size.target);
             if c > 0 {
                 m.report.collapsed += c;
@@ -1446,7 +1488,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
     // the points of free and feature edges slide along their polylines over both sides, and the
     // faces whose points moved are smoothed again (triangles only: for quads the halves of
     // squares are smoothed as quads after the recombination)
-    let slide = if o.quad.is_none() && o.slide_passes > 0 {
+    let mut slide = if o.quad.is_none() && o.slide_passes > 0 {
         let s = slide_edge_points(
             input,
             p,
@@ -1506,6 +1548,35 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
             seconds: t.elapsed().as_secs_f64(),
             items: quads,
         });
+        if o.slide_passes > 0 {
+            // the boundary sliding, measured on the quads, and the faces whose points moved
+            // smoothed again as quads
+            let t = Instant::now();
+            slide = slide_edge_points(
+                input,
+                p,
+                &domains.faces,
+                &mut discretized.edges,
+                &doubled,
+                &mut faces,
+                o.slide_passes,
+            );
+            let pr: &Partitioned = p;
+            faces.par_iter_mut().enumerate().for_each(|(f, fo)| {
+                let FaceOutcome::Meshed(m) = fo else { return };
+                if !slide.touched.get(f).copied().unwrap_or(false) {
+                    return;
+                }
+                if let Some(uv) = domains.faces.get(f) {
+                    resmooth_recombined(input, pr, f, uv, m, qo.smoothing_passes);
+                }
+            });
+            stages.push(StageTime {
+                name: "slide boundary points".into(),
+                seconds: t.elapsed().as_secs_f64(),
+                items: slide.points,
+            });
+        }
     }
     PatchRemesh {
         slide,

@@ -15,7 +15,8 @@
 //! [`EdgePoint::OnEdge`]) and on the input surface; kept nodes (corners, frozen, hard) never
 //! move. The positions tried are [`SLIDE_SAMPLES`] evenly spaced ones between the neighbours,
 //! then the same number around the best of them at a quarter of the spacing; a move is taken
-//! when the smallest scaled Jacobian over the point's triangles in every face rises, every
+//! when the smallest scaled Jacobian over the point's elements in every face rises (and neither
+//! that of its quads nor that of its triangles drops), every
 //! triangle stays counter-clockwise in its face's UV (exact `orient2d`) and none turns against
 //! its template facet. Points of cut edges (their own smoothing, off the polyline) and of doubled
 //! faces (whose copies must stay coincident) stay. Points in (virtual edge, index) order,
@@ -48,7 +49,41 @@ struct Holder {
 }
 
 /// A position tried: worst scaled Jacobian, mesh edge, parameter, 3D position, UV per copy.
-type Trial = (f64, u32, f64, DVec3, SmallVec<[DVec2; 2]>);
+type Trial = (Worst, u32, f64, DVec3, SmallVec<[DVec2; 2]>);
+
+/// The worst quality of a point's elements: of all, of its quads, of its triangles.
+#[derive(Clone, Copy, Debug)]
+struct Worst {
+    all: f64,
+    quads: f64,
+    tris: f64,
+}
+
+impl Default for Worst {
+    fn default() -> Self {
+        Worst {
+            all: f64::INFINITY,
+            quads: f64::INFINITY,
+            tris: f64::INFINITY,
+        }
+    }
+}
+
+impl Worst {
+    fn add(&mut self, quad: bool, q: f64) {
+        self.all = self.all.min(q);
+        if quad {
+            self.quads = self.quads.min(q);
+        } else {
+            self.tris = self.tris.min(q);
+        }
+    }
+    /// The worst of all rises, and neither the worst quad nor the worst triangle drops (a
+    /// quad is not traded for a triangle, nor a triangle for a quad).
+    fn better_than(&self, o: &Worst) -> bool {
+        self.all > o.all + 1e-9 && self.quads >= o.quads && self.tris >= o.tris
+    }
+}
 
 /// What [`slide_edge_points`] did.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -160,10 +195,16 @@ pub fn slide_edge_points(
             continue;
         }
         let Some(m) = faces[f].mesh() else { continue };
-        for (t, tri) in m.tris.iter().enumerate() {
-            for &k in tri {
+        // elements: the triangles, then the quads
+        let els = m
+            .tris
+            .iter()
+            .map(|t| &t[..])
+            .chain(m.quads.iter().map(|q| &q[..]));
+        for (e, nodes) in els.enumerate() {
+            for &k in nodes {
                 if let Some(list) = st.get_mut(&k) {
-                    list.push(t as u32);
+                    list.push(e as u32);
                 }
             }
         }
@@ -249,29 +290,59 @@ pub fn slide_edge_points(
             };
             // the worst scaled Jacobian of the point's triangles at (x, UV per copy), or None
             // where one is invalid
-            let eval = |faces: &[FaceOutcome], x: DVec3, uvq: &[DVec2]| -> Option<f64> {
-                let mut q = f64::INFINITY;
+            let eval = |faces: &[FaceOutcome], x: DVec3, uvq: &[DVec2]| -> Option<Worst> {
+                let mut q = Worst::default();
                 for (ci, cp) in copies.iter().enumerate() {
                     let m = faces[cp.face as usize].mesh()?;
-                    for &t in stars[cp.face as usize].get(&cp.point)? {
-                        let tri = m.tris[t as usize];
-                        let x3 = tri.map(|k| if k == cp.point { x } else { m.pos[k as usize] });
-                        let u2 = tri.map(|k| {
-                            if k == cp.point {
-                                uvq[ci]
-                            } else {
-                                m.uv[k as usize]
-                            }
+                    let nt = m.tris.len();
+                    for &e in stars[cp.face as usize].get(&cp.point)? {
+                        let e = e as usize;
+                        let nodes: &[u32] = if e < nt { &m.tris[e] } else { &m.quads[e - nt] };
+                        let x3: SmallVec<[DVec3; 4]> = nodes
+                            .iter()
+                            .map(|&k| if k == cp.point { x } else { m.pos[k as usize] })
+                            .collect();
+                        let u2: SmallVec<[DVec2; 4]> = nodes
+                            .iter()
+                            .map(|&k| {
+                                if k == cp.point {
+                                    uvq[ci]
+                                } else {
+                                    m.uv[k as usize]
+                                }
+                            })
+                            .collect();
+                        let n = nodes.len();
+                        // counter-clockwise (a triangle) or strictly convex (a quad) in UV
+                        let convex = (0..n).all(|k| {
+                            crate::systems::remesh::orient(
+                                u2[(k + n - 1) % n],
+                                u2[k],
+                                u2[(k + 1) % n],
+                            ) > 0.0
                         });
-                        if crate::systems::remesh::orient(u2[0], u2[1], u2[2]) <= 0.0 {
+                        if !convex {
                             return None;
                         }
-                        let n = (x3[1] - x3[0]).cross(x3[2] - x3[0]);
-                        let tmpl = m.facet.get(t as usize).copied().unwrap_or(0);
-                        if n.dot(normal_of(tmpl)) <= 0.0 {
+                        let (normal, tmpl, quality) = if e < nt {
+                            let c = [x3[0], x3[1], x3[2]];
+                            (
+                                (c[1] - c[0]).cross(c[2] - c[0]),
+                                m.facet.get(e).copied().unwrap_or(0),
+                                tri_scaled_jacobian(c),
+                            )
+                        } else {
+                            let c = [x3[0], x3[1], x3[2], x3[3]];
+                            (
+                                (c[2] - c[0]).cross(c[3] - c[1]),
+                                m.quad_facet.get(e - nt).copied().unwrap_or(0),
+                                crate::systems::quad::quad_quality(c),
+                            )
+                        };
+                        if normal.dot(normal_of(tmpl)) <= 0.0 {
                             return None;
                         }
-                        q = q.min(tri_scaled_jacobian(x3));
+                        q.add(e >= nt, quality);
                     }
                 }
                 Some(q)
@@ -291,7 +362,7 @@ pub fn slide_edge_points(
             let Some(q0) = eval(faces, x0, &uv0) else {
                 continue;
             };
-            if q0 >= IMPROVE_ABOVE {
+            if q0.all >= IMPROVE_ABOVE {
                 continue;
             }
             let lo = s_prev + SLIDE_MARGIN * (s_next - s_prev);
@@ -314,8 +385,8 @@ pub fn slide_edge_points(
             let consider = |s: f64, best: &mut Option<Trial>, best_s: &mut f64| {
                 if let Some(r) = try_at(s) {
                     let better = match best {
-                        None => r.0 > q0 + 1e-9,
-                        Some((bq, ..)) => r.0 > *bq,
+                        None => r.0.better_than(&q0),
+                        Some((bq, ..)) => r.0.better_than(bq),
                     };
                     if better {
                         *best = Some(r);
