@@ -313,15 +313,17 @@ pub(crate) fn quad_quality(c: [DVec3; 4]) -> f64 {
     quad_scaled_jacobian(c).min((lo / hi).sqrt() / SHORT_SIDE)
 }
 
-/// Smooth a recombined face's new points again (index `>= n_fixed`; `passes` rounds of the
-/// smoothing, then the worst-first moves, as in [`recombine`]) after its boundary points moved
+/// Smooth a recombined face's new points again (index `>= n_fixed` and set in `active`;
+/// `passes` rounds of the smoothing, then the worst-first moves, as in [`recombine`]) after its boundary points moved
 /// ([`crate::systems::slide`]). Returns the moves made.
+#[allow(clippy::too_many_arguments)]
 pub(crate) fn resmooth(
     tris: &[[u32; 3]],
     quads: &[[u32; 4]],
     uv: &mut [DVec2],
     pos: &mut [DVec3],
     n_fixed: usize,
+    active: &[bool],
     map: &FaceMap,
     passes: usize,
 ) -> usize {
@@ -330,10 +332,9 @@ pub(crate) fn resmooth(
         .map(|&t| El::T(t))
         .chain(quads.iter().map(|&q| El::Q(q)))
         .collect();
-    let keep = vec![true; uv.len()];
-    repeat(passes, || smooth(&els, uv, pos, n_fixed, &keep, map))
+    repeat(passes, || smooth(&els, uv, pos, n_fixed, active, map))
         + repeat(OPTIMISE_PASSES, || {
-            optimise_worst(&els, uv, pos, n_fixed, &keep, map)
+            optimise_worst(&els, uv, pos, n_fixed, active, map)
         })
 }
 

@@ -953,15 +953,16 @@ fn finish_recombined(p: &Partitioned, facets: &[u32], ix: &UvIndex, m: &mut Face
             .count();
 }
 
-/// Smooth a recombined face's new points again ([`crate::systems::quad`]'s smoothing, `passes`
-/// rounds) after its boundary points slid ([`crate::systems::slide`]), then set its templates
-/// and quality again.
+/// Smooth a recombined face's new points within [`RESMOOTH_RINGS`] element rings of the
+/// `moved` points again ([`crate::systems::quad`]'s smoothing, `passes` rounds) after its
+/// boundary points slid ([`crate::systems::slide`]), then set its templates and quality again.
 fn resmooth_recombined(
     input: &PartitionInput,
     p: &Partitioned,
     face: usize,
     uv: &FaceUv,
     m: &mut FaceMesh,
+    moved: &[u32],
     passes: usize,
 ) {
     let Some(vf) = p.partition.faces.get(face) else {
@@ -981,8 +982,31 @@ fn resmooth_recombined(
         lift3: &lift3,
         up: &up,
     };
+    // the points near the moved ones
+    let mut near = vec![false; m.points.len()];
+    for &k in moved {
+        if let Some(x) = near.get_mut(k as usize) {
+            *x = true;
+        }
+    }
+    for _ in 0..RESMOOTH_RINGS {
+        let mut next = near.clone();
+        let els = m
+            .tris
+            .iter()
+            .map(|t| &t[..])
+            .chain(m.quads.iter().map(|q| &q[..]));
+        for e in els {
+            if e.iter().any(|&k| near[k as usize]) {
+                for &k in e {
+                    next[k as usize] = true;
+                }
+            }
+        }
+        near = next;
+    }
     let moves = crate::systems::quad::resmooth(
-        &m.tris, &m.quads, &mut m.uv, &mut m.pos, n_fixed, &map, passes,
+        &m.tris, &m.quads, &mut m.uv, &mut m.pos, n_fixed, &near, &map, passes,
     );
     if let Some(q) = m.report.quad.as_mut() {
         q.moves += moves;
@@ -1021,6 +1045,10 @@ pub(crate) fn oriented_normal(p: &Partitioned, f: u32) -> DVec3 {
         n
     }
 }
+
+/// After the boundary sliding, a recombined face is smoothed again this many element rings
+/// around the points that moved.
+pub const RESMOOTH_RINGS: usize = 3;
 
 /// The number of a face mesh's boundary points (they come first).
 fn boundary_points(m: &FaceMesh) -> usize {
@@ -1501,7 +1529,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         let pr: &Partitioned = p;
         faces.par_iter_mut().enumerate().for_each(|(f, fo)| {
             let FaceOutcome::Meshed(m) = fo else { return };
-            if !s.touched.get(f).copied().unwrap_or(false) {
+            if s.moved.get(f).is_none_or(|m| m.is_empty()) {
                 return;
             }
             let (Some(uv), Ok(b)) = (domains.faces.get(f), &discretized.faces[f]) else {
@@ -1564,11 +1592,11 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
             let pr: &Partitioned = p;
             faces.par_iter_mut().enumerate().for_each(|(f, fo)| {
                 let FaceOutcome::Meshed(m) = fo else { return };
-                if !slide.touched.get(f).copied().unwrap_or(false) {
+                let Some(moved) = slide.moved.get(f).filter(|m| !m.is_empty()) else {
                     return;
-                }
+                };
                 if let Some(uv) = domains.faces.get(f) {
-                    resmooth_recombined(input, pr, f, uv, m, qo.smoothing_passes);
+                    resmooth_recombined(input, pr, f, uv, m, moved, qo.smoothing_passes);
                 }
             });
             stages.push(StageTime {

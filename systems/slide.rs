@@ -92,8 +92,8 @@ pub struct SlideReport {
     pub points: usize,
     /// Moves made over all passes.
     pub moves: usize,
-    /// Per face: did one of its points move (its interior wants smoothing again).
-    pub touched: Vec<bool>,
+    /// Per face: the points that moved (its mesh around them wants smoothing again), ascending.
+    pub moved: Vec<Vec<u32>>,
 }
 
 /// The UV in face `f` of the point at parameter `t` on mesh edge `e` (from its first node), or
@@ -143,7 +143,7 @@ pub fn slide_edge_points(
 ) -> SlideReport {
     let pos = &input.view.positions;
     let mut report = SlideReport {
-        touched: vec![false; faces.len()],
+        moved: vec![Vec::new(); faces.len()],
         ..Default::default()
     };
     let slidable = |ve: u32| {
@@ -413,7 +413,7 @@ pub fn slide_edge_points(
                     m.pos[cp.point as usize] = x;
                     m.uv[cp.point as usize] = uvq[ci];
                 }
-                report.touched[cp.face as usize] = true;
+                report.moved[cp.face as usize].push(cp.point);
             }
             let d = &mut edges[ve as usize];
             d.points[idx] = EdgePoint::OnEdge { edge: e, t };
@@ -424,6 +424,10 @@ pub fn slide_edge_points(
         if moved == 0 {
             break;
         }
+    }
+    for m in report.moved.iter_mut() {
+        m.sort_unstable();
+        m.dedup();
     }
     report
 }
