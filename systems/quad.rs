@@ -314,8 +314,8 @@ pub(crate) fn quad_quality(c: [DVec3; 4]) -> f64 {
 }
 
 /// Smooth a recombined face's new points again (index `>= n_fixed` and set in `active`;
-/// `passes` rounds of the smoothing, then the worst-first moves, as in [`recombine`]) after its boundary points moved
-/// ([`crate::systems::slide`]). Returns the moves made.
+/// `passes` rounds of the smoothing, then the worst-first moves, as in [`recombine`]) after
+/// its boundary points moved ([`crate::systems::slide`]). Returns the moves made.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn resmooth(
     tris: &[[u32; 3]],

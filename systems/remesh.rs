@@ -861,13 +861,48 @@ fn recombine_face(
     let Some(vf) = p.partition.faces.get(f) else {
         return;
     };
+    let n_fixed = boundary_points(m);
+    let locked = locked_sides(b);
+    with_face_map(input, p, &vf.facets, uv, |ix, map| {
+        let r = recombine(&m.tris, &mut m.uv, &mut m.pos, n_fixed, &locked, map, o);
+        // points the all-quad chords added are the face's own
+        m.points.resize(m.uv.len(), FacePoint::Interior);
+        // drop the removed points
+        let mut new_id = vec![u32::MAX; m.points.len()];
+        let mut next = 0u32;
+        for (i, &k) in r.keep.iter().enumerate() {
+            if k {
+                new_id[i] = next;
+                next += 1;
+            }
+        }
+        if (next as usize) < m.points.len() {
+            retain_kept(&mut m.points, &r.keep);
+            retain_kept(&mut m.uv, &r.keep);
+            retain_kept(&mut m.pos, &r.keep);
+        }
+        let renum = |k: u32| new_id[k as usize];
+        m.tris = r.tris.iter().map(|t| t.map(renum)).collect();
+        m.quads = r.quads.iter().map(|q| q.map(renum)).collect();
+        finish_recombined(p, &vf.facets, ix, m);
+        m.report.quad = Some(r.report);
+    });
+}
+
+/// Run `job` with face `uv`'s UV index and the [`FaceMap`] the quad stages lift and orient
+/// through (`facets`: the face's facets, in the order of `uv`'s triangles).
+fn with_face_map<R>(
+    input: &PartitionInput,
+    p: &Partitioned,
+    facets: &[u32],
+    uv: &FaceUv,
+    job: impl FnOnce(&UvIndex, &FaceMap) -> R,
+) -> R {
     let pos3 = &input.view.positions;
     let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
     let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
-    let n_fixed = boundary_points(m);
-    let locked = locked_sides(b);
     let up = |t: u32| {
-        vf.facets
+        facets
             .get(t as usize)
             .map_or(DVec3::ZERO, |&f| oriented_normal(p, f))
     };
@@ -876,28 +911,7 @@ fn recombine_face(
         lift3: &lift3,
         up: &up,
     };
-    let r = recombine(&m.tris, &mut m.uv, &mut m.pos, n_fixed, &locked, &map, o);
-    // points the all-quad chords added are the face's own
-    m.points.resize(m.uv.len(), FacePoint::Interior);
-    // drop the removed points
-    let mut new_id = vec![u32::MAX; m.points.len()];
-    let mut next = 0u32;
-    for (i, &k) in r.keep.iter().enumerate() {
-        if k {
-            new_id[i] = next;
-            next += 1;
-        }
-    }
-    if (next as usize) < m.points.len() {
-        retain_kept(&mut m.points, &r.keep);
-        retain_kept(&mut m.uv, &r.keep);
-        retain_kept(&mut m.pos, &r.keep);
-    }
-    let renum = |k: u32| new_id[k as usize];
-    m.tris = r.tris.iter().map(|t| t.map(renum)).collect();
-    m.quads = r.quads.iter().map(|q| q.map(renum)).collect();
-    finish_recombined(p, &vf.facets, &ix, m);
-    m.report.quad = Some(r.report);
+    job(&ix, &map)
 }
 
 /// A recombined face's templates (the original facet under each element's UV centroid), its
@@ -968,20 +982,7 @@ fn resmooth_recombined(
     let Some(vf) = p.partition.faces.get(face) else {
         return;
     };
-    let pos3 = &input.view.positions;
-    let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
-    let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
     let n_fixed = boundary_points(m);
-    let up = |t: u32| {
-        vf.facets
-            .get(t as usize)
-            .map_or(DVec3::ZERO, |&f| oriented_normal(p, f))
-    };
-    let map = FaceMap {
-        ix: &ix,
-        lift3: &lift3,
-        up: &up,
-    };
     // the points near the moved ones
     let mut near = vec![false; m.points.len()];
     for &k in moved {
@@ -1005,13 +1006,15 @@ fn resmooth_recombined(
         }
         near = next;
     }
-    let moves = crate::systems::quad::resmooth(
-        &m.tris, &m.quads, &mut m.uv, &mut m.pos, n_fixed, &near, &map, passes,
-    );
-    if let Some(q) = m.report.quad.as_mut() {
-        q.moves += moves;
-    }
-    finish_recombined(p, &vf.facets, &ix, m);
+    with_face_map(input, p, &vf.facets, uv, |ix, map| {
+        let moves = crate::systems::quad::resmooth(
+            &m.tris, &m.quads, &mut m.uv, &mut m.pos, n_fixed, &near, map, passes,
+        );
+        if let Some(q) = m.report.quad.as_mut() {
+            q.moves += moves;
+        }
+        finish_recombined(p, &vf.facets, ix, m);
+    });
 }
 
 /// The sides of a face's boundary that must stay edges: its loop sides and constraints, as
@@ -1513,34 +1516,6 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         &mut faces,
         CUT_SMOOTHING_PASSES,
     );
-    // the points of free and feature edges slide along their polylines over both sides, and the
-    // faces whose points moved are smoothed again (triangles only: for quads the halves of
-    // squares are smoothed as quads after the recombination)
-    let mut slide = if o.quad.is_none() && o.slide_passes > 0 {
-        let s = slide_edge_points(
-            input,
-            p,
-            &domains.faces,
-            &mut discretized.edges,
-            &doubled,
-            &mut faces,
-            o.slide_passes,
-        );
-        let pr: &Partitioned = p;
-        faces.par_iter_mut().enumerate().for_each(|(f, fo)| {
-            let FaceOutcome::Meshed(m) = fo else { return };
-            if s.moved.get(f).is_none_or(|m| m.is_empty()) {
-                return;
-            }
-            let (Some(uv), Ok(b)) = (domains.faces.get(f), &discretized.faces[f]) else {
-                return;
-            };
-            resmooth_face(input, pr, f, uv, b, m, o.smoothing_passes);
-        });
-        s
-    } else {
-        SlideReport::default()
-    };
     let tris: usize = faces
         .iter()
         .filter_map(|f| f.mesh())
@@ -1576,35 +1551,41 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
             seconds: t.elapsed().as_secs_f64(),
             items: quads,
         });
-        if o.slide_passes > 0 {
-            // the boundary sliding, measured on the quads, and the faces whose points moved
-            // smoothed again as quads
-            let t = Instant::now();
-            slide = slide_edge_points(
-                input,
-                p,
-                &domains.faces,
-                &mut discretized.edges,
-                &doubled,
-                &mut faces,
-                o.slide_passes,
-            );
-            let pr: &Partitioned = p;
-            faces.par_iter_mut().enumerate().for_each(|(f, fo)| {
-                let FaceOutcome::Meshed(m) = fo else { return };
-                let Some(moved) = slide.moved.get(f).filter(|m| !m.is_empty()) else {
-                    return;
-                };
-                if let Some(uv) = domains.faces.get(f) {
-                    resmooth_recombined(input, pr, f, uv, m, moved, qo.smoothing_passes);
-                }
-            });
-            stages.push(StageTime {
-                name: "slide boundary points".into(),
-                seconds: t.elapsed().as_secs_f64(),
-                items: slide.points,
-            });
-        }
+    }
+    // the points of free and feature edges slide along their polylines over every face that
+    // holds them (after the smoothing for triangles, after the recombination for quads), and
+    // the faces whose points moved are smoothed again
+    let mut slide = SlideReport::default();
+    if o.slide_passes > 0 {
+        let t = Instant::now();
+        slide = slide_edge_points(
+            input,
+            p,
+            &domains.faces,
+            &mut discretized.edges,
+            &doubled,
+            &mut faces,
+            o.slide_passes,
+        );
+        let pr: &Partitioned = p;
+        faces.par_iter_mut().enumerate().for_each(|(f, fo)| {
+            let FaceOutcome::Meshed(m) = fo else { return };
+            let Some(moved) = slide.moved.get(f).filter(|m| !m.is_empty()) else {
+                return;
+            };
+            let (Some(uv), Ok(b)) = (domains.faces.get(f), &discretized.faces[f]) else {
+                return;
+            };
+            match &o.quad {
+                None => resmooth_face(input, pr, f, uv, b, m, o.smoothing_passes),
+                Some(qo) => resmooth_recombined(input, pr, f, uv, m, moved, qo.smoothing_passes),
+            }
+        });
+        stages.push(StageTime {
+            name: "slide boundary points".into(),
+            seconds: t.elapsed().as_secs_f64(),
+            items: slide.points,
+        });
     }
     PatchRemesh {
         slide,

@@ -1,6 +1,7 @@
 //! **Boundary sliding**: the new points of free and feature edges slide along their virtual
-//! edge's polyline, across every face that holds them, to raise the worst 3D scaled Jacobian of
-//! their triangles.
+//! edge's polyline, across every face that holds them, to raise the worst 3D quality of their
+//! elements (scaled Jacobian; for a quad the quad smoothers' measure,
+//! [`crate::systems::quad`]).
 //!
 //! Each face is meshed with its boundary points fixed, so two sides of a narrow face (a stringer
 //! flange one or two elements wide at twice the input's size) are sampled independently: where
@@ -15,10 +16,10 @@
 //! [`EdgePoint::OnEdge`]) and on the input surface; kept nodes (corners, frozen, hard) never
 //! move. The positions tried are [`SLIDE_SAMPLES`] evenly spaced ones between the neighbours,
 //! then the same number around the best of them at a quarter of the spacing; a move is taken
-//! when the smallest scaled Jacobian over the point's elements in every face rises (and neither
-//! that of its quads nor that of its triangles drops), every
-//! triangle stays counter-clockwise in its face's UV (exact `orient2d`) and none turns against
-//! its template facet. Points of cut edges (their own smoothing, off the polyline) and of doubled
+//! when the worst quality over the point's elements in every face rises (and neither that of
+//! its quads nor that of its triangles drops), every element stays counter-clockwise (a
+//! triangle) or strictly convex (a quad) in its face's UV (exact `orient2d`) and none turns
+//! against its template facet. Points of cut edges (their own smoothing, off the polyline) and of doubled
 //! faces (whose copies must stay coincident) stay. Points in (virtual edge, index) order,
 //! Gauss–Seidel, so the result does not depend on threads.
 
@@ -29,6 +30,7 @@ use smallvec::SmallVec;
 
 use crate::quality::tri_scaled_jacobian;
 use crate::systems::discretize::{EdgeDiscretization, EdgePoint, PointRef};
+use crate::systems::faces::VEdge;
 use crate::systems::features::EdgeClass;
 use crate::systems::flatten::FaceUv;
 use crate::systems::partition::{PartitionInput, Partitioned};
@@ -48,7 +50,7 @@ struct Holder {
     point: u32,
 }
 
-/// A position tried: worst scaled Jacobian, mesh edge, parameter, 3D position, UV per copy.
+/// A position tried: worst quality, mesh edge, parameter, 3D position, UV per copy.
 type Trial = (Worst, u32, f64, DVec3, SmallVec<[DVec2; 2]>);
 
 /// The worst quality of a point's elements: of all, of its quads, of its triangles.
@@ -128,6 +130,14 @@ fn uv_on_edge(p: &Partitioned, uv: &FaceUv, f: u32, e: u32, t: f64) -> Option<DV
     found.filter(|q| q.is_finite())
 }
 
+/// The arc-length parameter along virtual edge `v` (cumulative lengths `c` at its nodes) of
+/// the point at parameter `t` (from the mesh edge's first node) on its `j`-th mesh edge.
+fn param_on(p: &Partitioned, v: &VEdge, c: &[f64], j: usize, t: f64) -> f64 {
+    let [e0, _] = p.mesh.edges[v.edges[j] as usize];
+    let f = if e0 == v.nodes[j] { t } else { 1.0 - t };
+    c[j] + f * (c[j + 1] - c[j])
+}
+
 /// Slide the new points of free and feature edges along their polylines (see the module docs):
 /// `edges` are updated with the points' new mesh edge, parameter and position, and so are the
 /// points' UV and 3D positions in every face mesh of `faces` that holds them. `uvs` are the
@@ -182,7 +192,7 @@ pub fn slide_edge_points(
     if at.is_empty() || passes == 0 {
         return report;
     }
-    // per face: point -> its triangles
+    // per face: point -> its elements (triangles, then quads, numbered on)
     let mut stars: Vec<rustc_hash::FxHashMap<u32, SmallVec<[u32; 8]>>> =
         (0..faces.len()).map(|_| Default::default()).collect();
     for copies in at.values() {
@@ -224,25 +234,30 @@ pub fn slide_edge_points(
             c
         });
     }
-    // the arc-length parameter of point `idx` of vedge `ve`
-    let param = |edges: &[EdgeDiscretization], ve: u32, idx: usize| -> Option<f64> {
-        let v = &p.partition.vedges[ve as usize];
-        let c = &cum[&ve];
-        match *edges[ve as usize].points.get(idx)? {
-            EdgePoint::Node(n) => {
-                // the node's first occurrence from the point's neighbours' side is enough: a
-                // closed edge's start is its end (handled by the caller)
-                let i = v.nodes.iter().position(|&x| x == n)?;
-                Some(c[i])
+    // per vedge: the arc-length parameter of each of its points (NaN where a point is not on
+    // the edge), computed once and kept up to date as points move; a node or mesh edge the
+    // edge passes twice counts at its first pass (a closed edge's start node is 0, its end is
+    // the edge's length, taken by the loop below)
+    let mut along: rustc_hash::FxHashMap<u32, Vec<f64>> = Default::default();
+    for &(ve, _) in at.keys() {
+        along.entry(ve).or_insert_with(|| {
+            let v = &p.partition.vedges[ve as usize];
+            let c = &cum[&ve];
+            let mut out = Vec::with_capacity(edges[ve as usize].points.len());
+            for pt in &edges[ve as usize].points {
+                let s = match *pt {
+                    EdgePoint::Node(n) => v.nodes.iter().position(|&x| x == n).map(|i| c[i]),
+                    EdgePoint::OnEdge { edge, t } => v
+                        .edges
+                        .iter()
+                        .position(|&x| x == edge)
+                        .map(|j| param_on(p, v, c, j, t)),
+                };
+                out.push(s.unwrap_or(f64::NAN));
             }
-            EdgePoint::OnEdge { edge, t } => {
-                let j = v.edges.iter().position(|&x| x == edge)?;
-                let [e0, _] = p.mesh.edges[edge as usize];
-                let along = if e0 == v.nodes[j] { t } else { 1.0 - t };
-                Some(c[j] + along * (c[j + 1] - c[j]))
-            }
-        }
-    };
+            out
+        });
+    }
     let normal_of = |t: u32| crate::systems::remesh::oriented_normal(p, t);
     for _ in 0..passes {
         let mut moved = 0;
@@ -256,20 +271,16 @@ pub fn slide_edge_points(
             if idx == 0 {
                 continue;
             }
-            let (Some(s_prev), Some(s0)) = (param(edges, ve, idx - 1), param(edges, ve, idx))
-            else {
-                continue;
-            };
+            let sv = &along[&ve];
+            let (s_prev, s0) = (sv[idx - 1], sv[idx]);
             let s_next = if idx + 1 < npts {
-                match param(edges, ve, idx + 1) {
-                    Some(s) => s,
-                    None => continue,
-                }
+                sv[idx + 1]
             } else if closes {
                 total
             } else {
                 continue;
             };
+            // (false for a NaN)
             if !(s_prev < s0 && s0 < s_next) {
                 continue;
             }
@@ -288,8 +299,8 @@ pub fn slide_edge_points(
                 let t = if e0 == v.nodes[j] { along } else { 1.0 - along };
                 Some((e, t, pos[e0.idx()].lerp(pos[e1.idx()], t)))
             };
-            // the worst scaled Jacobian of the point's triangles at (x, UV per copy), or None
-            // where one is invalid
+            // the worst quality of the point's elements at (x, UV per copy), or None where one
+            // is invalid
             let eval = |faces: &[FaceOutcome], x: DVec3, uvq: &[DVec2]| -> Option<Worst> {
                 let mut q = Worst::default();
                 for (ci, cp) in copies.iter().enumerate() {
@@ -408,6 +419,12 @@ pub fn slide_edge_points(
             let Some((_, e, t, x, uvq)) = best else {
                 continue;
             };
+            // (from the edge and parameter, as the sweep above: the same value whichever way
+            // the point got there)
+            if let (Some(sv), Some(j)) = (along.get_mut(&ve), v.edges.iter().position(|&x| x == e))
+            {
+                sv[idx] = param_on(p, v, c, j, t);
+            }
             for (ci, cp) in copies.iter().enumerate() {
                 if let FaceOutcome::Meshed(m) = &mut faces[cp.face as usize] {
                     m.pos[cp.point as usize] = x;
