@@ -17,9 +17,10 @@
 //! 2. **Domain.** A point is inside when an *odd* number of loops wind around it (non-zero winding
 //!    number per loop), so loops may come in any orientation: a loop inside nothing is an outer
 //!    boundary, a loop inside one loop is a hole, a loop inside a hole is an island, and so on.
-//! 3. **Kernel.** spade's `ConstrainedDelaunayTriangulation`, bulk loaded with the input points in
-//!    input order (so vertex `i` is point `i`) and every loop side and constraint as a constraint
-//!    edge. spade's own `refine` is *not* used (one global area, and it can leave bad triangles
+//! 3. **Kernel.** spade's `ConstrainedDelaunayTriangulation`, built by inserting the input points in
+//!    input order (so vertex `i` is point `i`), then every loop side and constraint as a
+//!    constraint edge, in input order; not spade's bulk load, whose order of the skipped points is
+//!    random (see `build`). spade's own `refine` is *not* used (one global area, and it can leave bad triangles
 //!    next to unsplittable edges, see the reference §1a). No point is ever inserted on a
 //!    constraint edge, so boundary and constraint segments are never split.
 //! 4. **Point placement: frontal Delaunay** (Rebay 1993, as in gmsh's "Frontal-Delaunay"). A
@@ -684,24 +685,41 @@ fn dv(p: Point2<f64>) -> DVec2 {
     DVec2::new(p.x, p.y)
 }
 
-/// Bulk-load the CDT of `pts` with `segs` as constraints; vertex `i` must be point `i`.
+/// The CDT of `pts` with `segs` as constraints; vertex `i` is point `i`.
+///
+/// Built by inserting the points one by one in input order (each walk starts at the point
+/// before: loops are in order, so walks are short), then the constraints in input order.
+/// spade's `try_bulk_load_cdt` is faster but not deterministic: it inserts the vertices its
+/// hull sweep skips (points at the same angle from its centre, common on the straight sides of
+/// mesh faces) and their constraints in the iteration order of a `std` hash set, which is
+/// random per set. That changed the order of the CDT's faces from run to run and, where points
+/// are cocircular (any grid), which diagonal a square got: car6's faces were remeshed
+/// differently on every run.
 fn build(pts: &[DVec2], segs: &[[u32; 2]]) -> Result<Cdt, Mesh2dError> {
-    let verts: Vec<Point2<f64>> = pts.iter().map(|&p| sp(p)).collect();
-    let edges: Vec<[usize; 2]> = segs
-        .iter()
-        .map(|s| [s[0] as usize, s[1] as usize])
-        .collect();
-    let mut conflict = None;
-    let cdt = Cdt::try_bulk_load_cdt(verts, edges, |e| {
-        conflict.get_or_insert(e);
-    })
-    .map_err(|e| Mesh2dError::Internal {
-        what: format!("spade bulk load: {e:?}"),
-    })?;
-    if let Some(e) = conflict {
-        return Err(Mesh2dError::Internal {
-            what: format!("spade found constraint {}-{} in conflict", e[0], e[1]),
-        });
+    let mut cdt = Cdt::with_capacity(pts.len(), 3 * pts.len(), 2 * pts.len());
+    let mut hint = None;
+    for (i, &p) in pts.iter().enumerate() {
+        let v = match hint {
+            Some(h) => cdt.insert_with_hint(sp(p), h),
+            None => cdt.insert(sp(p)),
+        }
+        .map_err(|e| Mesh2dError::Internal {
+            what: format!("spade insertion of point {i}: {e:?}"),
+        })?;
+        if v.index() != i {
+            return Err(Mesh2dError::Internal {
+                what: format!("CDT renumbered point {i} (as {})", v.index()),
+            });
+        }
+        hint = Some(v);
+    }
+    for s in segs {
+        let [a, b] = s.map(|k| FixedVertexHandle::from_index(k as usize));
+        if cdt.try_add_constraint(a, b).is_empty() {
+            return Err(Mesh2dError::Internal {
+                what: format!("spade found constraint {}-{} in conflict", s[0], s[1]),
+            });
+        }
     }
     if cdt.num_vertices() != pts.len() {
         return Err(Mesh2dError::Internal {
@@ -2372,5 +2390,40 @@ mod tests {
             let g = t.iter().map(|&i| m.points[i as usize]).sum::<DVec2>() / 3.0;
             !(g.x > 2.0 && g.x < 5.0)
         }));
+    }
+
+    /// Eight nearly collinear points (the UV of a stretch of one long side of a car6 face, where
+    /// the run-to-run differences were found): spade's bulk load skipped some of them in its hull
+    /// sweep and inserted them in the order of a `std` hash set, random per set, so the CDT's
+    /// faces came out in a different order from one build to the next, and the face was meshed
+    /// differently on every run. The sequential build gives the same faces in the same order.
+    #[test]
+    fn the_cdt_is_the_same_every_build_where_points_are_nearly_collinear() {
+        let d = Domain2d {
+            points: vec![
+                v(1757.8793036246866, 45.25344512405758),
+                v(1660.2193520495086, 42.73936508885938),
+                v(1627.6660220416422, 41.90133808050959),
+                v(1595.1126920337756, 41.063311072159806),
+                v(1562.5593620259092, 40.22528406381002),
+                v(1367.2393790868778, 35.197121939266296),
+                v(1302.1327174186695, 33.52106788002671),
+                v(1269.579386584565, 32.68304085040692),
+            ],
+            loops: vec![(0..8).collect()],
+            ..Default::default()
+        };
+        let segs = segments(&d).expect("segments");
+        let first = build(&d.points, &segs).expect("cdt");
+        let faces = |c: &Cdt| -> Vec<[usize; 3]> {
+            c.inner_faces()
+                .map(|f| f.vertices().map(|v| v.fix().index()))
+                .collect()
+        };
+        let f0 = faces(&first);
+        assert!(!f0.is_empty());
+        for _ in 0..20 {
+            assert_eq!(faces(&build(&d.points, &segs).expect("cdt")), f0);
+        }
     }
 }
