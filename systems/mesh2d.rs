@@ -20,9 +20,9 @@
 //! 3. **Kernel.** spade's `ConstrainedDelaunayTriangulation`, built by inserting the input points in
 //!    input order (so vertex `i` is point `i`), then every loop side and constraint as a
 //!    constraint edge, in input order; not spade's bulk load, whose order of the skipped points is
-//!    random (see `build`). spade's own `refine` is *not* used (one global area, and it can leave bad triangles
-//!    next to unsplittable edges, see the reference §1a). No point is ever inserted on a
-//!    constraint edge, so boundary and constraint segments are never split.
+//!    random (see `build`). spade's own `refine` is *not* used (one global area, and it can leave
+//!    bad triangles next to unsplittable edges, see the reference §1a). No point is ever
+//!    inserted on a constraint edge, so boundary and constraint segments are never split.
 //! 4. **Point placement: frontal Delaunay** (Rebay 1993, as in gmsh's "Frontal-Delaunay"). A
 //!    triangle is *accepted* when its circumradius is at most [`Mesh2dOptions::accept_ratio`] times
 //!    the circumradius `h/√3` of the equilateral triangle of side `h = size(centroid)` and its
@@ -692,9 +692,9 @@ fn dv(p: Point2<f64>) -> DVec2 {
 /// spade's `try_bulk_load_cdt` is faster but not deterministic: it inserts the vertices its
 /// hull sweep skips (points at the same angle from its centre, common on the straight sides of
 /// mesh faces) and their constraints in the iteration order of a `std` hash set, which is
-/// random per set. That changed the order of the CDT's faces from run to run and, where points
-/// are cocircular (any grid), which diagonal a square got: car6's faces were remeshed
-/// differently on every run.
+/// random per set. That changed the order of the CDT's faces from run to run (and, where the
+/// skipped points are cocircular, could change which diagonal a square gets): car6's faces
+/// were remeshed differently on every run.
 fn build(pts: &[DVec2], segs: &[[u32; 2]]) -> Result<Cdt, Mesh2dError> {
     let mut cdt = Cdt::with_capacity(pts.len(), 3 * pts.len(), 2 * pts.len());
     let mut hint = None;
