@@ -101,6 +101,13 @@ pub const CHORD_PUSH: f64 = 0.3;
 /// mean 0.9) with the most quads.
 pub const DEFAULT_CHORD_QUALITY: f64 = 0.35;
 
+/// Quad-dominant mode: a kept point whose interior angle in the face (the sum of its triangles'
+/// 3D angles there) is below this, in degrees, is an *acute corner*, and no quad may have it
+/// as a corner: a quad's scaled Jacobian is at most the sine of its smallest corner angle, so
+/// a quad there is poorer than a triangle (whose bound is 2/√3 times the sine). 23.6° is where
+/// that sine is [`SPLIT_BELOW`].
+pub const ACUTE_CORNER_DEG: f64 = 23.6;
+
 /// Smallest 3D scaled Jacobian of a quad made of two triangles the chords left.
 pub const LAST_PAIR_FLOOR: f64 = 0.1;
 
@@ -400,6 +407,7 @@ pub fn recombine(
         }
     }
     let n = uv.len();
+    let acute = acute_corners(tris, pos, n_fixed, n, o);
     let mut keep = vec![true; n];
     let mut mate = vec![u32::MAX; nt];
     let mut ed = Edmonds::new(nt);
@@ -421,7 +429,10 @@ pub fn recombine(
                 let Some(q) = pair_quad(*tri, k, tris[u as usize]) else {
                     continue;
                 };
-                if !convex(uv, q) || !quad_upright(q, uv, pos, map) {
+                if q.iter().any(|&v| acute[v as usize])
+                    || !convex(uv, q)
+                    || !quad_upright(q, uv, pos, map)
+                {
                     continue;
                 }
                 let s = quad_scaled_jacobian(q.map(|i| pos[i as usize]));
@@ -492,7 +503,7 @@ pub fn recombine(
     // split anew into quads
     let mut joined = 0;
     for _ in 0..JOIN_PASSES {
-        let j = join_triangles(&mut els, uv, pos, locked, o.min_quality, map);
+        let j = join_triangles(&mut els, uv, pos, locked, &acute, o.min_quality, map);
         joined += j;
         if j == 0 {
             break;
@@ -527,7 +538,8 @@ pub fn recombine(
             } else {
                 o.chord_quality
             };
-            let Some(c) = chord_split(&mut els, uv, pos, &mut keep, locked, floor, map) else {
+            let Some(c) = chord_split(&mut els, uv, pos, &mut keep, locked, &acute, floor, map)
+            else {
                 report.chords_undone = true;
                 break;
             };
@@ -746,6 +758,7 @@ fn join_triangles(
     uv: &[DVec2],
     pos: &[DVec3],
     locked: &FxHashSet<(u32, u32)>,
+    acute: &[bool],
     min_quality: f64,
     map: &FaceMap,
 ) -> usize {
@@ -759,7 +772,8 @@ fn join_triangles(
         side.get(&(a.min(b), a.max(b)))
             .and_then(|l| (l.len() == 2).then(|| if l[0] == i { l[1] } else { l[0] }))
     };
-    let mut dirty = vec![false; els.len()];
+    // a triangle at an acute corner stays as it is
+    let mut dirty: Vec<bool> = els.iter().map(|e| at_acute(e, acute)).collect();
     let mut replaced: Vec<(Chain, Quads)> = Vec::new();
     let mut joined = 0;
     for t in 0..els.len() as u32 {
@@ -979,6 +993,38 @@ fn checked_move(
     .then_some(x)
 }
 
+/// Whether every element of star `st` is still valid as [`all_valid`] judges it (upright on
+/// the facet under its own UV centroid, not only on the facet under the moved point, which
+/// [`checked_move`] checks) with point `v` at `cand` (UV) and `x` (3D). It is asked only of
+/// a move about to be taken (it locates each element's centroid), so that the smoothing never
+/// makes an element that the chords' final check would reject.
+#[allow(clippy::too_many_arguments)]
+fn star_upright(
+    els: &[El],
+    uv: &[DVec2],
+    pos: &[DVec3],
+    st: &[u32],
+    v: usize,
+    cand: DVec2,
+    x: DVec3,
+    map: &FaceMap,
+) -> bool {
+    st.iter().all(|&e| {
+        el_ok(
+            els[e as usize].nodes(),
+            |k| {
+                if k as usize == v {
+                    cand
+                } else {
+                    uv[k as usize]
+                }
+            },
+            |k| if k as usize == v { x } else { pos[k as usize] },
+            map,
+        )
+    })
+}
+
 /// Worst-first local optimisation: each new point whose star's worst 3D scaled Jacobian is
 /// below [`OPTIMISE_BELOW`] tries compass moves in UV (8 directions, steps of 1/4, 1/8 and 1/16
 /// of its mean side) and takes the one that raises the star's worst the most (valid in UV,
@@ -1029,7 +1075,7 @@ fn optimise_worst(
                     continue;
                 };
                 let q = star_quality(els, pos, st, v, x).0;
-                if q > best.0 + 1e-9 {
+                if q > best.0 + 1e-9 && star_upright(els, uv, pos, st, v, cand, x, map) {
                     best = (q, cand, x);
                 }
             }
@@ -1041,6 +1087,48 @@ fn optimise_worst(
         }
     }
     moves
+}
+
+/// The acute corners ([`ACUTE_CORNER_DEG`]) among the kept points `..n_fixed` of triangles
+/// `tris` over `n` points; none in all-quad mode, where every element must be a quad.
+fn acute_corners(
+    tris: &[[u32; 3]],
+    pos: &[DVec3],
+    n_fixed: usize,
+    n: usize,
+    o: &QuadOptions,
+) -> Vec<bool> {
+    let mut acute = vec![false; n];
+    if o.all_quad {
+        return acute;
+    }
+    let mut angle = vec![0.0f64; n_fixed];
+    let mut seen = vec![false; n_fixed];
+    for t in tris {
+        for k in 0..3 {
+            let v = t[k] as usize;
+            if v >= n_fixed {
+                continue;
+            }
+            let p = pos[v];
+            let a = pos[t[(k + 1) % 3] as usize] - p;
+            let b = pos[t[(k + 2) % 3] as usize] - p;
+            angle[v] += a.angle_between(b);
+            seen[v] = true;
+        }
+    }
+    let limit = ACUTE_CORNER_DEG.to_radians();
+    for v in 0..n_fixed {
+        acute[v] = seen[v] && angle[v] < limit;
+    }
+    acute
+}
+
+/// Whether element `e` has an acute corner ([`acute_corners`]) among its nodes.
+fn at_acute(e: &El, acute: &[bool]) -> bool {
+    e.nodes()
+        .iter()
+        .any(|&v| acute.get(v as usize).copied().unwrap_or(false))
 }
 
 /// The two triangles of quad `q` on its better diagonal, when `q` is below [`SPLIT_BELOW`] and
@@ -1090,8 +1178,9 @@ struct Chords {
 /// nothing with square corners).
 pub const SHORT_SIDE: f64 = 0.25;
 
-/// Rounds of one chord split: the pushes next to an invalid element are eased or its chords
-/// dropped, and the rest split again, at most this many times.
+/// Rounds of one chord split in which the pushes next to an invalid element are eased (or its
+/// chords dropped when they cannot be); after them, each round drops the chords of the invalid
+/// elements, until the rest split validly.
 pub const CHORD_ROUNDS: usize = 8;
 
 /// Passes of chords and smoothing (both quad modes).
@@ -1174,14 +1263,17 @@ fn el_ok(n: &[u32], p2: impl Fn(u32) -> DVec2, p3: impl Fn(u32) -> DVec3, map: &
 /// New points are appended to `uv` / `pos` / `keep` (UV midpoints and centres, lifted onto the
 /// face). An element whose templates are not all valid ([`el_ok`]) or, with `floor`, has a new
 /// quad below it first halves the push of its triangles' midpoints; otherwise its chords are
-/// dropped and the rest split again ([`CHORD_ROUNDS`]); their triangles stay. Returns `None`,
-/// with nothing changed, when the last round still has an invalid element.
+/// dropped and the rest split again ([`CHORD_ROUNDS`]), until no element is invalid; their
+/// triangles stay. Returns `None`, with nothing changed, when a new point does not lift onto
+/// the face.
+#[allow(clippy::too_many_arguments)]
 fn chord_split(
     els: &mut Vec<El>,
     uv: &mut Vec<DVec2>,
     pos: &mut Vec<DVec3>,
     keep: &mut Vec<bool>,
     locked: &FxHashSet<(u32, u32)>,
+    acute: &[bool],
     floor: f64,
     map: &FaceMap,
 ) -> Option<Chords> {
@@ -1200,7 +1292,11 @@ fn chord_split(
                     continue;
                 }
                 if let Some(l) = side.get(&s).filter(|l| l.len() == 2) {
-                    r[k] = if l[0] == i as u32 { l[1] } else { l[0] };
+                    let j = if l[0] == i as u32 { l[1] } else { l[0] };
+                    // an element at an acute corner is never crossed nor split
+                    if !at_acute(&els[j as usize], acute) {
+                        r[k] = j;
+                    }
                 }
             }
             r
@@ -1209,7 +1305,8 @@ fn chord_split(
     let ne = els.len();
     let is_tri = |i: u32| matches!(els[i as usize], El::T(_));
     let mut out = Chords::default();
-    let mut paired = vec![false; ne];
+    // a triangle at an acute corner is never a chord's end
+    let mut paired: Vec<bool> = els.iter().map(|e| at_acute(e, acute)).collect();
     // each chord: the sides it crosses
     let mut chords: Vec<SmallVec<[(u32, u32); 8]>> = Vec::new();
     let mut seen = vec![u32::MAX; ne];
@@ -1299,7 +1396,8 @@ fn chord_split(
         .flat_map(|t| (0..3).map(move |k| key(t[k], t[(k + 1) % 3])))
         .collect();
     let mut push: FxHashMap<(u32, u32), f64> = FxHashMap::default();
-    for round in 0..CHORD_ROUNDS {
+    // each round after the first CHORD_ROUNDS drops at least one chord
+    for round in 0..CHORD_ROUNDS + chords.len() + 1 {
         let live = active.iter().filter(|&&a| a).count();
         if live == 0 {
             out.unpaired += 2 * chords.len();
@@ -1326,7 +1424,7 @@ fn chord_split(
                     continue;
                 }
                 let p = push.entry(s).or_insert(CHORD_PUSH);
-                if *p > CHORD_PUSH / 8.0 {
+                if round < CHORD_ROUNDS && *p > CHORD_PUSH / 8.0 {
                     *p *= 0.5;
                     eased = true;
                 }
@@ -1349,7 +1447,7 @@ fn chord_split(
             *els = t.els;
             return Some(out);
         }
-        if round + 1 == CHORD_ROUNDS {
+        if bad.is_empty() && round >= CHORD_ROUNDS {
             break;
         }
         for c in bad {
@@ -1738,7 +1836,9 @@ fn smooth(
                 continue;
             };
             let (lo1, sum1) = star_quality(els, pos, st, v, x);
-            if lo1 >= lo0 || (lo1 >= GOOD_QUALITY && sum1 > sum0) {
+            if (lo1 >= lo0 || (lo1 >= GOOD_QUALITY && sum1 > sum0))
+                && star_upright(els, uv, pos, st, v, cand, x, map)
+            {
                 if (cand - uv[v]).length_squared() > 0.0 {
                     moves += 1;
                 }
@@ -1838,7 +1938,15 @@ mod tests {
         );
         let mut els = vec![El::T([0, 1, 2]), El::Q([0, 2, 3, 5]), El::T([3, 4, 5])];
         assert_eq!(
-            join_triangles(&mut els, &uv, &pos, &FxHashSet::default(), 0.25, &flat(&ix)),
+            join_triangles(
+                &mut els,
+                &uv,
+                &pos,
+                &FxHashSet::default(),
+                &[],
+                0.25,
+                &flat(&ix)
+            ),
             1
         );
         assert_eq!(els.len(), 2);
@@ -1853,7 +1961,7 @@ mod tests {
         let mut els = vec![El::T([0, 1, 2]), El::Q([0, 2, 3, 5]), El::T([3, 4, 5])];
         let locked: FxHashSet<(u32, u32)> = [(0, 2)].into_iter().collect();
         assert_eq!(
-            join_triangles(&mut els, &uv, &pos, &locked, 0.25, &flat(&ix)),
+            join_triangles(&mut els, &uv, &pos, &locked, &[], 0.25, &flat(&ix)),
             0
         );
     }
@@ -1934,6 +2042,7 @@ mod tests {
                 pos,
                 &mut keep,
                 &FxHashSet::default(),
+                &[false; 6],
                 f64::NEG_INFINITY,
                 &map,
             )
