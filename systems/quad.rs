@@ -66,6 +66,13 @@
 //!    triangles, so the rows along the boundary stay.
 //! 9. **Poor quads** (quad-dominant): a quad below [`SPLIT_BELOW`] becomes two triangles when
 //!    both are better.
+//! 10. **Mapped faces** ([`mapped`], called by the remesh for a face with one loop and no
+//!     constraint or hard point inside): a face whose loop has four corners with equal segment
+//!     counts on opposite sides also gets the structured grid of its sides (transfinite
+//!     interpolation in UV, smoothed as above), and keeps it instead of the recombination when
+//!     the grid's worst quad is no worse (or at least [`SPLIT_BELOW`]) and its mean no lower.
+//!     On the shared decks such faces (flanges, strips between stiffeners, fillets) have grid
+//!     means of 0.93–1.0 where the recombination's rows met in a jumble (0.83–0.9).
 //!
 //! **Measured** (the shared decks at 0.5× and 1× their median edge, whole). Quad-dominant:
 //! 94–99.9 % quads (97–99.9 % without lever's thin ring), quad scaled Jacobian mean 0.82–0.94,
@@ -207,6 +214,12 @@ pub struct QuadReport {
     /// Chords: a pass was undone because an element stayed invalid after
     /// smoothing (the face keeps the mesh of the pass before).
     pub chords_undone: bool,
+    /// The face's mapped grid ([`mapped`]: segments along its first and second side), when it
+    /// is a four-sided face whose grid is valid.
+    pub mapped_grid: Option<(usize, usize)>,
+    /// The mapped grid was kept instead of the recombination (it was at least as good: its
+    /// worst quad no worse, or above [`SPLIT_BELOW`], and its mean no lower).
+    pub mapped: bool,
     /// Quads in the result.
     pub quads: usize,
     /// Triangles left.
@@ -1089,6 +1102,192 @@ fn optimise_worst(
     moves
 }
 
+/// A loop point whose interior angle (in UV) is below this, in degrees, is a corner of the
+/// mapped mesh ([`mapped`]); every other point of the loop must be above it.
+pub const MAPPED_CORNER_DEG: f64 = 150.0;
+
+/// Fewest segments on each side of a face for the mapped mesh ([`mapped`]): with one, the grid's
+/// rungs would join two boundary points, an edge another face could also have.
+pub const MAPPED_MIN_SEGMENTS: usize = 2;
+
+/// A face's mapped (structured) quad mesh ([`mapped`]).
+#[derive(Clone, Debug, Default)]
+pub struct Mapped {
+    /// UV of every point: the face's fixed points first, as given, then the grid's.
+    pub uv: Vec<DVec2>,
+    /// 3D position of every point, in the same order.
+    pub pos: Vec<DVec3>,
+    /// The quads, counter-clockwise in UV.
+    pub quads: Vec<[u32; 4]>,
+    /// Grid size: segments along the first side and along the second.
+    pub grid: (usize, usize),
+    /// Smallest and mean 3D scaled Jacobian of the quads.
+    pub quality: (f64, f64),
+}
+
+/// The **mapped mesh** of a four-sided face (paper §7's structured core, here the whole face):
+/// when the face's single loop `lp` (counter-clockwise in UV, indices into `uv` / `pos`, all
+/// below `n_fixed`) has exactly four corners ([`MAPPED_CORNER_DEG`]) and its opposite sides
+/// have the same number of segments (at least [`MAPPED_MIN_SEGMENTS`]), the grid of the
+/// transfinite (Coons) interpolation of its four sides in UV, with each side's arc-length
+/// spacing blended across the face (the grid lines run from a boundary point to the one
+/// opposite), lifted onto the face, then smoothed as the recombination smooths
+/// ([`QuadOptions::smoothing_passes`] passes, then the worst-first moves). `None` when the face
+/// is not such a face, an element is not valid (convex in UV, exact, and upright on the surface)
+/// or a grid point does not lift without clamping. Rows of the grid follow every side, as an
+/// analyst meshes a flange or a strip between stiffeners; the recombination of a frontal mesh
+/// leaves a jumble there where the fronts of the two long sides meet.
+pub fn mapped(
+    lp: &[u32],
+    uv: &[DVec2],
+    pos: &[DVec3],
+    n_fixed: usize,
+    map: &FaceMap,
+    o: &QuadOptions,
+) -> Option<Mapped> {
+    let len = lp.len();
+    if len < 4 || lp.iter().any(|&k| k as usize >= n_fixed) {
+        return None;
+    }
+    let p = |k: usize| uv[lp[k % len] as usize];
+    // corners: interior angle below the limit (the face is on the left of the loop)
+    let limit = MAPPED_CORNER_DEG.to_radians();
+    let corners: SmallVec<[usize; 4]> = (0..len)
+        .filter(|&k| {
+            let o = p(k);
+            let (a, b) = (p(k + 1) - o, p(k + len - 1) - o);
+            let ang = a.perp_dot(b).atan2(a.dot(b));
+            let ang = if ang < 0.0 {
+                ang + std::f64::consts::TAU
+            } else {
+                ang
+            };
+            ang < limit
+        })
+        .take(5)
+        .collect();
+    if corners.len() != 4 {
+        return None;
+    }
+    let seg = |a: usize, b: usize| (b + len - a) % len;
+    let (n, m) = (seg(corners[0], corners[1]), seg(corners[1], corners[2]));
+    if n != seg(corners[2], corners[3])
+        || m != seg(corners[3], corners[0])
+        || n < MAPPED_MIN_SEGMENTS
+        || m < MAPPED_MIN_SEGMENTS
+    {
+        return None;
+    }
+    let c0 = corners[0];
+    // boundary of the grid (i along the first side, j along the second)
+    let bottom = |i: usize| lp[(c0 + i) % len];
+    let right = |j: usize| lp[(c0 + n + j) % len];
+    let top = |i: usize| lp[(c0 + 2 * n + m - i) % len];
+    let left = |j: usize| lp[(c0 + len - j) % len];
+    // arc-length parameters of each side
+    let arc = |cnt: usize, at: &dyn Fn(usize) -> u32| -> Vec<f64> {
+        let mut t = vec![0.0; cnt + 1];
+        for k in 1..=cnt {
+            t[k] = t[k - 1] + uv[at(k) as usize].distance(uv[at(k - 1) as usize]);
+        }
+        let total = t[cnt];
+        if total.is_finite() && total > 0.0 {
+            t.iter_mut().for_each(|x| *x /= total);
+        }
+        t
+    };
+    let (ub, ut) = (arc(n, &bottom), arc(n, &top));
+    let (vl, vr) = (arc(m, &left), arc(m, &right));
+    let q = |k: u32| uv[k as usize];
+    let (p00, p10, p11, p01) = (q(bottom(0)), q(bottom(n)), q(top(n)), q(top(0)));
+    let mut out = Mapped {
+        uv: uv[..n_fixed].to_vec(),
+        pos: pos[..n_fixed].to_vec(),
+        grid: (n, m),
+        ..Default::default()
+    };
+    // grid point (i, j) → point index
+    let mut id = vec![u32::MAX; (n + 1) * (m + 1)];
+    let at = |i: usize, j: usize| i * (m + 1) + j;
+    for i in 0..=n {
+        id[at(i, 0)] = bottom(i);
+        id[at(i, m)] = top(i);
+    }
+    for j in 0..=m {
+        id[at(0, j)] = left(j);
+        id[at(n, j)] = right(j);
+    }
+    for i in 1..n {
+        for j in 1..m {
+            // the grid lines' crossing: u on the line from bottom(i) to top(i), v on the one
+            // from left(j) to right(j)
+            let (du, dv) = (ut[i] - ub[i], vr[j] - vl[j]);
+            let u = (ub[i] + vl[j] * du) / (1.0 - du * dv);
+            let v = vl[j] + u * dv;
+            let x =
+                q(bottom(i)) * (1.0 - v) + q(top(i)) * v + q(left(j)) * (1.0 - u) + q(right(j)) * u
+                    - (p00 * ((1.0 - u) * (1.0 - v))
+                        + p10 * (u * (1.0 - v))
+                        + p11 * (u * v)
+                        + p01 * ((1.0 - u) * v));
+            if !x.is_finite() {
+                return None;
+            }
+            let (x3, h) = map.lift(x)?;
+            if h.clamped {
+                return None;
+            }
+            id[at(i, j)] = out.uv.len() as u32;
+            out.uv.push(x);
+            out.pos.push(x3);
+        }
+    }
+    let mut els: Vec<El> = Vec::with_capacity(n * m);
+    for i in 0..n {
+        for j in 0..m {
+            els.push(El::Q([
+                id[at(i, j)],
+                id[at(i + 1, j)],
+                id[at(i + 1, j + 1)],
+                id[at(i, j + 1)],
+            ]));
+        }
+    }
+    if !all_valid(&els, &out.uv, &out.pos, map) {
+        return None;
+    }
+    let keep = vec![true; out.uv.len()];
+    repeat(o.smoothing_passes, || {
+        smooth(&els, &mut out.uv, &mut out.pos, n_fixed, &keep, map)
+    });
+    repeat(OPTIMISE_PASSES, || {
+        optimise_worst(&els, &mut out.uv, &mut out.pos, n_fixed, &keep, map)
+    });
+    if !all_valid(&els, &out.uv, &out.pos, map) {
+        return None;
+    }
+    out.quads = els
+        .iter()
+        .filter_map(|e| match e {
+            El::Q(q) => Some(*q),
+            El::T(_) => None,
+        })
+        .collect();
+    out.quality = quad_min_mean(&out.quads, &out.pos);
+    Some(out)
+}
+
+/// The smallest and the mean 3D scaled Jacobian of `quads` (∞ and 0 for none).
+pub fn quad_min_mean(quads: &[[u32; 4]], pos: &[DVec3]) -> (f64, f64) {
+    let (mut lo, mut sum) = (f64::INFINITY, 0.0);
+    for q in quads {
+        let s = quad_scaled_jacobian(q.map(|k| pos[k as usize]));
+        lo = lo.min(s);
+        sum += s;
+    }
+    (lo, sum / quads.len().max(1) as f64)
+}
+
 /// The acute corners ([`ACUTE_CORNER_DEG`]) among the kept points `..n_fixed` of triangles
 /// `tris` over `n` points; none in all-quad mode, where every element must be a quad.
 fn acute_corners(
@@ -1890,6 +2089,88 @@ mod tests {
             }
         }
         (p, t)
+    }
+
+    /// The loop of a 4 × 2 rectangle's boundary with uneven spacing on its long sides (the
+    /// bottom's points at x = 0, 0.6, 1.8, 3, 4 and the top's at 0, 1, 2.2, 3.4, 4), as points
+    /// of its own, and the background grid of the rectangle for the face's map.
+    fn uneven_rectangle() -> (Vec<DVec2>, Vec<u32>) {
+        let mut pts = Vec::new();
+        for x in [0.0, 0.6, 1.8, 3.0, 4.0] {
+            pts.push(DVec2::new(x, 0.0));
+        }
+        pts.push(DVec2::new(4.0, 1.0));
+        for x in [4.0, 3.4, 2.2, 1.0, 0.0] {
+            pts.push(DVec2::new(x, 2.0));
+        }
+        pts.push(DVec2::new(0.0, 1.0));
+        let lp = (0..pts.len() as u32).collect();
+        (pts, lp)
+    }
+
+    /// Run `job` with the map of the 4 × 2 rectangle (flat, facing +z).
+    fn on_rectangle(job: impl FnOnce(&FaceMap)) {
+        let (bg, bt) = grid(4, 2);
+        let ix = UvIndex::build(&bg, &bt, &Default::default());
+        let lift = |k: u32| bg[k as usize].extend(0.0);
+        job(&FaceMap {
+            ix: &ix,
+            lift3: &lift,
+            up: &up,
+        });
+    }
+
+    #[test]
+    fn a_four_sided_face_gets_the_grid_of_its_sides() {
+        on_rectangle(|map| {
+            let (uv, lp) = uneven_rectangle();
+            let pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+            let g = mapped(&lp, &uv, &pos, uv.len(), map, &QuadOptions::default()).unwrap();
+            assert_eq!(g.grid, (4, 2));
+            assert_eq!(g.quads.len(), 8);
+            // three new points, one per inner grid line, halfway up; the boundary as given
+            assert_eq!(g.uv.len(), uv.len() + 3);
+            assert_eq!(&g.uv[..uv.len()], &uv[..]);
+            assert_eq!(&g.pos[..uv.len()], &pos[..]);
+            for q in &g.uv[uv.len()..] {
+                assert!((q.y - 1.0).abs() < 0.1, "{q}");
+            }
+            // every point in exactly the quads a grid gives it, every quad valid
+            let mut uses = vec![0; g.uv.len()];
+            for q in &g.quads {
+                for &k in q {
+                    uses[k as usize] += 1;
+                }
+            }
+            assert_eq!(uses.iter().filter(|&&u| u == 4).count(), 3);
+            let els: Vec<El> = g.quads.iter().map(|&q| El::Q(q)).collect();
+            assert!(all_valid(&els, &g.uv, &g.pos, map));
+            assert!(g.quality.0 > 0.7 && g.quality.1 > 0.85, "{:?}", g.quality);
+        });
+    }
+
+    #[test]
+    fn a_face_with_other_than_four_corners_or_unequal_sides_gets_no_grid() {
+        on_rectangle(|map| {
+            let (uv, lp) = uneven_rectangle();
+            let pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+            let o = QuadOptions::default();
+            // the right side's midpoint gone: sides of 4, 1, 4, 2 segments
+            let mut short: Vec<u32> = lp.clone();
+            short.retain(|&k| k != 5);
+            assert!(mapped(&short, &uv, &pos, uv.len(), map, &o).is_none());
+            // a corner cut off: five corners
+            let mut cut = uv.clone();
+            cut[0] = DVec2::new(0.3, 0.0);
+            cut[11] = DVec2::new(0.0, 0.3);
+            let cpos: Vec<DVec3> = cut.iter().map(|q| q.extend(0.0)).collect();
+            let mut five = lp.clone();
+            five.push(0);
+            five.remove(0);
+            assert!(mapped(&five, &cut, &cpos, cut.len(), map, &o).is_none());
+            // a point of the loop that is not a fixed point
+            assert!(mapped(&lp, &uv, &pos, uv.len() - 1, map, &o).is_none());
+        });
     }
 
     #[test]

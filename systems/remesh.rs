@@ -84,7 +84,9 @@
 //!    flips and smoothing of step 3 are skipped (they pull towards equilateral triangles), the
 //!    discretization gives every face an even boundary where it can
 //!    ([`DiscretizeOptions::even_faces`]), and after the cross-face steps below each face is
-//!    recombined ([`crate::systems::quad`]); then the boundary sliding runs on the recombined
+//!    recombined ([`crate::systems::quad`]; a four-sided face with equal counts on opposite
+//!    sides also gets its mapped grid, [`crate::systems::quad::mapped`], and keeps the better of
+//!    the two); then the boundary sliding runs on the recombined
 //!    faces (measured on their quads and triangles, a quad never traded for a triangle nor a
 //!    triangle for a quad) and the faces whose points moved get the quad smoothing again.
 //! 5. **Template**: each triangle takes the original facet under its UV centroid (its element gives
@@ -135,7 +137,7 @@ use crate::systems::mesh2d::{
     triangulate, triangulate_for_quads, Domain2d, Mesh2dOptions, Mesh2dReport,
 };
 use crate::systems::partition::{PartitionInput, PartitionOptions, Partitioned};
-use crate::systems::quad::{recombine, FaceMap, QuadOptions, QuadReport};
+use crate::systems::quad::{mapped, quad_min_mean, recombine, FaceMap, QuadOptions, QuadReport};
 use crate::systems::slide::{slide_edge_points, SlideReport};
 use crate::uvmap::{UvIndex, UvIndexOptions};
 use crate::view::{ElemIdx, NodeIdx};
@@ -864,7 +866,26 @@ fn recombine_face(
     let n_fixed = boundary_points(m);
     let locked = locked_sides(b);
     with_face_map(input, p, &vf.facets, uv, |ix, map| {
-        let r = recombine(&m.tris, &mut m.uv, &mut m.pos, n_fixed, &locked, map, o);
+        let mut r = recombine(&m.tris, &mut m.uv, &mut m.pos, n_fixed, &locked, map, o);
+        // a four-sided face: its mapped grid, when it is at least as good
+        if let Some(g) =
+            mappable(b, m, n_fixed).and_then(|lp| mapped(lp, &m.uv, &m.pos, n_fixed, map, o))
+        {
+            let (r_min, r_mean) = quad_min_mean(&r.quads, &m.pos);
+            r.report.mapped_grid = Some(g.grid);
+            if g.quality.0 >= r_min.min(crate::systems::quad::SPLIT_BELOW) && g.quality.1 >= r_mean
+            {
+                r.report.mapped = true;
+                r.report.quads = g.quads.len();
+                r.report.triangles = 0;
+                r.tris.clear();
+                r.quads = g.quads;
+                r.keep = vec![true; g.uv.len()];
+                m.uv = g.uv;
+                m.pos = g.pos;
+                m.points.truncate(n_fixed);
+            }
+        }
         // points the all-quad chords added are the face's own
         m.points.resize(m.uv.len(), FacePoint::Interior);
         // drop the removed points
@@ -887,6 +908,27 @@ fn recombine_face(
         finish_recombined(p, &vf.facets, ix, m);
         m.report.quad = Some(r.report);
     });
+}
+
+/// The loop of a face that may be meshed by [`mapped`]: one loop holding every boundary
+/// point (no constraint, no hard point inside), each a different global point (not the two
+/// sides of a cut), all of them the face's first `n_fixed` points.
+fn mappable<'a>(b: &'a FaceBoundary2d, m: &FaceMesh, n_fixed: usize) -> Option<&'a [u32]> {
+    let [lp] = b.loops.as_slice() else {
+        return None;
+    };
+    if !b.constraints.is_empty()
+        || !b.hard_points.is_empty()
+        || lp.len() != b.points.len()
+        || n_fixed != b.points.len()
+        || m.points.len() < n_fixed
+    {
+        return None;
+    }
+    let mut refs: Vec<PointRef> = b.refs.clone();
+    refs.sort_unstable();
+    refs.dedup();
+    (refs.len() == b.refs.len()).then_some(lp.as_slice())
 }
 
 /// Run `job` with face `uv`'s UV index and the [`FaceMap`] the quad stages lift and orient
