@@ -28,6 +28,11 @@
 //!   A virtual edge whose nodes and mesh edges do not agree (a partition that does not belong to
 //!   the view) keeps its nodes and says why in [`EdgeDiscretization::error`]. Nothing panics.
 //!
+//! - For the quad modes, the opposite sides of four-sided faces get equal segment counts where
+//!   their free and feature edges allow it ([`DiscretizeOptions::match_sides`]), so such a face
+//!   can take a mapped grid, and every face an even count where it can
+//!   ([`DiscretizeOptions::even_faces`]).
+//!
 //! ## Face boundary ([`face_boundary`])
 //! For one face, the UV of every point of its loops, interior constraint edges and hard points,
 //! in the face's flattening ([`FaceUv`]). A point on mesh edge `(a, b)` at `t` maps to
@@ -59,7 +64,7 @@ use rustc_hash::FxHashMap;
 use serde::Serialize;
 use smallvec::SmallVec;
 
-use crate::systems::faces::{NodeLoop, VEdge};
+use crate::systems::faces::{NodeLoop, VEdge, VFace};
 use crate::systems::features::{EdgeClass, HalfEdge};
 use crate::systems::flatten::FaceUv;
 use crate::systems::partition::{PartitionInput, Partitioned};
@@ -110,6 +115,10 @@ pub struct DiscretizeOptions {
     /// quad-dominant mode it is left off, because on needle faces, car6's one-facet slivers, an
     /// even count leaves two triangles at the acute corner instead of one).
     pub even_doubled: bool,
+    /// Give the opposite sides of every four-sided face the same number of segments where its
+    /// free and feature edges allow it (`match_sides`), so the face can take a mapped quad grid
+    /// ([`crate::systems::quad::mapped`]). Default false (on for the quad modes).
+    pub match_sides: bool,
 }
 
 impl Default for DiscretizeOptions {
@@ -121,6 +130,7 @@ impl Default for DiscretizeOptions {
             max_refine_rounds: DEFAULT_MAX_REFINE_ROUNDS,
             even_faces: false,
             even_doubled: false,
+            match_sides: false,
         }
     }
 }
@@ -641,6 +651,14 @@ fn discretize_refined(
             }
         }
     }
+    let pos = &input.view.positions;
+    let part = &p.partition;
+    let match_all = |plans: &mut [Plan]| {
+        if o.match_sides {
+            match_sides(plans, vedges, &part.loops, &part.faces, pos, max);
+        }
+    };
+    match_all(&mut plans);
     if o.even_faces {
         even_faces(
             &mut plans,
@@ -651,12 +669,200 @@ fn discretize_refined(
             o.even_doubled,
         );
     }
+    // the parity bumps may have touched a side: match again (a matched face is even)
+    match_all(&mut plans);
     let k = o.samples_per_edge.max(1) as usize;
     vedges
         .iter()
         .zip(plans)
         .map(|(v, plan)| place(p, &input.view.positions, v, plan, k))
         .collect()
+}
+
+/// A junction of two virtual edges along a loop is a corner of the face's sides
+/// (`match_sides`) where the loop turns by more than this, in degrees (interior angle below
+/// 150°, as [`crate::systems::quad::MAPPED_CORNER_DEG`]).
+pub const SIDE_CORNER_TURN_DEG: f64 = 30.0;
+
+/// Rounds of `match_sides` over all faces (a bump on one face's side changes its neighbour's).
+pub const MATCH_SIDES_ROUNDS: usize = 4;
+
+/// Most segments `match_sides` adds to a side, as a part of its opposite side's count (more
+/// would refine the neighbours far beyond the size field; such a face is no rectangle anyway).
+/// Measured on the shared decks at 0.1, 0.2 and 0.35: 0.35 refined wingbox's fold line past
+/// the sweep's fold-count bound at 0.5×; 0.2 maps the most faces within it.
+pub const MATCH_SIDES_MAX_GAIN: f64 = 0.2;
+
+/// **Side matching** for mapped quads: a face with one loop, no hard point and no interior
+/// constraint, whose virtual edges meet at exactly four corners ([`SIDE_CORNER_TURN_DEG`],
+/// judged on the 3D directions of the mesh edges at each junction) and none of whose edges
+/// turns by more than that inside it or from end to end, has four sides; where two opposite
+/// sides have different segment counts, the smaller takes segments where its integral per
+/// segment is largest, up to [`MATCH_SIDES_MAX_GAIN`], until they are equal. Only edges whose
+/// faces are all such faces take segments, so a face that is not four-sided keeps the
+/// boundary the size field gave it (measured: bumping the edges of faces that the mapped mesh
+/// then refuses, five corners in UV, lowered their minima, W1000 0.415 → 0.291 at 0.5×).
+/// Frozen edges never change. [`MATCH_SIDES_ROUNDS`] rounds in face order: deterministic.
+fn match_sides(
+    plans: &mut [Plan],
+    vedges: &[VEdge],
+    loops: &[NodeLoop],
+    faces: &[VFace],
+    pos: &[DVec3],
+    max: u32,
+) {
+    let mut per_face: FxHashMap<u32, u32> = FxHashMap::default();
+    for l in loops {
+        *per_face.entry(l.face).or_default() += 1;
+    }
+    let dir = |v: &VEdge, at_end: bool| -> Option<DVec3> {
+        let n = v.nodes.len();
+        if n < 2 {
+            return None;
+        }
+        let (a, b) = if at_end {
+            (v.nodes[n - 2], v.nodes[n - 1])
+        } else {
+            (v.nodes[0], v.nodes[1])
+        };
+        let d = *pos.get(b.idx())? - *pos.get(a.idx())?;
+        (d.length_squared() > 0.0).then(|| d.normalize())
+    };
+    let limit = SIDE_CORNER_TURN_DEG.to_radians();
+    // an edge whose polyline turns by more than the limit at a node inside it has a corner of
+    // its own
+    let bends = |v: &VEdge| {
+        v.nodes.windows(3).any(|w| {
+            let (Some(a), Some(b), Some(c)) = (
+                pos.get(w[0].idx()),
+                pos.get(w[1].idx()),
+                pos.get(w[2].idx()),
+            ) else {
+                return true;
+            };
+            (*b - *a).angle_between(*c - *b) > limit
+        }) || match (dir(v, false), dir(v, true)) {
+            // or turns by more than it from end to end (a curved side, or corners spread
+            // over several nodes, which the discretized loop shows as one)
+            (Some(a), Some(b)) => a.angle_between(b) > limit,
+            _ => true,
+        }
+    };
+    // each four-sided face's sides (runs of its edges from one corner to the next)
+    let mut four: Vec<(u32, Vec<Vec<u32>>)> = Vec::new();
+    for l in loops {
+        if per_face.get(&l.face) != Some(&1)
+            || l.vedges.len() < 4
+            || faces
+                .get(l.face as usize)
+                .is_none_or(|f| !f.hard_points.is_empty() || !f.interior_edges.is_empty())
+        {
+            continue;
+        }
+        let k = l.vedges.len();
+        let mut ok = true;
+        let mut corner = vec![false; k]; // corner at the start of edge i
+        for i in 0..k {
+            let (pe, pf) = l.vedges[(i + k - 1) % k];
+            let (ce, cf) = l.vedges[i];
+            let (Some(pv), Some(cv)) = (vedges.get(pe as usize), vedges.get(ce as usize)) else {
+                ok = false;
+                break;
+            };
+            if pv.closed || cv.closed || cv.interior || bends(cv) {
+                ok = false;
+                break;
+            }
+            // arriving along the previous edge, leaving along this one
+            let arrive = dir(pv, pf).map(|d| if pf { d } else { -d });
+            let leave = dir(cv, !cf).map(|d| if cf { d } else { -d });
+            let (Some(a), Some(b)) = (arrive, leave) else {
+                ok = false;
+                break;
+            };
+            corner[i] = a.angle_between(b) > limit;
+        }
+        if !ok || corner.iter().filter(|&&c| c).count() != 4 {
+            continue;
+        }
+        let first = corner.iter().position(|&c| c).unwrap_or(0);
+        let mut sides: Vec<Vec<u32>> = Vec::with_capacity(4);
+        for j in 0..k {
+            let i = (first + j) % k;
+            if corner[i] {
+                sides.push(Vec::new());
+            }
+            if let Some(s) = sides.last_mut() {
+                s.push(l.vedges[i].0);
+            }
+        }
+        // an edge on two sides of the face (a seam) makes no rectangle
+        let mut all: Vec<u32> = sides.iter().flatten().copied().collect();
+        all.sort_unstable();
+        if all.windows(2).any(|w| w[0] == w[1]) {
+            continue;
+        }
+        four.push((l.face, sides));
+    }
+    // only edges whose faces are all four-sided take segments: the other faces' boundaries stay
+    // as the size field made them
+    let four_faces: rustc_hash::FxHashSet<u32> = four.iter().map(|(f, _)| *f).collect();
+    let bumpable = |e: u32| {
+        vedges[e as usize].class != EdgeClass::Frozen
+            && vedges[e as usize]
+                .faces
+                .iter()
+                .all(|f| four_faces.contains(f))
+    };
+    let count = |plans: &[Plan], s: &[u32]| -> u64 {
+        s.iter()
+            .map(|&e| plans[e as usize].segments(&vedges[e as usize]))
+            .sum()
+    };
+    for _ in 0..MATCH_SIDES_ROUNDS {
+        let mut changed = false;
+        for (_, sides) in &four {
+            for (a, b) in [(0, 2), (1, 3)] {
+                let (na, nb) = (count(plans, &sides[a]), count(plans, &sides[b]));
+                if na == nb {
+                    continue;
+                }
+                let lo = if na < nb { a } else { b };
+                let (nlo, nhi) = (na.min(nb), na.max(nb));
+                if (nhi - nlo) as f64 > MATCH_SIDES_MAX_GAIN * nhi as f64 {
+                    continue;
+                }
+                for _ in nlo..nhi {
+                    // the side's edge with the largest integral per segment
+                    let best = sides[lo]
+                        .iter()
+                        .copied()
+                        .filter(|&e| {
+                            plans[e as usize]
+                                .pieces
+                                .as_ref()
+                                .is_some_and(|ps| ps.iter().any(|x| x.n < max))
+                                && bumpable(e)
+                        })
+                        .max_by(|&x, &y| {
+                            let r = |e: u32| {
+                                plans[e as usize].pieces.as_ref().map_or(0.0, |ps| {
+                                    ps.iter().map(Piece::per_segment).fold(0.0, f64::max)
+                                })
+                            };
+                            r(x).total_cmp(&r(y)).then(y.cmp(&x))
+                        });
+                    match best {
+                        Some(e) if plans[e as usize].bump(max) => changed = true,
+                        _ => break,
+                    }
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
 }
 
 /// **Parity** for quads: a face whose loops have an odd number of segments in all has an odd

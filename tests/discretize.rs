@@ -858,3 +858,62 @@ fn jittered_and_holed_meshes_with_wild_sizes_never_panic() {
     eprintln!("{ok} of {all} faces built");
     assert!(2 * ok > all, "{ok} of {all} faces built");
 }
+
+/// Faces of `b` with one loop and four corners (interior angle below 150° in UV), and how many
+/// of them have equal segment counts on opposite sides.
+fn four_sided(boundaries: &[Option<FaceBoundary2d>]) -> (usize, usize) {
+    let (mut four, mut equal) = (0, 0);
+    for b in boundaries.iter().flatten() {
+        let [lp] = b.loops.as_slice() else { continue };
+        let n = lp.len();
+        let p = |k: usize| b.points[lp[k % n] as usize];
+        let corners: Vec<usize> = (0..n)
+            .filter(|&k| {
+                let (a, c) = (p(k + 1) - p(k), p(k + n - 1) - p(k));
+                let ang = a
+                    .perp_dot(c)
+                    .atan2(a.dot(c))
+                    .rem_euclid(std::f64::consts::TAU);
+                ang < 150f64.to_radians()
+            })
+            .collect();
+        if corners.len() != 4 {
+            continue;
+        }
+        four += 1;
+        let seg = |i: usize| (corners[(i + 1) % 4] + n - corners[i]) % n;
+        if seg(0) == seg(2) && seg(1) == seg(3) {
+            equal += 1;
+        }
+    }
+    (four, equal)
+}
+
+#[test]
+fn match_sides_gives_the_opposite_sides_of_four_sided_faces_equal_counts() {
+    // the hat section's faces are strips along z; a size growing along z gives the ends of
+    // each strip different counts
+    let c = shape("hat_section");
+    let zmax = c
+        .view
+        .positions
+        .iter()
+        .map(|p| p.z)
+        .fold(f64::MIN, f64::max);
+    let size = |p: DVec3| 8.0 * (1.0 + 0.15 * p.z / zmax);
+    let run = |on: bool| {
+        let o = DiscretizeOptions {
+            match_sides: on,
+            ..Default::default()
+        };
+        four_sided(&c.boundaries(&discretize(&c.input(), &c.p, &size, &o)))
+    };
+    let (four_off, equal_off) = run(false);
+    let (four_on, equal_on) = run(true);
+    assert!(four_off >= 3, "{four_off} four-sided faces");
+    assert!(
+        equal_off < four_off,
+        "{equal_off} of {four_off} already equal"
+    );
+    assert_eq!((four_on, equal_on), (four_off, four_off));
+}

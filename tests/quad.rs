@@ -276,6 +276,7 @@ fn the_quad_remesh_gives_the_same_bytes_whatever_the_thread_count() {
 #[test]
 fn quad_only_remesh_of_the_real_decks_is_all_quads_but_where_no_chord_reaches() {
     let mut snap = String::new();
+    let mut all_chords = 0;
     for (file, size) in [
         ("real/W1000BOstat.dat", 10.0),
         ("real/wingbox_stitched_together-000.bdf", 3.0),
@@ -300,9 +301,12 @@ fn quad_only_remesh_of_the_real_decks_is_all_quads_but_where_no_chord_reaches() 
                 q.unpaired
             );
             unpaired += q.unpaired;
-            chords += q.chords;
+            // the chords of the faces that kept their recombination (a mapped face needs none)
+            if !q.mapped {
+                chords += q.chords;
+            }
         }
-        assert!(chords > 50, "{file} at {size}: {chords} chords");
+        all_chords += chords;
         assert!(r.tris <= unpaired);
         let share = r.quads as f64 / (r.quads + r.tris) as f64;
         // floors of what the method gives today (the bars: 100 %, min 0.3, mean 0.85)
@@ -320,5 +324,7 @@ fn quad_only_remesh_of_the_real_decks_is_all_quads_but_where_no_chord_reaches() 
         assert_guarantees(file, size, &r);
         snap += &summary(&format!("{file} at {size}"), &r);
     }
+    // the chord step is exercised (most of wingbox's faces take the mapped grid instead)
+    assert!(all_chords > 50, "{all_chords} chords");
     common::snapshot_settings().bind(|| insta::assert_snapshot!("quad_only_real", snap));
 }
