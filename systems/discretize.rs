@@ -653,11 +653,13 @@ fn discretize_refined(
     }
     let pos = &input.view.positions;
     let part = &p.partition;
-    let match_all = |plans: &mut [Plan]| {
-        if o.match_sides {
-            match_sides(plans, vedges, &part.loops, &part.faces, pos, max);
-        }
+    // the four-sided faces do not depend on the counts: found once for both matchings
+    let four = if o.match_sides {
+        four_sided_faces(vedges, &part.loops, &part.faces, pos)
+    } else {
+        Vec::new()
     };
+    let match_all = |plans: &mut [Plan]| match_sides(plans, vedges, &four, max);
     match_all(&mut plans);
     if o.even_faces {
         even_faces(
@@ -693,7 +695,11 @@ pub const MATCH_SIDES_ROUNDS: usize = 4;
 /// the sweep's fold-count bound at 0.5×; 0.2 maps the most faces within it.
 pub const MATCH_SIDES_MAX_GAIN: f64 = 0.2;
 
-/// **Side matching** for mapped quads: a face with one loop, no hard point and no interior
+/// Each four-sided face with its four sides, runs of virtual edges from one corner to the next.
+type FourSided = Vec<(u32, Vec<Vec<u32>>)>;
+
+/// **Side matching** for mapped quads (`four_sided_faces` finds the faces, once; `match_sides`
+/// matches their counts, before and after the parity step): a face with one loop, no hard point and no interior
 /// constraint, whose virtual edges meet at exactly four corners ([`SIDE_CORNER_TURN_DEG`],
 /// judged on the 3D directions of the mesh edges at each junction) and none of whose edges
 /// turns by more than that inside it or from end to end, has four sides; where two opposite
@@ -703,14 +709,12 @@ pub const MATCH_SIDES_MAX_GAIN: f64 = 0.2;
 /// boundary the size field gave it (measured: bumping the edges of faces that the mapped mesh
 /// then refuses, five corners in UV, lowered their minima, W1000 0.415 → 0.291 at 0.5×).
 /// Frozen edges never change. [`MATCH_SIDES_ROUNDS`] rounds in face order: deterministic.
-fn match_sides(
-    plans: &mut [Plan],
+fn four_sided_faces(
     vedges: &[VEdge],
     loops: &[NodeLoop],
     faces: &[VFace],
     pos: &[DVec3],
-    max: u32,
-) {
+) -> FourSided {
     let mut per_face: FxHashMap<u32, u32> = FxHashMap::default();
     for l in loops {
         *per_face.entry(l.face).or_default() += 1;
@@ -804,6 +808,11 @@ fn match_sides(
         }
         four.push((l.face, sides));
     }
+    four
+}
+
+/// The sides of [`match_sides`] (as `four_sided_faces` finds them).
+fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32) {
     // only edges whose faces are all four-sided take segments: the other faces' boundaries stay
     // as the size field made them
     let four_faces: rustc_hash::FxHashSet<u32> = four.iter().map(|(f, _)| *f).collect();
@@ -821,7 +830,7 @@ fn match_sides(
     };
     for _ in 0..MATCH_SIDES_ROUNDS {
         let mut changed = false;
-        for (_, sides) in &four {
+        for (_, sides) in four {
             for (a, b) in [(0, 2), (1, 3)] {
                 let (na, nb) = (count(plans, &sides[a]), count(plans, &sides[b]));
                 if na == nb {

@@ -72,7 +72,7 @@
 //!     interpolation in UV, smoothed as above), and keeps it instead of the recombination when
 //!     the grid's worst quad is no worse (or at least [`SPLIT_BELOW`]) and its mean no lower.
 //!     On the shared decks such faces (flanges, strips between stiffeners, fillets) have grid
-//!     means of 0.93–1.0 where the recombination's rows met in a jumble (0.83–0.9).
+//!     means of 0.89–1.0 where the recombination's rows met in a jumble (0.83–0.9).
 //!
 //! **Measured** (the shared decks at 0.5× and 1× their median edge, whole). Quad-dominant:
 //! 94–99.9 % quads (97–99.9 % without lever's thin ring), quad scaled Jacobian mean 0.82–0.94,
