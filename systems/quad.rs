@@ -41,8 +41,11 @@
 //! 6. **Doublets.** A new point with exactly two elements, both quads on two consecutive sides of
 //!    each (valence 2: the two quads fold onto each other), is removed and its two quads merged
 //!    into one, when that quad is convex in UV and no worse than the pair's worst.
-//! 7. **Worst-first moves.** Each new point whose star's worst is below [`OPTIMISE_BELOW`] tries
-//!    compass moves in UV and takes the one that raises the worst most.
+//! 7. **Worst-first moves.** Each new point whose star's worst is below [`OPTIMISE_BELOW`] (0.9;
+//!    quad-only keeps 0.6, see [`QuadOptions::optimise`]) tries compass moves in UV and takes
+//!    the one that raises the worst most without losing more of the star's sum than that, nor
+//!    shortening its sides below [`MOVE_SIDE_FLOOR`] of their mean; this is what squares up the
+//!    parallelograms the smoothing leaves where rows meet.
 //!
 //! 8. **Chords** ([`QuadOptions::chords`] in quad-dominant mode, always for
 //!    [`QuadOptions::all_quad`], `--element quad-only`). The quads below [`SPLIT_BELOW`] are
@@ -75,12 +78,13 @@
 //!     means of 0.89–1.0 where the recombination's rows met in a jumble (0.83–0.9).
 //!
 //! **Measured** (the shared decks at 0.5× and 1× their median edge, whole). Quad-dominant:
-//! 94–99.9 % quads (97–99.9 % without lever's thin ring), quad scaled Jacobian mean 0.82–0.94,
-//! min 0.25–0.56; before the chords it was 90–99 % quads. The triangles the matching leaves sit
+//! 94.7–100 % quads (97.4–100 % without lever's thin ring), quad scaled Jacobian mean
+//! 0.87–0.96 (0.91–0.96 without lever), min 0.18–0.57 (0.40–0.57 without lever); before the
+//! chords it was 90–99 % quads. The triangles the matching leaves sit
 //! where fronts of different directions meet next to irregular boundary spacing (holes, short
 //! frozen segments): there the candidate graph itself has no perfect matching (deficiency of
 //! tens per thousand triangles, not parity), which is what the chords are for. All-quad:
-//! 99.8–100 % quads (lever 97–99 %), quad scaled Jacobian mean 0.85–0.94 and min 0.29–0.53,
+//! 99.8–100 % quads (lever 97–99 %), quad scaled Jacobian mean 0.88–0.94 and min 0.32–0.52,
 //! except where the input has needle faces (car6: 0.05) or lever's thin ring (0.06–0.1). The
 //! triangles left are in odd faces or in pockets no chord reaches.
 //!
@@ -135,8 +139,19 @@ pub const SPLIT_BELOW: f64 = 0.4;
 pub const SMOOTH_SKIP_ABOVE: f64 = 0.95;
 /// Passes of `optimise_worst`.
 pub const OPTIMISE_PASSES: usize = 4;
-/// Stars whose worst scaled Jacobian is below this get `optimise_worst`.
-pub const OPTIMISE_BELOW: f64 = 0.6;
+/// Stars whose worst scaled Jacobian is below this get `optimise_worst` (quad-dominant mode).
+/// Measured on the shared decks: from 0.6 to 0.9 (with the guards of [`Optimise::guarded`])
+/// every quad-dominant mean rose, by 0.011–0.045 (W1000 1× 0.888 → 0.908, car6 1× 0.894 →
+/// 0.914, lever 1× 0.821 → 0.866): the smoothing leaves 45°/135° parallelograms where rows
+/// meet, which the max-min moves square up. 0.97 (unguarded) added 0.001 for 20 % more time.
+pub const OPTIMISE_BELOW: f64 = 0.9;
+/// [`OPTIMISE_BELOW`] for all-quad meshes (`--element quad-only`), as it was before (see
+/// [`QuadOptions::optimise`]).
+pub const OPTIMISE_BELOW_ALL_QUAD: f64 = 0.6;
+/// A worst-first move (`optimise_worst`) may shorten a side of the moved point down to this
+/// fraction of the mean of its sides, not below (or below the shortest it has already): the
+/// scaled Jacobian does not see a side shrinking, and an analyst's explicit time step does.
+pub const MOVE_SIDE_FLOOR: f64 = 0.5;
 /// Passes of `join_triangles`.
 pub const JOIN_PASSES: usize = 3;
 /// Quads at most between two triangles that `join_triangles` joins.
@@ -169,6 +184,37 @@ pub struct QuadOptions {
     pub chords: bool,
     /// See [`QuadOptions::chords`] (dimensionless, −1…1). Default [`DEFAULT_CHORD_QUALITY`].
     pub chord_quality: f64,
+}
+
+/// How the worst-first moves (`optimise_worst`) run.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Optimise {
+    /// Stars whose worst scaled Jacobian is below this get the moves.
+    pub below: f64,
+    /// A move must also keep the star's sum of qualities within what its worst gains, and the
+    /// moved point's sides at least [`MOVE_SIDE_FLOOR`] of their mean (quad-dominant mode).
+    pub guarded: bool,
+}
+
+impl QuadOptions {
+    /// The worst-first moves of this mode: below [`OPTIMISE_BELOW`] and guarded
+    /// (quad-dominant), or below [`OPTIMISE_BELOW_ALL_QUAD`] and unguarded, as before, with
+    /// [`QuadOptions::all_quad`]. Measured in all-quad mode: with the sum guard, W1000's
+    /// minimum at H = 10 fell from 0.30 to 0.24 next to the chords' templates (at 0.9 and at
+    /// 0.6 alike); without it, at 0.9, car6's quads below 0.4 at 1× rose from 354 to 514.
+    pub fn optimise(&self) -> Optimise {
+        if self.all_quad {
+            Optimise {
+                below: OPTIMISE_BELOW_ALL_QUAD,
+                guarded: false,
+            }
+        } else {
+            Optimise {
+                below: OPTIMISE_BELOW,
+                guarded: true,
+            }
+        }
+    }
 }
 
 impl Default for QuadOptions {
@@ -346,6 +392,7 @@ pub(crate) fn resmooth(
     active: &[bool],
     map: &FaceMap,
     passes: usize,
+    opt: Optimise,
 ) -> usize {
     let els: Vec<El> = tris
         .iter()
@@ -353,9 +400,7 @@ pub(crate) fn resmooth(
         .chain(quads.iter().map(|&q| El::Q(q)))
         .collect();
     repeat(passes, || smooth(&els, uv, pos, n_fixed, active, map))
-        + repeat(OPTIMISE_PASSES, || {
-            optimise_worst(&els, uv, pos, n_fixed, active, map)
-        })
+        + optimise_worst(&els, uv, pos, n_fixed, active, map, OPTIMISE_PASSES, opt)
 }
 
 /// Whether element `e` with point `v` at `pv` (UV) / `x` (3D) is valid: counter-clockwise
@@ -529,9 +574,16 @@ pub fn recombine(
         });
     }
     report.doublets = remove_doublets(&mut els, uv, pos, n_fixed, &mut keep);
-    report.moves += repeat(OPTIMISE_PASSES, || {
-        optimise_worst(&els, uv, pos, n_fixed, &keep, map)
-    });
+    report.moves += optimise_worst(
+        &els,
+        uv,
+        pos,
+        n_fixed,
+        &keep,
+        map,
+        OPTIMISE_PASSES,
+        o.optimise(),
+    );
     let chords = o.all_quad || o.chords;
     if chords {
         // poor quads split into two better triangles, which the chords turn into quads again
@@ -564,9 +616,16 @@ pub fn recombine(
             report.moves += repeat(o.smoothing_passes, || {
                 smooth(&els, uv, pos, n_fixed, &keep, map)
             });
-            report.moves += repeat(OPTIMISE_PASSES, || {
-                optimise_worst(&els, uv, pos, n_fixed, &keep, map)
-            });
+            report.moves += optimise_worst(
+                &els,
+                uv,
+                pos,
+                n_fixed,
+                &keep,
+                map,
+                OPTIMISE_PASSES,
+                o.optimise(),
+            );
             if !all_valid(&els, uv, pos, map) {
                 report.chords_undone = true;
                 (els, *uv, *pos, keep) = saved;
@@ -1038,10 +1097,15 @@ fn star_upright(
     })
 }
 
-/// Worst-first local optimisation: each new point whose star's worst 3D scaled Jacobian is
-/// below [`OPTIMISE_BELOW`] tries compass moves in UV (8 directions, steps of 1/4, 1/8 and 1/16
-/// of its mean side) and takes the one that raises the star's worst the most (valid in UV,
-/// lifted without clamping). Returns the moves made.
+/// Worst-first local optimisation, `passes` Gauss–Seidel passes: each new point whose star's
+/// worst 3D scaled Jacobian is below `opt.below` ([`QuadOptions::optimise`]) tries compass
+/// moves in UV (8 directions, steps of 1/4, 1/8 and 1/16 of its mean side) and takes the one
+/// that raises the star's worst the most (valid in UV, lifted without clamping; with
+/// `opt.guarded`, also losing no more of the star's sum than the worst gains, and keeping the
+/// point's sides at least [`MOVE_SIDE_FLOOR`] of their mean). After the first pass only the
+/// points of the stars of the points that moved are visited again (the others' stars have not
+/// changed, so they would not move). Returns the moves made.
+#[allow(clippy::too_many_arguments)]
 fn optimise_worst(
     els: &[El],
     uv: &mut [DVec2],
@@ -1049,6 +1113,8 @@ fn optimise_worst(
     n_fixed: usize,
     keep: &[bool],
     map: &FaceMap,
+    passes: usize,
+    opt: Optimise,
 ) -> usize {
     let n = uv.len();
     let (off, star) = stars(els, n);
@@ -1057,47 +1123,89 @@ fn optimise_worst(
         let a = k as f64 * std::f64::consts::FRAC_PI_4;
         DVec2::new(a.cos(), a.sin())
     });
-    for v in n_fixed..n {
-        if !keep[v] {
-            continue;
-        }
-        let st = &star[off[v] as usize..off[v + 1] as usize];
-        if st.is_empty() {
-            continue;
-        }
-        let q0 = star_quality(els, pos, st, v, pos[v]).0;
-        if q0 >= OPTIMISE_BELOW {
-            continue;
-        }
-        let (mut len, mut cnt) = (0.0, 0);
-        for &e in st {
-            for &k in els[e as usize].nodes() {
-                if k as usize != v {
-                    len += uv[k as usize].distance(uv[v]);
-                    cnt += 1;
+    let mut active = vec![true; n];
+    for _ in 0..passes {
+        let mut next = vec![false; n];
+        let before = moves;
+        for v in n_fixed..n {
+            if !keep[v] || !active[v] {
+                continue;
+            }
+            let st = &star[off[v] as usize..off[v + 1] as usize];
+            if st.is_empty() {
+                continue;
+            }
+            let (q0, sum0) = star_quality(els, pos, st, v, pos[v]);
+            if q0 >= opt.below {
+                continue;
+            }
+            let (mut len, mut cnt) = (0.0, 0);
+            for &e in st {
+                for &k in els[e as usize].nodes() {
+                    if k as usize != v {
+                        len += uv[k as usize].distance(uv[v]);
+                        cnt += 1;
+                    }
+                }
+            }
+            let len = len / cnt.max(1) as f64;
+            // v's sides: a move may shorten them only down to MOVE_SIDE_FLOOR of their mean
+            // (or to the shortest they are already)
+            let mut ends: SmallVec<[u32; 16]> = SmallVec::new();
+            for &e in st {
+                let n = els[e as usize].nodes();
+                let m = n.len();
+                if let Some(r) = (0..m).find(|&k| n[k] as usize == v) {
+                    for w in [n[(r + 1) % m], n[(r + m - 1) % m]] {
+                        if !ends.contains(&w) {
+                            ends.push(w);
+                        }
+                    }
+                }
+            }
+            let shortest = |x: DVec3| {
+                ends.iter()
+                    .map(|&w| x.distance(pos[w as usize]))
+                    .fold(f64::INFINITY, f64::min)
+            };
+            let mean3 = ends
+                .iter()
+                .map(|&w| pos[v].distance(pos[w as usize]))
+                .sum::<f64>()
+                / ends.len().max(1) as f64;
+            let side_floor = shortest(pos[v]).min(MOVE_SIDE_FLOOR * mean3);
+            let mut best = (q0, uv[v], pos[v]);
+            for frac in [0.25, 0.125, 0.0625] {
+                let center = best.1;
+                for d in &dirs {
+                    let cand = center + *d * (frac * len);
+                    let Some(x) = checked_move(els, uv, pos, st, v, cand, map) else {
+                        continue;
+                    };
+                    let (q, sum) = star_quality(els, pos, st, v, x);
+                    if q > best.0 + 1e-9
+                        && (!opt.guarded || (sum >= sum0 - (q - q0) && shortest(x) >= side_floor))
+                        && star_upright(els, uv, pos, st, v, cand, x, map)
+                    {
+                        best = (q, cand, x);
+                    }
+                }
+            }
+            if best.0 > q0 {
+                uv[v] = best.1;
+                pos[v] = best.2;
+                moves += 1;
+                for &e in st {
+                    for &k in els[e as usize].nodes() {
+                        next[k as usize] = true;
+                    }
                 }
             }
         }
-        let len = len / cnt.max(1) as f64;
-        let mut best = (q0, uv[v], pos[v]);
-        for frac in [0.25, 0.125, 0.0625] {
-            let center = best.1;
-            for d in &dirs {
-                let cand = center + *d * (frac * len);
-                let Some(x) = checked_move(els, uv, pos, st, v, cand, map) else {
-                    continue;
-                };
-                let q = star_quality(els, pos, st, v, x).0;
-                if q > best.0 + 1e-9 && star_upright(els, uv, pos, st, v, cand, x, map) {
-                    best = (q, cand, x);
-                }
-            }
+        if moves == before {
+            break;
         }
-        if best.0 > q0 {
-            uv[v] = best.1;
-            pos[v] = best.2;
-            moves += 1;
-        }
+        active = next;
     }
     moves
 }
@@ -1260,9 +1368,16 @@ pub fn mapped(
     repeat(o.smoothing_passes, || {
         smooth(&els, &mut out.uv, &mut out.pos, n_fixed, &keep, map)
     });
-    repeat(OPTIMISE_PASSES, || {
-        optimise_worst(&els, &mut out.uv, &mut out.pos, n_fixed, &keep, map)
-    });
+    optimise_worst(
+        &els,
+        &mut out.uv,
+        &mut out.pos,
+        n_fixed,
+        &keep,
+        map,
+        OPTIMISE_PASSES,
+        o.optimise(),
+    );
     if !all_valid(&els, &out.uv, &out.pos, map) {
         return None;
     }

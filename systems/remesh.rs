@@ -1019,8 +1019,9 @@ fn resmooth_recombined(
     uv: &FaceUv,
     m: &mut FaceMesh,
     moved: &[u32],
-    passes: usize,
+    qo: &crate::systems::quad::QuadOptions,
 ) {
+    let passes = qo.smoothing_passes;
     let Some(vf) = p.partition.faces.get(face) else {
         return;
     };
@@ -1050,7 +1051,15 @@ fn resmooth_recombined(
     }
     with_face_map(input, p, &vf.facets, uv, |ix, map| {
         let moves = crate::systems::quad::resmooth(
-            &m.tris, &m.quads, &mut m.uv, &mut m.pos, n_fixed, &near, map, passes,
+            &m.tris,
+            &m.quads,
+            &mut m.uv,
+            &mut m.pos,
+            n_fixed,
+            &near,
+            map,
+            passes,
+            qo.optimise(),
         );
         if let Some(q) = m.report.quad.as_mut() {
             q.moves += moves;
@@ -1620,7 +1629,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
             };
             match &o.quad {
                 None => resmooth_face(input, pr, f, uv, b, m, o.smoothing_passes),
-                Some(qo) => resmooth_recombined(input, pr, f, uv, m, moved, qo.smoothing_passes),
+                Some(qo) => resmooth_recombined(input, pr, f, uv, m, moved, qo),
             }
         });
         stages.push(StageTime {
