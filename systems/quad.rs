@@ -400,7 +400,7 @@ pub(crate) fn resmooth(
         .chain(quads.iter().map(|&q| El::Q(q)))
         .collect();
     repeat(passes, || smooth(&els, uv, pos, n_fixed, active, map))
-        + optimise_worst(&els, uv, pos, n_fixed, active, map, OPTIMISE_PASSES, opt)
+        + optimise_worst(&els, uv, pos, n_fixed, active, map, opt)
 }
 
 /// Whether element `e` with point `v` at `pv` (UV) / `x` (3D) is valid: counter-clockwise
@@ -574,16 +574,7 @@ pub fn recombine(
         });
     }
     report.doublets = remove_doublets(&mut els, uv, pos, n_fixed, &mut keep);
-    report.moves += optimise_worst(
-        &els,
-        uv,
-        pos,
-        n_fixed,
-        &keep,
-        map,
-        OPTIMISE_PASSES,
-        o.optimise(),
-    );
+    report.moves += optimise_worst(&els, uv, pos, n_fixed, &keep, map, o.optimise());
     let chords = o.all_quad || o.chords;
     if chords {
         // poor quads split into two better triangles, which the chords turn into quads again
@@ -616,16 +607,7 @@ pub fn recombine(
             report.moves += repeat(o.smoothing_passes, || {
                 smooth(&els, uv, pos, n_fixed, &keep, map)
             });
-            report.moves += optimise_worst(
-                &els,
-                uv,
-                pos,
-                n_fixed,
-                &keep,
-                map,
-                OPTIMISE_PASSES,
-                o.optimise(),
-            );
+            report.moves += optimise_worst(&els, uv, pos, n_fixed, &keep, map, o.optimise());
             if !all_valid(&els, uv, pos, map) {
                 report.chords_undone = true;
                 (els, *uv, *pos, keep) = saved;
@@ -1097,7 +1079,7 @@ fn star_upright(
     })
 }
 
-/// Worst-first local optimisation, `passes` Gauss–Seidel passes: each new point whose star's
+/// Worst-first local optimisation, [`OPTIMISE_PASSES`] Gauss–Seidel passes: each new point whose star's
 /// worst 3D scaled Jacobian is below `opt.below` ([`QuadOptions::optimise`]) tries compass
 /// moves in UV (8 directions, steps of 1/4, 1/8 and 1/16 of its mean side) and takes the one
 /// that raises the star's worst the most (valid in UV, lifted without clamping; with
@@ -1105,7 +1087,6 @@ fn star_upright(
 /// point's sides at least [`MOVE_SIDE_FLOOR`] of their mean). After the first pass only the
 /// points of the stars of the points that moved are visited again (the others' stars have not
 /// changed, so they would not move). Returns the moves made.
-#[allow(clippy::too_many_arguments)]
 fn optimise_worst(
     els: &[El],
     uv: &mut [DVec2],
@@ -1113,7 +1094,6 @@ fn optimise_worst(
     n_fixed: usize,
     keep: &[bool],
     map: &FaceMap,
-    passes: usize,
     opt: Optimise,
 ) -> usize {
     let n = uv.len();
@@ -1124,7 +1104,7 @@ fn optimise_worst(
         DVec2::new(a.cos(), a.sin())
     });
     let mut active = vec![true; n];
-    for _ in 0..passes {
+    for _ in 0..OPTIMISE_PASSES {
         let mut next = vec![false; n];
         let before = moves;
         for v in n_fixed..n {
@@ -1375,7 +1355,6 @@ pub fn mapped(
         n_fixed,
         &keep,
         map,
-        OPTIMISE_PASSES,
         o.optimise(),
     );
     if !all_valid(&els, &out.uv, &out.pos, map) {
