@@ -1084,9 +1084,11 @@ fn star_upright(
 /// moves in UV (8 directions, steps of 1/4, 1/8 and 1/16 of its mean side) and takes the one
 /// that raises the star's worst the most (valid in UV, lifted without clamping; with
 /// `opt.guarded`, also losing no more of the star's sum than the worst gains, and keeping the
-/// point's sides at least [`MOVE_SIDE_FLOOR`] of their mean). After the first pass only the
-/// points of the stars of the points that moved are visited again (the others' stars have not
-/// changed, so they would not move). Returns the moves made.
+/// point's sides at least [`MOVE_SIDE_FLOOR`] of their mean). After the first pass, a pass visits
+/// only the points in the stars of the points that moved in the pass before: a point left out
+/// of a pass whose star changes during it waits for the next pass, and after the last pass it
+/// is not visited (the only way this differs from visiting every point each pass; quad-only
+/// results moved by a few quads). Returns the moves made.
 fn optimise_worst(
     els: &[El],
     uv: &mut [DVec2],
