@@ -698,17 +698,17 @@ pub const MATCH_SIDES_MAX_GAIN: f64 = 0.2;
 /// Each four-sided face with its four sides, runs of virtual edges from one corner to the next.
 type FourSided = Vec<(u32, Vec<Vec<u32>>)>;
 
-/// **Side matching** for mapped quads (`four_sided_faces` finds the faces, once; `match_sides`
-/// matches their counts, before and after the parity step): a face with one loop, no hard point and no interior
-/// constraint, whose virtual edges meet at exactly four corners ([`SIDE_CORNER_TURN_DEG`],
-/// judged on the 3D directions of the mesh edges at each junction) and none of whose edges
-/// turns by more than that inside it or from end to end, has four sides; where two opposite
-/// sides have different segment counts, the smaller takes segments where its integral per
-/// segment is largest, up to [`MATCH_SIDES_MAX_GAIN`], until they are equal. Only edges whose
-/// faces are all such faces take segments, so a face that is not four-sided keeps the
-/// boundary the size field gave it (measured: bumping the edges of faces that the mapped mesh
-/// then refuses, five corners in UV, lowered their minima, W1000 0.415 → 0.291 at 0.5×).
-/// Frozen edges never change. [`MATCH_SIDES_ROUNDS`] rounds in face order: deterministic.
+/// **Side matching** for mapped quads (`four_sided_faces` finds the faces, once;
+/// `match_sides` matches their counts, before and after the parity step): a face with one
+/// loop, no hard point and no interior constraint, whose virtual edges meet at exactly four
+/// corners ([`SIDE_CORNER_TURN_DEG`], judged on the 3D directions of the mesh edges at each
+/// junction) and none of whose edges turns by more than that inside it or from end to end,
+/// has four sides; where two opposite sides have different segment counts, the smaller takes
+/// segments where its integral per segment is largest, up to [`MATCH_SIDES_MAX_GAIN`], until
+/// they are equal. Only edges whose faces are all such faces take segments, so a face that is
+/// not four-sided keeps the boundary the size field gave it (measured: bumping the edges of
+/// faces that the mapped mesh then refuses, five corners in UV, lowered their minima, W1000
+/// 0.415 → 0.291 at 0.5×). Frozen edges never change. [`MATCH_SIDES_ROUNDS`] rounds in face order: deterministic.
 fn four_sided_faces(
     vedges: &[VEdge],
     loops: &[NodeLoop],
@@ -811,7 +811,8 @@ fn four_sided_faces(
     four
 }
 
-/// The sides of [`match_sides`] (as `four_sided_faces` finds them).
+/// Match the opposite sides' segment counts of the faces `four_sided_faces` found (see its
+/// docs), changing only edges whose faces are all four-sided.
 fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32) {
     // only edges whose faces are all four-sided take segments: the other faces' boundaries stay
     // as the size field made them

@@ -380,8 +380,9 @@ pub(crate) fn quad_quality(c: [DVec3; 4]) -> f64 {
 }
 
 /// Smooth a recombined face's new points again (index `>= n_fixed` and set in `active`;
-/// `passes` rounds of the smoothing, then the worst-first moves, as in [`recombine`]) after
-/// its boundary points moved ([`crate::systems::slide`]). Returns the moves made.
+/// `o.smoothing_passes` rounds of the smoothing, then the worst-first moves of `o`'s mode, as
+/// in [`recombine`]) after its boundary points moved ([`crate::systems::slide`]). Returns the
+/// moves made.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn resmooth(
     tris: &[[u32; 3]],
@@ -391,16 +392,16 @@ pub(crate) fn resmooth(
     n_fixed: usize,
     active: &[bool],
     map: &FaceMap,
-    passes: usize,
-    opt: Optimise,
+    o: &QuadOptions,
 ) -> usize {
     let els: Vec<El> = tris
         .iter()
         .map(|&t| El::T(t))
         .chain(quads.iter().map(|&q| El::Q(q)))
         .collect();
-    repeat(passes, || smooth(&els, uv, pos, n_fixed, active, map))
-        + optimise_worst(&els, uv, pos, n_fixed, active, map, opt)
+    repeat(o.smoothing_passes, || {
+        smooth(&els, uv, pos, n_fixed, active, map)
+    }) + optimise_worst(&els, uv, pos, n_fixed, active, map, o.optimise())
 }
 
 /// Whether element `e` with point `v` at `pv` (UV) / `x` (3D) is valid: counter-clockwise
@@ -1079,16 +1080,16 @@ fn star_upright(
     })
 }
 
-/// Worst-first local optimisation, [`OPTIMISE_PASSES`] Gauss–Seidel passes: each new point whose star's
-/// worst 3D scaled Jacobian is below `opt.below` ([`QuadOptions::optimise`]) tries compass
-/// moves in UV (8 directions, steps of 1/4, 1/8 and 1/16 of its mean side) and takes the one
-/// that raises the star's worst the most (valid in UV, lifted without clamping; with
-/// `opt.guarded`, also losing no more of the star's sum than the worst gains, and keeping the
-/// point's sides at least [`MOVE_SIDE_FLOOR`] of their mean). After the first pass, a pass visits
-/// only the points in the stars of the points that moved in the pass before: a point left out
-/// of a pass whose star changes during it waits for the next pass, and after the last pass it
-/// is not visited (the only way this differs from visiting every point each pass; quad-only
-/// results moved by a few quads). Returns the moves made.
+/// Worst-first local optimisation, [`OPTIMISE_PASSES`] Gauss–Seidel passes: each new point
+/// whose star's worst 3D scaled Jacobian is below `opt.below` ([`QuadOptions::optimise`])
+/// tries compass moves in UV (8 directions, steps of 1/4, 1/8 and 1/16 of its mean side) and
+/// takes the one that raises the star's worst the most (valid in UV, lifted without clamping;
+/// with `opt.guarded`, also losing no more of the star's sum than the worst gains, and keeping
+/// the point's sides at least [`MOVE_SIDE_FLOOR`] of their mean). After the first pass, a pass
+/// visits only the points in the stars of the points that moved in the pass before: a point
+/// left out of a pass whose star changes during it waits for the next pass, and after the
+/// last pass it is not visited (the only way this differs from visiting every point each pass;
+/// quad-only results moved by a few quads). Returns the moves made.
 fn optimise_worst(
     els: &[El],
     uv: &mut [DVec2],
@@ -1131,10 +1132,10 @@ fn optimise_worst(
                 }
             }
             let len = len / cnt.max(1) as f64;
-            // v's sides: a move may shorten them only down to MOVE_SIDE_FLOOR of their mean
-            // (or to the shortest they are already)
+            // v's sides (guarded moves only): a move may shorten them only down to
+            // MOVE_SIDE_FLOOR of their mean (or to the shortest they are already)
             let mut ends: SmallVec<[u32; 16]> = SmallVec::new();
-            for &e in st {
+            for &e in st.iter().filter(|_| opt.guarded) {
                 let n = els[e as usize].nodes();
                 let m = n.len();
                 if let Some(r) = (0..m).find(|&k| n[k] as usize == v) {

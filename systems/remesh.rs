@@ -1010,7 +1010,7 @@ fn finish_recombined(p: &Partitioned, facets: &[u32], ix: &UvIndex, m: &mut Face
 }
 
 /// Smooth a recombined face's new points within [`RESMOOTH_RINGS`] element rings of the
-/// `moved` points again ([`crate::systems::quad`]'s smoothing, `passes` rounds) after its
+/// `moved` points again ([`crate::systems::quad`]'s smoothing and worst-first moves) after its
 /// boundary points slid ([`crate::systems::slide`]), then set its templates and quality again.
 fn resmooth_recombined(
     input: &PartitionInput,
@@ -1021,7 +1021,6 @@ fn resmooth_recombined(
     moved: &[u32],
     qo: &crate::systems::quad::QuadOptions,
 ) {
-    let passes = qo.smoothing_passes;
     let Some(vf) = p.partition.faces.get(face) else {
         return;
     };
@@ -1051,15 +1050,7 @@ fn resmooth_recombined(
     }
     with_face_map(input, p, &vf.facets, uv, |ix, map| {
         let moves = crate::systems::quad::resmooth(
-            &m.tris,
-            &m.quads,
-            &mut m.uv,
-            &mut m.pos,
-            n_fixed,
-            &near,
-            map,
-            passes,
-            qo.optimise(),
+            &m.tris, &m.quads, &mut m.uv, &mut m.pos, n_fixed, &near, map, qo,
         );
         if let Some(q) = m.report.quad.as_mut() {
             q.moves += moves;
