@@ -58,10 +58,13 @@
 //!   `--profile` and `--report` print it.
 //! - **Inputs as they are.** Real decks hold doubled surfaces (two parts' elements on the same
 //!   nodes), unconnected seams (coincident free boundaries) and T-junctions. A seam edge is frozen
-//!   (both sides keep matching nodes); doubled faces are meshed alike and the stitch is told
-//!   their coincident nodes are meant ([`systems::remesh::doubled_faces`]); edges along a
-//!   non-manifold feature line may have more than two elements. Everything else that would not
-//!   conform is refused by the stitch, per patch.
+//!   (both sides keep matching nodes); the layers of a doubled surface on shared nodes are paired
+//!   edge by edge into one face each ([`systems::features::FacetMesh::pair_layers`]) and the
+//!   copy layer takes its source's mesh, so they keep sharing every node
+//!   ([`systems::remesh::layer_twins`]); doubled faces on their own nodes are meshed alike and
+//!   the stitch is told their coincident nodes are meant ([`systems::remesh::doubled_faces`]);
+//!   edges along a non-manifold feature line may have more than two elements. Everything else
+//!   that would not conform is refused by the stitch, per patch.
 //! - **Cards that name elements follow them.** Loads on shells and element sets are read as
 //!   [`model::ElemRefs`] beside the node references, each with a rule: copied per new element
 //!   (`PLOAD4`, `*LOAD_SHELL_ELEMENT`), rewritten as a list (sets, `PLOAD2`, `BSURF`), or fixed

@@ -1,8 +1,12 @@
 //! Stage 4, **virtual faces** (Face-on-Mesh): flood fill, virtual cuts, node loops, scar pruning and
 //! virtual edges (paper §4 step III, §5 steps 3–5).
 //!
-//! 1. **Flood fill.** Facets are joined across every non-feature edge (union-find); each connected
-//!    set is a virtual face. Faces are numbered by their smallest facet, so the numbering does not
+//! 1. **Flood fill.** Facets are joined across every non-feature edge (union-find), each facet to
+//!    the facet across on its own sheet (the other side of a two-sided edge, or its mate on a
+//!    layered edge of a doubled surface, [`FacetMesh::pair_layers`]); each connected set is a
+//!    virtual face. The two layers of a doubled surface on shared nodes are two faces made of the
+//!    same node triples (*layer twins*, meshed once, see
+//!    [`crate::systems::remesh::layer_twins`]). Faces are numbered by their smallest facet, so the numbering does not
 //!    depend on the thread count. Part-change edges are features, so a face never spans two parts.
 //! 2. **Orientation.** Each face's facets are oriented consistently by a breadth-first walk; the
 //!    orientation the larger area already had is kept. A face where no consistent orientation exists
@@ -266,9 +270,11 @@ fn flood(ctx: &Ctx, class: &[EdgeClass]) -> Flood {
     let mut uf = UnionFind::new(nf);
     for k in 0..ctx.mesh.len() {
         if class[k] == EdgeClass::None {
-            let h = ctx.mesh.halves(k);
-            if h.len() == 2 {
-                uf.union(h[0] / 3, h[1] / 3);
+            // each side with its mate (a two-sided edge, or each layer of a layered one)
+            for &h in ctx.mesh.halves(k) {
+                if let Some(m) = ctx.mesh.mate_of(h).filter(|&m| h < m) {
+                    uf.union(h / 3, m / 3);
+                }
             }
         }
     }
@@ -297,24 +303,34 @@ fn is_boundary(ctx: &Ctx, class: &[EdgeClass], facet_face: &[u32], h: HalfEdge) 
     if !class[k].is_feature() {
         return false;
     }
-    let hs = ctx.mesh.halves(k);
-    if hs.len() == 2 {
-        let fa = facet_face[hs[0] as usize / 3];
-        let fb = facet_face[hs[1] as usize / 3];
-        return fa != fb;
+    match ctx.mesh.mate_of(h) {
+        Some(m) => facet_face[h as usize / 3] != facet_face[m as usize / 3],
+        None => true,
     }
-    true
 }
 
-/// The other half-edge of a two-sided edge.
+/// The half-edge across `h` on the same sheet: the other side of a two-sided edge, or the mate
+/// in a layered one ([`FacetMesh::pair_layers`]).
 #[inline]
 fn twin(ctx: &Ctx, h: HalfEdge) -> Option<HalfEdge> {
-    let k = ctx.mesh.facet_edges[h as usize / 3][h as usize % 3] as usize;
-    let hs = ctx.mesh.halves(k);
-    if hs.len() != 2 {
-        return None;
-    }
-    Some(if hs[0] == h { hs[1] } else { hs[0] })
+    ctx.mesh.mate_of(h)
+}
+
+/// True when edge `k` lies inside faces only: every side has its mate in the same face (a
+/// two-sided edge within one face, or a layered edge within each layer's face).
+fn inside(mesh: &FacetMesh, facet_face: &[u32], k: usize) -> bool {
+    mesh.halves(k).iter().all(|&h| {
+        mesh.mate_of(h)
+            .is_some_and(|m| facet_face[h as usize / 3] == facet_face[m as usize / 3])
+    })
+}
+
+/// True when edge `k` separates two faces on some sheet: a side whose mate is in another face.
+fn separates(mesh: &FacetMesh, facet_face: &[u32], k: usize) -> bool {
+    mesh.halves(k).iter().any(|&h| {
+        mesh.mate_of(h)
+            .is_some_and(|m| facet_face[h as usize / 3] != facet_face[m as usize / 3])
+    })
 }
 
 /// Orient each face's facets; returns flips and per-face "orientable" flags.
@@ -698,11 +714,8 @@ impl Partition {
         };
         // Cut edges that did not separate faces are dropped again.
         for k in 0..mesh.len() {
-            if class[k] == EdgeClass::Cut {
-                let h = mesh.halves(k);
-                if fl.facet_face[h[0] as usize / 3] == fl.facet_face[h[1] as usize / 3] {
-                    class[k] = EdgeClass::None;
-                }
+            if class[k] == EdgeClass::Cut && !separates(mesh, &fl.facet_face, k) {
+                class[k] = EdgeClass::None;
             }
         }
         let median = median_edge_length(&ctx);
@@ -743,14 +756,16 @@ impl Partition {
             if !class[k].is_feature() {
                 continue;
             }
-            let h = mesh.halves(k);
-            let interior = h.len() == 2
-                && fl.facet_face[h[0] as usize / 3] == fl.facet_face[h[1] as usize / 3];
             in_graph[k] = true;
-            if interior {
-                faces[fl.facet_face[h[0] as usize / 3] as usize]
-                    .interior_edges
-                    .push(k as u32);
+            if inside(mesh, &fl.facet_face, k) {
+                // inside its face (each layer's face, for a layered edge)
+                for &h in mesh.halves(k) {
+                    if mesh.mate_of(h).is_some_and(|m| h < m) {
+                        faces[fl.facet_face[h as usize / 3] as usize]
+                            .interior_edges
+                            .push(k as u32);
+                    }
+                }
             }
         }
         // Corners.
@@ -852,10 +867,7 @@ impl Partition {
                     .filter(|&n| marks.fixed(n))
                     .collect();
                 let fcs = faces_of_edge(first);
-                let interior = {
-                    let h = mesh.halves(first);
-                    h.len() == 2 && fcs.len() == 1
-                };
+                let interior = inside(mesh, &fl.facet_face, first);
                 vedges.push(VEdge {
                     nodes,
                     edges,
@@ -1057,12 +1069,8 @@ fn median_edge_length(ctx: &Ctx) -> f64 {
 /// Prune dangling scar chains of sharp interior edges; returns the number of edges pruned.
 fn prune_scars(ctx: &Ctx, class: &mut [EdgeClass], fl: &Flood, min_len: f64) -> usize {
     let mesh = ctx.mesh;
-    let interior_sharp = |class: &[EdgeClass], k: usize| {
-        let h = mesh.halves(k);
-        class[k].is_sharp()
-            && h.len() == 2
-            && fl.facet_face[h[0] as usize / 3] == fl.facet_face[h[1] as usize / 3]
-    };
+    let interior_sharp =
+        |class: &[EdgeClass], k: usize| class[k].is_sharp() && inside(mesh, &fl.facet_face, k);
     let cos_jag = ctx.opts.scar_jagged_deg.to_radians();
     let mut pruned = 0;
     for _round in 0..4 {

@@ -7,12 +7,19 @@
 //! |---|---|
 //! | `Frozen` | the edge is a frozen patch edge (shared with a shell outside the patch, or between parts when remeshing by part) |
 //! | `Free` | one facet only, not frozen |
-//! | `NonManifold` | three or more facets |
-//! | `PartChange` | two facets of different parts |
+//! | `NonManifold` | three or more facets, unless the edge is *layered* (below) |
+//! | `PartChange` | two facets (or mates, on a layered edge) of different parts |
 //! | `Clue` | a user clue edge (node pair of the definitions file) |
 //! | `UStrong` | dihedral angle ≥ the strong threshold ([`FeatureOptions::strong_deg`], default 40°) |
 //! | `LStrong` | dihedral angle in [weak, strong) and kept by one of the rules below |
 //! | `Cut` | a virtual plane cut made by stage 4 for a face that cannot be flattened as it is |
+//!
+//! **Layered edges** ([`FacetMesh::pair_layers`]): inside a doubled surface (a second part's
+//! shells on the first part's nodes: a doubler, a reinforcement), each edge has its facets on just
+//! two node triples, the same number on each side. Each copy is paired with the copy of the same
+//! part across the edge (its *mate*), and the edge is classified as a two-sided edge of each layer
+//! (by the dihedral angle of the first pair), so the doubled region floods into one face per layer
+//! instead of a non-manifold line around every facet. The rim of the region stays non-manifold.
 //!
 //! **Dihedral angle** of an edge with two facets: the angle between their unit normals, the second
 //! normal reversed when the two facets run along the edge in the same direction (inconsistently
@@ -49,6 +56,7 @@
 use glam::DVec3;
 use rayon::prelude::*;
 use serde::Serialize;
+use smallvec::SmallVec;
 
 use crate::systems::facets::Facets;
 use crate::view::{NodeIdx, SurfaceView};
@@ -201,7 +209,15 @@ pub struct FacetMesh {
     pub node_edge_offsets: Vec<u32>,
     /// Edges at each node, ascending.
     pub node_edges: Vec<u32>,
+    /// Per half-edge: its **mate**, the half-edge across the edge on the same sheet of facets, or
+    /// [`NO_MATE`]. The two halves of a two-sided edge are mates; so are the halves of a
+    /// **layered** edge ([`FacetMesh::pair_layers`]); the halves of a free or non-manifold edge
+    /// have none.
+    pub mate: Vec<HalfEdge>,
 }
+
+/// No mate ([`FacetMesh::mate`]).
+pub const NO_MATE: HalfEdge = u32::MAX;
 
 impl FacetMesh {
     /// Build the topology of `facets` over `n_nodes` nodes.
@@ -238,6 +254,13 @@ impl FacetMesh {
             m.facet_edges[h as usize / 3][h as usize % 3] = (m.edges.len() - 1) as u32;
         }
         m.offsets.push(keys.len() as u32);
+        m.mate = vec![NO_MATE; nf * 3];
+        for k in 0..m.edges.len() {
+            if let &[a, b] = m.halves(k) {
+                m.mate[a as usize] = b;
+                m.mate[b as usize] = a;
+            }
+        }
         // node → facets
         let mut cnt = vec![0u32; n_nodes + 1];
         for t in &facets.tris {
@@ -310,6 +333,80 @@ impl FacetMesh {
         &self.node_edges
             [self.node_edge_offsets[n.idx()] as usize..self.node_edge_offsets[n.idx() + 1] as usize]
     }
+    /// The mate of half-edge `h` ([`FacetMesh::mate`]), if it has one.
+    #[inline]
+    pub fn mate_of(&self, h: HalfEdge) -> Option<HalfEdge> {
+        self.mate.get(h as usize).copied().filter(|&m| m != NO_MATE)
+    }
+
+    /// True when edge `k` is a **layered** edge: more than two facet sides, all paired into
+    /// mates ([`FacetMesh::pair_layers`]).
+    #[inline]
+    pub fn layered(&self, k: usize) -> bool {
+        self.count(k) > 2 && self.mate_of(self.halves(k)[0]).is_some()
+    }
+
+    /// Pair the sides of the edges of **doubled surfaces** into mates: where two or more
+    /// elements lie on the same nodes (a doubler, a reinforcement modelled as a second part on the
+    /// first part's nodes), each edge inside the doubled region has its sides on just two node
+    /// triples, the same number on each (the copies of the facet on either side). Such an edge is
+    /// *layered*: each copy on one side is paired with the copy of the same part on the other
+    /// (in the order of part, then element), so each layer is a sheet of its own, and later
+    /// stages see two-sided edges within each layer instead of a non-manifold line around every
+    /// facet. An edge whose sides do not pair so (a T-junction, the rim of a doubled region, two
+    /// sides whose parts differ) keeps no mates: it is non-manifold. `part[f]` is facet `f`'s
+    /// part.
+    pub fn pair_layers(&mut self, facets: &Facets, part: impl Fn(usize) -> u64) {
+        let sorted = |f: usize| {
+            let mut t = facets.tris[f];
+            t.sort_unstable();
+            t
+        };
+        type Side = SmallVec<[(u64, u32, HalfEdge); 4]>;
+        for k in 0..self.edges.len() {
+            let hs = self.halves(k);
+            let c = hs.len();
+            if c < 4 || !c.is_multiple_of(2) {
+                continue;
+            }
+            let t0 = sorted(hs[0] as usize / 3);
+            let Some(t1) = hs
+                .iter()
+                .map(|&h| sorted(h as usize / 3))
+                .find(|t| *t != t0)
+            else {
+                continue;
+            };
+            let (mut a, mut b) = (Side::new(), Side::new());
+            let mut ok = true;
+            for &h in hs {
+                let f = h as usize / 3;
+                let t = sorted(f);
+                let item = (part(f), facets.elem[f].0, h);
+                if t == t0 {
+                    a.push(item);
+                } else if t == t1 {
+                    b.push(item);
+                } else {
+                    ok = false;
+                    break;
+                }
+            }
+            if !ok || a.len() != b.len() {
+                continue;
+            }
+            a.sort_unstable();
+            b.sort_unstable();
+            if a.iter().zip(&b).any(|(x, y)| x.0 != y.0) {
+                continue;
+            }
+            for (x, y) in a.iter().zip(&b) {
+                self.mate[x.2 as usize] = y.2;
+                self.mate[y.2 as usize] = x.2;
+            }
+        }
+    }
+
     /// The edge joining `a` and `b`, if any.
     pub fn find(&self, a: NodeIdx, b: NodeIdx) -> Option<u32> {
         let key = if a < b { [a, b] } else { [b, a] };
@@ -400,10 +497,14 @@ fn angle(a: DVec3, b: DVec3) -> f64 {
     a.cross(b).length().atan2(a.dot(b))
 }
 
-/// Dihedral angle (degrees) of edge `k` with two facets, independent of the facets' orientation.
+/// Dihedral angle (degrees) of edge `k` with two facets (or a layered edge: between the first
+/// side and its mate), independent of the facets' orientation.
 fn dihedral(facets: &Facets, mesh: &FacetMesh, k: usize) -> f64 {
     let h = mesh.halves(k);
-    let (h0, h1) = (h[0], h[1]);
+    let h0 = h[0];
+    let Some(h1) = mesh.mate_of(h0) else {
+        return 0.0;
+    };
     let n0 = facets.normal[h0 as usize / 3];
     let mut n1 = facets.normal[h1 as usize / 3];
     if n0 == DVec3::ZERO || n1 == DVec3::ZERO {
@@ -433,7 +534,7 @@ impl Features {
         let dihedral: Vec<f64> = (0..ne)
             .into_par_iter()
             .map(|k| {
-                if mesh.count(k) == 2 {
+                if mesh.count(k) == 2 || mesh.layered(k) {
                     dihedral(facets, mesh, k)
                 } else {
                     0.0
@@ -444,9 +545,13 @@ impl Features {
             let e = facets.elem[h as usize / 3].0 as usize;
             view.parts.get(e).copied().unwrap_or(0)
         };
-        // both facets of the edge come from the same shell: a quad's split diagonal
+        // both facets of the edge (of each layer) come from the same shell: a quad's split
+        // diagonal
         let diagonal = |h: &[HalfEdge]| {
-            h.len() == 2 && facets.elem[h[0] as usize / 3] == facets.elem[h[1] as usize / 3]
+            h.len() >= 2
+                && mesh
+                    .mate_of(h[0])
+                    .is_some_and(|m| facets.elem[h[0] as usize / 3] == facets.elem[m as usize / 3])
         };
         let mut is_clue = vec![false; ne];
         let mut clues_not_found = Vec::new();
@@ -474,9 +579,12 @@ impl Features {
                     EdgeClass::Frozen
                 } else if h.len() == 1 {
                     EdgeClass::Free
-                } else if h.len() > 2 {
+                } else if h.len() > 2 && !mesh.layered(k) {
                     EdgeClass::NonManifold
-                } else if part(h[0]) != part(h[1]) {
+                } else if h
+                    .iter()
+                    .any(|&x| mesh.mate_of(x).is_some_and(|m| part(x) != part(m)))
+                {
                     EdgeClass::PartChange
                 } else if is_clue[k] {
                     EdgeClass::Clue

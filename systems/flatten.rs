@@ -436,11 +436,9 @@ impl Local {
                 if k as usize >= mesh.len() {
                     continue;
                 }
-                let hs = mesh.halves(k as usize);
-                if hs.len() != 2 {
+                let Some(o) = mesh.mate_of(h) else {
                     continue;
-                }
-                let o = if hs[0] == h { hs[1] } else { hs[0] };
+                };
                 if o < h {
                     continue; // each pair once
                 }

@@ -1530,6 +1530,85 @@ fn c2(p: DVec2) -> Coord<f64> {
     c(p)
 }
 
+/// Faces of at least this many triangles have their new points and triangles renumbered in
+/// Z-order of their UV positions after the 2D smoothing (`spatial_order`). Below it a face's
+/// arrays stay within the caches whatever their order, and the renumbering would only change the
+/// order the 3D smoothing and the pairing visit them in (their results move by chance, up or
+/// down); above it the renumbering keeps the later stages' cost per element from growing with
+/// the face (the recombination of the 1M-shell generated panel, 8 faces of 250 000 triangles:
+/// 17.6 → 12.0 s).
+pub const SPATIAL_ORDER_FROM: usize = 1 << 16;
+
+/// Morton (Z-order) key of `p` in the box `lo + [0, 1/inv]²`: 16 bits per axis, interleaved.
+fn morton(p: DVec2, lo: DVec2, inv: DVec2) -> u32 {
+    fn spread(v: u32) -> u32 {
+        let mut x = v & 0xffff;
+        x = (x | (x << 8)) & 0x00ff_00ff;
+        x = (x | (x << 4)) & 0x0f0f_0f0f;
+        x = (x | (x << 2)) & 0x3333_3333;
+        (x | (x << 1)) & 0x5555_5555
+    }
+    let q = ((p - lo) * inv * 65535.0).clamp(DVec2::ZERO, DVec2::splat(65535.0));
+    spread(q.x as u32) | (spread(q.y as u32) << 1)
+}
+
+/// Renumber the new points (`n0..`, the input points keep their indices) and the triangles in
+/// Z-order of their UV positions (centroids), ties by the old index. The frontal insertion adds
+/// points worst triangle first, all over the face, so in insertion order the points of one
+/// star lie far apart in memory; on a face of a few hundred thousand triangles every later stage
+/// (lift, 3D smoothing, recombination, stitch) then waits on cache misses, and its cost per
+/// element grows with the face. In Z-order a star's points and triangles are mostly close in memory.
+fn spatial_order(pts: &mut [DVec2], n0: usize, m: &mut TriMesh) {
+    if pts.is_empty() {
+        return;
+    }
+    let (mut lo, mut hi) = (pts[0], pts[0]);
+    for &p in pts.iter() {
+        lo = lo.min(p);
+        hi = hi.max(p);
+    }
+    let ext = (hi - lo).max(DVec2::splat(f64::MIN_POSITIVE));
+    let inv = DVec2::ONE / ext;
+    // points: old index → new index
+    let mut order: Vec<(u32, u32)> = (n0..pts.len())
+        .map(|i| (morton(pts[i], lo, inv), i as u32))
+        .collect();
+    order.sort_unstable();
+    let mut new_of: Vec<u32> = (0..pts.len() as u32).collect();
+    let old = pts.to_vec();
+    for (k, &(_, i)) in order.iter().enumerate() {
+        let ni = n0 + k;
+        new_of[i as usize] = ni as u32;
+        pts[ni] = old[i as usize];
+    }
+    for t in m.tris.iter_mut() {
+        *t = t.map(|i| new_of[i as usize]);
+    }
+    // triangles: by the key of their centroid
+    let mut torder: Vec<(u32, u32)> = m
+        .tris
+        .iter()
+        .enumerate()
+        .map(|(t, v)| {
+            let c = (pts[v[0] as usize] + pts[v[1] as usize] + pts[v[2] as usize]) / 3.0;
+            (morton(c, lo, inv), t as u32)
+        })
+        .collect();
+    torder.sort_unstable();
+    let mut tnew = vec![0u32; m.tris.len()];
+    for (k, &(_, t)) in torder.iter().enumerate() {
+        tnew[t as usize] = k as u32;
+    }
+    let tris: Vec<[u32; 3]> = torder.iter().map(|&(_, t)| m.tris[t as usize]).collect();
+    let nbr: Vec<[u32; 3]> = torder
+        .iter()
+        .map(|&(_, t)| m.nbr[t as usize].map(|u| if u == NONE { NONE } else { tnew[u as usize] }))
+        .collect();
+    m.tris = tris;
+    m.nbr = nbr;
+    m.stars(pts.len());
+}
+
 /// One Gauss–Seidel pass of Laplacian smoothing over the new points (index order): a move (full
 /// step, then halved twice) is taken only when the star stays strictly counter-clockwise and its
 /// worst scaled Jacobian does not decrease. Returns the moved points.
@@ -1903,6 +1982,9 @@ fn mesh_impl(
     }
     moves += improve_worst(&mut tm, &mut pts, n0, o.improve_below, o.improve_rounds);
     prof.smooth += lap(&mut clock);
+    if tm.tris.len() >= SPATIAL_ORDER_FROM {
+        spatial_order(&mut pts, n0, &mut tm);
+    }
     // checks; the unique edges (each shared side once, from its lower triangle; segment sides
     // sorted and deduplicated, an interior constraint having a triangle on both sides)
     let mut edges: Vec<[u32; 2]> = Vec::with_capacity(3 * tm.tris.len() / 2 + 16);

@@ -98,7 +98,13 @@ pub struct Partitioned {
 pub fn partition(input: &PartitionInput, opts: &PartitionOptions) -> Partitioned {
     let view = input.view;
     let facets = Facets::build(view, &opts.facets);
-    let mesh = FacetMesh::build(&facets, view.positions.len());
+    let mut mesh = FacetMesh::build(&facets, view.positions.len());
+    mesh.pair_layers(&facets, |f| {
+        view.parts
+            .get(facets.elem[f].0 as usize)
+            .copied()
+            .unwrap_or(0)
+    });
     let mut features = Features::build(
         view,
         &facets,
@@ -209,14 +215,11 @@ pub fn check(input: &PartitionInput, p: &Partitioned) -> Result<(), String> {
         comp[f.facets[0] as usize] = fid as u32;
         let mut reached = 1;
         while let Some(x) = stack.pop() {
-            for &k in &mesh.facet_edges[x as usize] {
-                let hs = mesh.halves(k as usize);
-                for &h in hs {
+            for s in 0..3 {
+                // across each side to its mate (the same sheet)
+                if let Some(h) = mesh.mate_of(x * 3 + s) {
                     let g = h / 3;
                     if part.facet_face[g as usize] as usize == fid && comp[g as usize] == u32::MAX {
-                        if hs.len() != 2 {
-                            continue;
-                        }
                         comp[g as usize] = fid as u32;
                         reached += 1;
                         stack.push(g);
@@ -232,10 +235,12 @@ pub fn check(input: &PartitionInput, p: &Partitioned) -> Result<(), String> {
         }
     }
     for k in 0..mesh.len() {
-        let hs = mesh.halves(k);
-        let first = part.facet_face[hs[0] as usize / 3];
-        let differ = hs.iter().any(|&h| part.facet_face[h as usize / 3] != first);
-        if (differ || hs.len() != 2) && !p.features.class[k].is_feature() {
+        // a side without a mate, or with its mate in another face, bounds its face
+        let bounds = mesh.halves(k).iter().any(|&h| {
+            mesh.mate_of(h)
+                .is_none_or(|m| part.facet_face[m as usize / 3] != part.facet_face[h as usize / 3])
+        });
+        if bounds && !p.features.class[k].is_feature() {
             let [a, b] = mesh.edges[k];
             return Err(format!(
                 "edge {}-{} bounds a face but is not a feature edge",

@@ -94,6 +94,12 @@
 //!    flipped in the face).
 //!
 //! ## Across faces
+//! **Layer twins** ([`layer_twins`]): a face made of the same node triples as an earlier one
+//! (the second layer of a doubled surface on shared nodes) is not meshed; it takes a copy of the
+//! earlier face's mesh ([`FaceMesh::copy_of`]) after the 2D mesh and again after the
+//! recombination, and the source is smoothed like any face, so both layers come out as the
+//! same elements on the same nodes, as the input's were.
+//!
 //! After every face is meshed: [`split_shared_chords`]; then the merge of **coincident
 //! points** (`collapse_coincident`): a new point within [`COINCIDENT_RATIO`] × H of a
 //! neighbour (a point pushed onto a boundary point, or a chord split whose midpoint fell on a
@@ -109,8 +115,9 @@
 //!
 //! ## Assembly ([`assemble`])
 //! One node per global point: kept view nodes ([`MeshNode::Keep`]: corners, frozen, hard,
-//! frozen-edge nodes) and new points, a point on a virtual edge shared by the faces on both sides.
-//! Faces in order, their points in order: the numbering is deterministic.
+//! frozen-edge nodes) and new points, a point on a virtual edge shared by the faces on both sides,
+//! an interior point of a twin copy its source's node. Faces in order, their points in order: the
+//! numbering is deterministic.
 //!
 //! Failure is data: a face whose flattening, boundary or 2D mesh failed is
 //! [`FaceOutcome::Failed`] with the reason; the caller decides what is left as it was
@@ -477,6 +484,11 @@ pub struct FaceMesh {
     pub quads: Vec<[u32; 4]>,
     /// Original facet under each quad's UV centroid (its template).
     pub quad_facet: Vec<u32>,
+    /// `Some(g)` when this mesh is a copy of face `g`'s ([`layer_twins`]): its points are `g`'s
+    /// (the interior ones become the same nodes), its elements take this face's facets as
+    /// templates, their corners ordered for [`assemble`] to orient each like its template (so
+    /// not necessarily counter-clockwise in this face's UV).
+    pub copy_of: Option<u32>,
     /// Counts and quality.
     pub report: FaceMeshReport,
 }
@@ -700,6 +712,7 @@ pub fn mesh_face(
         facet: Vec::new(),
         quads: Vec::new(),
         quad_facet: Vec::new(),
+        copy_of: None,
         report,
     };
     let sj = |fm: &FaceMesh, t: &[u32; 3]| {
@@ -1443,6 +1456,8 @@ pub struct PatchRemesh {
     pub cut_moves: usize,
     /// Per face of the (recut) partition: doubled ([`doubled_faces`]).
     pub doubled: Vec<bool>,
+    /// Faces meshed as copies of another face: `(copy, source)` ([`layer_twins`]).
+    pub twins: Vec<(u32, u32)>,
     /// The boundary sliding ([`slide_edge_points`]).
     pub slide: SlideReport,
 }
@@ -1505,9 +1520,17 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
     });
     let t = Instant::now();
     let pr: &Partitioned = p;
+    let twins = layer_twins(pr);
+    let mut is_copy = vec![false; pr.partition.faces.len()];
+    let mut is_source = vec![false; pr.partition.faces.len()];
+    for &(c, g) in &twins {
+        is_copy[c as usize] = true;
+        is_source[g as usize] = true;
+    }
     let faces: Vec<FaceOutcome> = (0..pr.partition.faces.len())
         .into_par_iter()
         .map(|f| match (&discretized.faces[f], domains.faces.get(f)) {
+            _ if is_copy[f] => FaceOutcome::Failed("copy not made".into()),
             (Err(e), _) => FaceOutcome::Failed(format!("boundary: {e}")),
             (Ok(_), None) => FaceOutcome::Failed("no flattening".into()),
             (Ok(b), Some(uv)) => {
@@ -1524,6 +1547,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         })
         .collect();
     let mut faces = faces;
+    copy_twins(p, &twins, &mut faces);
     let doubled = doubled_faces(input.view, p);
     let chords = split_shared_chords(
         input,
@@ -1573,12 +1597,15 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         let pr: &Partitioned = p;
         faces.par_iter_mut().enumerate().for_each(|(f, fo)| {
             let FaceOutcome::Meshed(m) = fo else { return };
+            if is_copy[f] {
+                return; // copied again below
+            }
             let (Some(uv), Ok(b)) = (domains.faces.get(f), &discretized.faces[f]) else {
                 return;
             };
             let mut qo = qo.clone();
-            if doubled.get(f).copied().unwrap_or(false) {
-                // the copies must stay coincident: pair alike, move nothing
+            if doubled.get(f).copied().unwrap_or(false) && !is_source[f] {
+                // the copies on their own nodes must stay coincident: pair alike, move nothing
                 qo.smoothing_passes = 0;
             }
             recombine_face(input, pr, f, uv, b, m, &qo);
@@ -1588,6 +1615,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
             .filter_map(|f| f.mesh())
             .map(|m| m.quads.len())
             .sum();
+        copy_twins(p, &twins, &mut faces);
         stages.push(StageTime {
             name: "recombine, smooth quads".into(),
             seconds: t.elapsed().as_secs_f64(),
@@ -1634,6 +1662,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         cut_moves,
         shared_chords_split: chords,
         doubled,
+        twins,
         size,
         domains,
         discretized,
@@ -1954,6 +1983,109 @@ pub fn smooth_cut_points(
     moves
 }
 
+/// The **layer twins** of a partition: faces made of the same node triples as an earlier face
+/// (the layers of a doubled surface on shared nodes, paired by [`FacetMesh::pair_layers`]), as
+/// `(copy, source)` with the source the lowest such face. A copy is not meshed: it takes its
+/// source's mesh ([`FaceMesh::copy_of`]), so the layers keep sharing every node, as the input's did,
+/// and the source may be smoothed freely.
+///
+/// [`FacetMesh::pair_layers`]: crate::systems::features::FacetMesh::pair_layers
+pub fn layer_twins(p: &Partitioned) -> Vec<(u32, u32)> {
+    let mut first: FxHashMap<Vec<[NodeIdx; 3]>, u32> = FxHashMap::default();
+    let mut out = Vec::new();
+    for (f, vf) in p.partition.faces.iter().enumerate() {
+        // a face with a free side (an edge of one facet side) has no copy on its nodes
+        let free = |x: &u32| {
+            let e = p.mesh.facet_edges[*x as usize];
+            (0..3).any(|s| p.mesh.count(e[s] as usize) < 2)
+        };
+        if vf.facets.is_empty() || vf.facets.iter().any(free) {
+            continue;
+        }
+        let mut key: Vec<[NodeIdx; 3]> = vf
+            .facets
+            .iter()
+            .map(|&x| {
+                let mut t = p.facets.tris[x as usize];
+                t.sort_unstable();
+                t
+            })
+            .collect();
+        key.sort_unstable();
+        match first.entry(key) {
+            std::collections::hash_map::Entry::Occupied(g) => out.push((f as u32, *g.get())),
+            std::collections::hash_map::Entry::Vacant(v) => {
+                v.insert(f as u32);
+            }
+        }
+    }
+    out
+}
+
+/// Give every twin copy its source's mesh ([`layer_twins`]): the same points, each element with
+/// the copy's facet on the same nodes as its template, its corners ordered so that the assembly
+/// orients it like that template. A failed source fails its copies.
+fn copy_twins(p: &Partitioned, twins: &[(u32, u32)], faces: &mut [FaceOutcome]) {
+    let flip = |f: u32| p.partition.flip.get(f as usize).copied().unwrap_or(false);
+    for &(c, g) in twins {
+        let m = match &faces[g as usize] {
+            FaceOutcome::Meshed(m) => m,
+            FaceOutcome::Failed(e) => {
+                faces[c as usize] =
+                    FaceOutcome::Failed(format!("copy of face {g}, which failed: {e}"));
+                continue;
+            }
+        };
+        let mut of: FxHashMap<[NodeIdx; 3], u32> = FxHashMap::default();
+        for &x in &p.partition.faces[c as usize].facets {
+            let mut t = p.facets.tris[x as usize];
+            t.sort_unstable();
+            of.insert(t, x);
+        }
+        // the copy's facet on the same nodes as facet `f`, and whether an element templated on
+        // `f` must be reversed so the assembly (which reverses where the template is flipped in
+        // its face) orients it like that facet
+        let map = |f: u32| -> Option<(u32, bool)> {
+            let t = p.facets.tris[f as usize];
+            let mut k = t;
+            k.sort_unstable();
+            let x = *of.get(&k)?;
+            let u = p.facets.tris[x as usize];
+            let same_turn = (0..3).any(|r| (0..3).all(|i| u[i] == t[(i + r) % 3]));
+            Some((x, flip(f) ^ !same_turn ^ flip(x)))
+        };
+        let mut cm = FaceMesh::clone(m);
+        cm.copy_of = Some(g);
+        let ok = retemplate(&mut cm.tris, &mut cm.facet, &map)
+            && retemplate(&mut cm.quads, &mut cm.quad_facet, &map);
+        faces[c as usize] = if ok {
+            FaceOutcome::Meshed(Box::new(cm))
+        } else {
+            FaceOutcome::Failed(format!("copy of face {g}: a facet has no copy"))
+        };
+    }
+}
+
+/// Give each element of `els` the facet `map` names for its template `facets[i]`, reversed
+/// (`[a, b, c, ...]` → `[a, ..., c, b]`) where `map` says so; false when a template has no
+/// image.
+fn retemplate<const N: usize>(
+    els: &mut [[u32; N]],
+    facets: &mut [u32],
+    map: &impl Fn(u32) -> Option<(u32, bool)>,
+) -> bool {
+    for (e, f) in els.iter_mut().zip(facets.iter_mut()) {
+        let Some((x, rev)) = map(*f) else {
+            return false;
+        };
+        *f = x;
+        if rev {
+            e[1..].reverse();
+        }
+    }
+    true
+}
+
 /// Per face: is it **doubled**, every one of its elements lying on another element of the patch
 /// (the same corner positions, bit for bit: two elements on the same nodes, or on coincident
 /// copies of them; or a facet on another facet)? Doubled faces are meshed alike, so their new
@@ -2226,11 +2358,21 @@ pub fn assemble(
         }
     }
     let mut local: Vec<u32> = Vec::new();
+    // the node ids of the faces that twin copies take their points from
+    let sources: rustc_hash::FxHashSet<u32> = faces
+        .iter()
+        .filter_map(|fo| fo.mesh().and_then(|m| m.copy_of))
+        .collect();
+    let mut source_ids: FxHashMap<u32, Vec<u32>> = FxHashMap::default();
     for (f, fo) in faces.iter().enumerate() {
         let Some(m) = fo.mesh() else { continue };
         if !take(f) {
             continue;
         }
+        let shared = m
+            .copy_of
+            .and_then(|g| source_ids.get(&g))
+            .filter(|ids| ids.len() == m.points.len());
         local.clear();
         for (i, pt) in m.points.iter().enumerate() {
             let key = match *pt {
@@ -2266,6 +2408,8 @@ pub fn assemble(
                     out.interior_of.push(u32::MAX);
                     (out.nodes.len() - 1) as u32
                 }),
+                // an interior point of a twin copy is its source's node
+                None if shared.is_some() => shared.map_or(0, |ids| ids[i]),
                 None => {
                     out.nodes.push(node);
                     out.on_non_manifold_line.push(false);
@@ -2275,6 +2419,9 @@ pub fn assemble(
             };
             out.on_non_manifold_line[id as usize] |= nm;
             local.push(id);
+        }
+        if sources.contains(&(f as u32)) {
+            source_ids.insert(f as u32, local.clone());
         }
         // triangles then quads, each oriented like its template (reversed where its facet is
         // used flipped in the face)
@@ -2341,6 +2488,7 @@ mod tests {
             facet: vec![10, 11, 12, 13, 14, 15],
             quads: Vec::new(),
             quad_facet: Vec::new(),
+            copy_of: None,
             report: Default::default(),
         };
         assert_eq!(collapse_coincident(&mut fm, 4, 1e-6), 1);

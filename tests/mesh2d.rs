@@ -693,3 +693,34 @@ fn reversing_every_loop_gives_the_same_mesh() {
     }
     assert_eq!(mesh(&d), mesh(&r));
 }
+
+#[test]
+fn a_large_face_comes_out_in_spatial_order_with_its_input_points_first() {
+    // 10 × 10 at size 0.035: about 190 000 triangles, above SPATIAL_ORDER_FROM
+    let h = 0.035;
+    let mut d = Domain2d::default();
+    poly(&mut d, &rect(0.0, 0.0, 10.0, 10.0), &|_| h);
+    let m = triangulate(&d, &|_| h, &Mesh2dOptions::default()).unwrap();
+    assert!(m.tris.len() >= orphan_remesh::systems::mesh2d::SPATIAL_ORDER_FROM);
+    assert_valid(&d, &m);
+    assert_eq!(&m.points[..d.points.len()], &d.points[..]);
+    // consecutive triangles (and new points) are neighbours in the plane, not anywhere in it:
+    // in insertion order the mean step is a few units, in Z-order a few sizes
+    let c = |t: &[u32; 3]| t.iter().map(|&k| m.points[k as usize]).sum::<DVec2>() / 3.0;
+    let steps: Vec<f64> = m
+        .tris
+        .windows(2)
+        .map(|w| c(&w[0]).distance(c(&w[1])))
+        .collect();
+    let mean = steps.iter().sum::<f64>() / steps.len() as f64;
+    assert!(
+        mean < 3.0 * h,
+        "mean step between consecutive triangles {mean}"
+    );
+    let new = &m.points[d.points.len()..];
+    let mean = new.windows(2).map(|w| w[0].distance(w[1])).sum::<f64>() / (new.len() - 1) as f64;
+    assert!(
+        mean < 3.0 * h,
+        "mean step between consecutive new points {mean}"
+    );
+}
