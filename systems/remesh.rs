@@ -96,9 +96,9 @@
 //! ## Across faces
 //! **Layer twins** ([`layer_twins`]): a face made of the same node triples as an earlier one
 //! (the second layer of a doubled surface on shared nodes) is not meshed; it takes a copy of the
-//! earlier face's mesh ([`FaceMesh::copy_of`]) after the 2D mesh and again after the
-//! recombination, and the source is smoothed like any face, so both layers come out as the
-//! same elements on the same nodes, as the input's were.
+//! earlier face's mesh ([`FaceMesh::copy_of`]) once the chord splits and merges below are made,
+//! and again after the recombination, and the source is smoothed like any face, so both layers
+//! come out as the same elements on the same nodes, as the input's were.
 //!
 //! After every face is meshed: [`split_shared_chords`]; then the merge of **coincident
 //! points** (`collapse_coincident`): a new point within [`COINCIDENT_RATIO`] × H of a
@@ -1547,7 +1547,6 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         })
         .collect();
     let mut faces = faces;
-    copy_twins(p, &twins, &mut faces);
     let doubled = doubled_faces(input.view, p);
     let chords = split_shared_chords(
         input,
@@ -1574,6 +1573,9 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
             }
         }
     }
+    // the copies take their sources' final meshes (the chord splits and merges above are made
+    // on the sources; a copy's chords are its source's, so it never counts for them)
+    copy_twins(p, &twins, &mut faces);
     let cut_moves = smooth_cut_points(
         input,
         p,
