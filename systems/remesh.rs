@@ -1456,8 +1456,6 @@ pub struct PatchRemesh {
     pub cut_moves: usize,
     /// Per face of the (recut) partition: doubled ([`doubled_faces`]).
     pub doubled: Vec<bool>,
-    /// Faces meshed as copies of another face: `(copy, source)` ([`layer_twins`]).
-    pub twins: Vec<(u32, u32)>,
     /// The boundary sliding ([`slide_edge_points`]).
     pub slide: SlideReport,
 }
@@ -1664,7 +1662,6 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         cut_moves,
         shared_chords_split: chords,
         doubled,
-        twins,
         size,
         domains,
         discretized,
@@ -1995,12 +1992,12 @@ pub fn smooth_cut_points(
 pub fn layer_twins(p: &Partitioned) -> Vec<(u32, u32)> {
     let mut first: FxHashMap<Vec<[NodeIdx; 3]>, u32> = FxHashMap::default();
     let mut out = Vec::new();
+    // a face with a free side (an edge of one facet side) has no copy on its nodes
+    let free = |x: &u32| {
+        let e = p.mesh.facet_edges[*x as usize];
+        (0..3).any(|s| p.mesh.count(e[s] as usize) < 2)
+    };
     for (f, vf) in p.partition.faces.iter().enumerate() {
-        // a face with a free side (an edge of one facet side) has no copy on its nodes
-        let free = |x: &u32| {
-            let e = p.mesh.facet_edges[*x as usize];
-            (0..3).any(|s| p.mesh.count(e[s] as usize) < 2)
-        };
         if vf.facets.is_empty() || vf.facets.iter().any(free) {
             continue;
         }
@@ -2410,14 +2407,16 @@ pub fn assemble(
                     out.interior_of.push(u32::MAX);
                     (out.nodes.len() - 1) as u32
                 }),
-                // an interior point of a twin copy is its source's node
-                None if shared.is_some() => shared.map_or(0, |ids| ids[i]),
-                None => {
-                    out.nodes.push(node);
-                    out.on_non_manifold_line.push(false);
-                    out.interior_of.push(f as u32);
-                    (out.nodes.len() - 1) as u32
-                }
+                None => match shared {
+                    // an interior point of a twin copy is its source's node
+                    Some(ids) => ids[i],
+                    None => {
+                        out.nodes.push(node);
+                        out.on_non_manifold_line.push(false);
+                        out.interior_of.push(f as u32);
+                        (out.nodes.len() - 1) as u32
+                    }
+                },
             };
             out.on_non_manifold_line[id as usize] |= nm;
             local.push(id);
