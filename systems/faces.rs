@@ -3,11 +3,12 @@
 //!
 //! 1. **Flood fill.** Facets are joined across every non-feature edge (union-find), each facet to
 //!    the facet across on its own sheet (the other side of a two-sided edge, or its mate on a
-//!    layered edge of a doubled surface, [`FacetMesh::pair_layers`]); each connected set is a
-//!    virtual face. The two layers of a doubled surface on shared nodes are two faces made of the
-//!    same node triples (*layer twins*, meshed once, see
-//!    [`crate::systems::remesh::layer_twins`]). Faces are numbered by their smallest facet, so the numbering does not
-//!    depend on the thread count. Part-change edges are features, so a face never spans two parts.
+//!    layered edge of a doubled surface, [`FacetMesh::pair_layers`], the *mate* everywhere
+//!    below); each connected set is a virtual face. The two layers of a doubled surface on shared
+//!    nodes are two faces made of the same node triples (*layer twins*, meshed once, see
+//!    [`crate::systems::remesh::layer_twins`]). Faces are numbered by their smallest facet, so
+//!    the numbering does not depend on the thread count. Part-change edges are features, so a
+//!    face never spans two parts.
 //! 2. **Orientation.** Each face's facets are oriented consistently by a breadth-first walk; the
 //!    orientation the larger area already had is kept. A face where no consistent orientation exists
 //!    (a Möbius-like strip) is cut.
@@ -309,13 +310,6 @@ fn is_boundary(ctx: &Ctx, class: &[EdgeClass], facet_face: &[u32], h: HalfEdge) 
     }
 }
 
-/// The half-edge across `h` on the same sheet: the other side of a two-sided edge, or the mate
-/// in a layered one ([`FacetMesh::pair_layers`]).
-#[inline]
-fn twin(ctx: &Ctx, h: HalfEdge) -> Option<HalfEdge> {
-    ctx.mesh.mate_of(h)
-}
-
 /// True when edge `k` lies inside faces only: every side has its mate in the same face (a
 /// two-sided edge within one face, or a layered edge within each layer's face).
 fn inside(mesh: &FacetMesh, facet_face: &[u32], k: usize) -> bool {
@@ -351,7 +345,9 @@ fn orient(ctx: &Ctx, class: &[EdgeClass], fl: &Flood) -> (Vec<bool>, Vec<bool>) 
                 if class[k] != EdgeClass::None {
                     continue;
                 }
-                let Some(g) = twin(ctx, h) else { continue };
+                let Some(g) = ctx.mesh.mate_of(h) else {
+                    continue;
+                };
                 let gf = g as usize / 3;
                 // consistent when the two run the edge in opposite directions
                 let (a, _) = ctx.oh(&flip, h);
@@ -481,7 +477,7 @@ fn next_boundary(
         if is_boundary(ctx, class, &fl.facet_face, out) {
             return Some(out);
         }
-        let g = twin(ctx, out)?;
+        let g = ctx.mesh.mate_of(out)?;
         let gf = g as usize / 3;
         if fl.facet_face[gf] != face || ctx.oh(flip, g).1 != v {
             return None; // inconsistent orientation
@@ -637,7 +633,7 @@ fn cut_face(ctx: &Ctx, class: &mut [EdgeClass], fl: &Flood, flip: &[bool], fid: 
             if class[k] != EdgeClass::None {
                 continue;
             }
-            let Some(g) = twin(ctx, (f * 3 + s) as u32) else {
+            let Some(g) = ctx.mesh.mate_of((f * 3 + s) as u32) else {
                 continue;
             };
             let gf = g as usize / 3;

@@ -430,12 +430,6 @@ impl Local {
             let f = f as usize;
             for s in 0..3 {
                 let h = (3 * f + s) as u32;
-                let Some(&k) = mesh.facet_edges[f].get(s) else {
-                    continue;
-                };
-                if k as usize >= mesh.len() {
-                    continue;
-                }
                 let Some(o) = mesh.mate_of(h) else {
                     continue;
                 };

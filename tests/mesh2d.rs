@@ -718,9 +718,13 @@ fn a_large_face_comes_out_in_spatial_order_with_its_input_points_first() {
         "mean step between consecutive triangles {mean}"
     );
     let new = &m.points[d.points.len()..];
-    let mean = new.windows(2).map(|w| w[0].distance(w[1])).sum::<f64>() / (new.len() - 1) as f64;
+    let mean_p = new.windows(2).map(|w| w[0].distance(w[1])).sum::<f64>() / (new.len() - 1) as f64;
+    eprintln!(
+        "{} triangles; mean step between consecutive triangles {mean:.4}, new points {mean_p:.4}",
+        m.tris.len()
+    );
     assert!(
-        mean < 3.0 * h,
-        "mean step between consecutive new points {mean}"
+        mean_p < 3.0 * h,
+        "mean step between consecutive new points {mean_p}"
     );
 }
