@@ -31,7 +31,9 @@
 //! - For the quad modes, the opposite sides of four-sided faces get equal segment counts where
 //!   their free and feature edges allow it ([`DiscretizeOptions::match_sides`]), so such a face
 //!   can take a mapped grid, and every face an even count where it can
-//!   ([`DiscretizeOptions::even_faces`]).
+//!   ([`DiscretizeOptions::even_faces`]): parity, then the side matching again, then parity
+//!   once more (a match flips the four-sided face across the bumped edge, which may not match
+//!   in turn).
 //!
 //! ## Face boundary ([`face_boundary`])
 //! For one face, the UV of every point of its loops, interior constraint edges and hard points,
@@ -660,19 +662,26 @@ fn discretize_refined(
         Vec::new()
     };
     let match_all = |plans: &mut [Plan]| match_sides(plans, vedges, &four, max);
+    let even_all = |plans: &mut [Plan]| {
+        if o.even_faces {
+            even_faces(
+                plans,
+                vedges,
+                &p.partition.loops,
+                p.partition.faces.len(),
+                max,
+                o.even_doubled,
+            );
+        }
+    };
     match_all(&mut plans);
-    if o.even_faces {
-        even_faces(
-            &mut plans,
-            vedges,
-            &p.partition.loops,
-            p.partition.faces.len(),
-            max,
-            o.even_doubled,
-        );
-    }
+    even_all(&mut plans);
     // the parity bumps may have touched a side: match again (a matched face is even)
     match_all(&mut plans);
+    // but a match flips the parity of the four-sided face across the bumped edge, which may
+    // not match in turn (gain limit, an edge it cannot bump): parity once more, a no-op where
+    // every face is even (W1000 quad-only at 1×: faces 111 and 150 kept one triangle each)
+    even_all(&mut plans);
     let k = o.samples_per_edge.max(1) as usize;
     vedges
         .iter()

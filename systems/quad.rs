@@ -60,7 +60,13 @@
 //!    dropped when a new quad is below [`QuadOptions::chord_quality`] as first placed.
 //!    Smoothing and worst-first moves follow, and a second pass ([`CHORD_PASSES`]) takes the
 //!    triangles whose chords were dropped; if any element is then invalid, the face keeps the
-//!    mesh of the pass before. All-quad mode then pairs two neighbouring triangles left when
+//!    mesh of the pass before. In all-quad mode, two triangles left side by side whose union is
+//!    no quad (in a strip face without inner points, a fan of two onto a side split at its
+//!    midpoint: no chord reaches one from the other but across their own side) are moved
+//!    apart, one of them a step into a quad next to it (`separate_pairs`), and the chords run
+//!    once more; that is undone when it leaves a quad below [`SEPARATE_FLOOR`] and the face's
+//!    worst before (W1000 at 1×: 10 of 12 triangles left). All-quad mode then pairs two
+//!    neighbouring triangles left when
 //!    their quad is valid and no worse than they are ([`LAST_PAIR_FLOOR`]), and splits no quad;
 //!    quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 9). A face with an
 //!    odd number of boundary segments keeps one triangle: no all-quad mesh has an odd boundary,
@@ -106,6 +112,10 @@ pub const CHORD_VISITS: usize = 4000;
 /// side, as a fraction of the triangle's height over it (0: on the side, where the triangle's
 /// quad would be flat).
 pub const CHORD_PUSH: f64 = 0.3;
+
+/// The chords of `separate_pairs` are undone when they leave a quad below this (and below the
+/// face's worst before them): the scaled Jacobian floor of the all-quad bar.
+pub const SEPARATE_FLOOR: f64 = 0.3;
 
 /// Default [`QuadOptions::chord_quality`]: measured on the shared decks at 0.35, 0.4 and 0.5,
 /// the lowest gave the most cells meeting all three quad-dominant bars (98 % quads, min 0.4,
@@ -260,6 +270,9 @@ pub struct QuadReport {
     /// Chords: a pass was undone because an element stayed invalid after
     /// smoothing (the face keeps the mesh of the pass before).
     pub chords_undone: bool,
+    /// Triangles moved a step away from a neighbouring triangle they could not pair with
+    /// (`separate_pairs`), so a chord could join them.
+    pub separated: usize,
     /// The face's mapped grid ([`mapped`]: segments along its first and second side), when it
     /// is a four-sided face whose grid is valid.
     pub mapped_grid: Option<(usize, usize)>,
@@ -583,36 +596,70 @@ pub fn recombine(
     }
     if chords {
         // chords, then smoothing; a second pass takes the triangles whose chords were dropped
-        // (the mesh around them has changed)
-        for _ in 0..CHORD_PASSES {
-            if !els.iter().any(|e| matches!(e, El::T(_))) {
-                break;
+        // (the mesh around them has changed). Then, when triangles are left side by side that
+        // no chord joined, one of each such pair moves a step away and the chords run again.
+        let worst_quad = |els: &[El], pos: &[DVec3]| {
+            els.iter()
+                .filter_map(|e| match e {
+                    El::Q(q) => Some(quad_scaled_jacobian(q.map(|k| pos[k as usize]))),
+                    El::T(_) => None,
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let mut before = None;
+        for round in 0..2 {
+            if round == 1 {
+                if !o.all_quad || report.chords_undone || !els.iter().any(|e| matches!(e, El::T(_)))
+                {
+                    break;
+                }
+                let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
+                let worst = worst_quad(&els, pos);
+                report.separated = separate_pairs(&mut els, uv, pos, locked, &acute, map);
+                if report.separated == 0 {
+                    break;
+                }
+                before = Some((saved, worst));
             }
-            let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
-            // every valid chord for all quads; in quad-dominant mode only good ones
-            let floor = if o.all_quad {
-                f64::NEG_INFINITY
-            } else {
-                o.chord_quality
-            };
-            let Some(c) = chord_split(&mut els, uv, pos, &mut keep, locked, &acute, floor, map)
-            else {
-                report.chords_undone = true;
-                break;
-            };
-            report.chords += c.paths;
-            report.chord_points += c.points;
-            if c.paths == 0 {
-                break;
+            for _ in 0..CHORD_PASSES {
+                if !els.iter().any(|e| matches!(e, El::T(_))) {
+                    break;
+                }
+                let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
+                // every valid chord for all quads; in quad-dominant mode only good ones
+                let floor = if o.all_quad {
+                    f64::NEG_INFINITY
+                } else {
+                    o.chord_quality
+                };
+                let Some(c) = chord_split(&mut els, uv, pos, &mut keep, locked, &acute, floor, map)
+                else {
+                    report.chords_undone = true;
+                    break;
+                };
+                report.chords += c.paths;
+                report.chord_points += c.points;
+                if c.paths == 0 {
+                    break;
+                }
+                report.moves += repeat(o.smoothing_passes, || {
+                    smooth(&els, uv, pos, n_fixed, &keep, map)
+                });
+                report.moves += optimise_worst(&els, uv, pos, n_fixed, &keep, map, o.optimise());
+                if !all_valid(&els, uv, pos, map) {
+                    report.chords_undone = true;
+                    (els, *uv, *pos, keep) = saved;
+                    break;
+                }
             }
-            report.moves += repeat(o.smoothing_passes, || {
-                smooth(&els, uv, pos, n_fixed, &keep, map)
-            });
-            report.moves += optimise_worst(&els, uv, pos, n_fixed, &keep, map, o.optimise());
-            if !all_valid(&els, uv, pos, map) {
-                report.chords_undone = true;
+        }
+        // the separated pairs' chords are kept only when the worst quad is no worse than before
+        // or at least SEPARATE_FLOOR (on lever and car6 by part they made quads of 0.02-0.06
+        // where the worst had been 0.08)
+        if let Some((saved, worst)) = before {
+            if worst_quad(&els, pos) < worst.min(SEPARATE_FLOOR) {
                 (els, *uv, *pos, keep) = saved;
-                break;
+                report.separated = 0;
             }
         }
         // last resort: two triangles left side by side make a poorer quad ([`pair_any`])
@@ -1920,6 +1967,113 @@ fn template<V>(
     Some(t)
 }
 
+/// A move of `separate_pairs`: quality, the triangle moved, the quad it moves into, the new
+/// triangle and the new quad.
+type Separation = (f64, usize, usize, [u32; 3], [u32; 4]);
+
+/// Two triangles side by side whose union is no valid quad (in a strip face without inner
+/// points: a fan of two onto a side split at its midpoint) cannot be joined by a chord, whose
+/// only way between them would be their own common side. One of them is moved a step away: the
+/// pentagon of it and a quad next to it is split anew into a triangle and a quad (the best worst
+/// scaled Jacobian of the two over the splits that are valid, whose new diagonal is no edge yet
+/// and whose triangle no longer touches the other one), so a chord through the new quad joins
+/// the two. Returns the moves made.
+fn separate_pairs(
+    els: &mut [El],
+    uv: &[DVec2],
+    pos: &[DVec3],
+    locked: &FxHashSet<(u32, u32)>,
+    acute: &[bool],
+    map: &FaceMap,
+) -> usize {
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let mut moves = 0;
+    // each move changes two elements' sides: the map is built again after it (rare: a few per
+    // face at most)
+    'again: for _ in 0..els.len() {
+        let side = side_map(els);
+        let across = |i: usize, a: u32, b: u32| -> Option<usize> {
+            let s = key(a, b);
+            if locked.contains(&s) {
+                return None;
+            }
+            let l = side.get(&s).filter(|l| l.len() == 2)?;
+            Some(if l[0] as usize == i { l[1] } else { l[0] } as usize)
+        };
+        for i in 0..els.len() {
+            let El::T(ti) = els[i] else { continue };
+            for k in 0..3 {
+                let Some(j) = across(i, ti[k], ti[(k + 1) % 3]) else {
+                    continue;
+                };
+                let El::T(tj) = els[j] else { continue };
+                if j < i
+                    || at_acute(&els[i], acute)
+                    || at_acute(&els[j], acute)
+                    || pair_quad(ti, k, tj)
+                        .is_some_and(|q| el_ok(&q, |v| uv[v as usize], |v| pos[v as usize], map))
+                {
+                    continue;
+                }
+                let shared = key(ti[k], ti[(k + 1) % 3]);
+                let mut best: Option<Separation> = None;
+                for (z, t) in [(j, tj), (i, ti)] {
+                    for kk in 0..3 {
+                        let (a, b, c) = (t[kk], t[(kk + 1) % 3], t[(kk + 2) % 3]);
+                        if key(a, b) == shared {
+                            continue;
+                        }
+                        let Some(w) = across(z, a, b) else { continue };
+                        let El::Q(q) = els[w] else { continue };
+                        if at_acute(&els[w], acute) {
+                            continue;
+                        }
+                        // the quad runs b → a → d → e: the pentagon is a, d, e, b, c
+                        let Some(r) = (0..4).find(|&r| q[r] == b && q[(r + 1) % 4] == a) else {
+                            continue;
+                        };
+                        let (d, e) = (q[(r + 2) % 4], q[(r + 3) % 4]);
+                        let ring = [a, d, e, b, c];
+                        for s0 in 0..5 {
+                            let p = |m: usize| ring[(s0 + m) % 5];
+                            let nt = [p(0), p(1), p(2)];
+                            let nq = [p(2), p(3), p(4), p(0)];
+                            // the old split, a diagonal that is an edge already, a triangle
+                            // still on the common side
+                            let diag = key(p(0), p(2));
+                            if p(1) == c
+                                || side.contains_key(&diag)
+                                || locked.contains(&diag)
+                                || (0..3).any(|m| key(nt[m], nt[(m + 1) % 3]) == shared)
+                            {
+                                continue;
+                            }
+                            let ok =
+                                |n: &[u32]| el_ok(n, |v| uv[v as usize], |v| pos[v as usize], map);
+                            if !ok(&nt) || !ok(&nq) {
+                                continue;
+                            }
+                            let qual = tri_scaled_jacobian(nt.map(|v| pos[v as usize]))
+                                .min(quad_scaled_jacobian(nq.map(|v| pos[v as usize])));
+                            if best.as_ref().is_none_or(|x| qual > x.0) {
+                                best = Some((qual, z, w, nt, nq));
+                            }
+                        }
+                    }
+                }
+                if let Some((_, z, w, nt, nq)) = best {
+                    els[z] = El::T(nt);
+                    els[w] = El::Q(nq);
+                    moves += 1;
+                    continue 'again;
+                }
+            }
+        }
+        break;
+    }
+    moves
+}
+
 /// Pair neighbouring triangles into quads below [`QuadOptions::min_quality`] when the quad is
 /// valid (convex in UV, exact, and upright), no worse than the worse of the two triangles and
 /// at least [`LAST_PAIR_FLOOR`], best first. Returns the quads made.
@@ -2482,5 +2636,86 @@ mod tests {
             "{:?}",
             r.report
         );
+    }
+
+    #[test]
+    fn two_triangles_fanned_onto_a_split_side_of_a_strip_are_moved_apart_and_joined() {
+        // a strip of fixed points: the bottom at x = 0..4 (step 1), the top at x = 0, 2, 4; two
+        // quads at its ends and between them the fan (1, 2, 6), (2, 3, 6) onto the bottom's
+        // straight run 1-2-3, whose union has a straight angle at 2 (no quad), and whose only way
+        // to each other is their common side (no chord)
+        let mut uv: Vec<DVec2> = [0.0, 1.0, 2.0, 3.0, 4.0]
+            .iter()
+            .map(|&x| DVec2::new(x, 0.0))
+            .chain([0.0, 2.0, 4.0].iter().map(|&x| DVec2::new(x, 1.0)))
+            .collect();
+        let base = uv.clone();
+        let mut pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+        let ix = UvIndex::build(
+            &uv,
+            &[
+                [0, 1, 6],
+                [0, 6, 5],
+                [1, 2, 6],
+                [2, 3, 6],
+                [3, 4, 7],
+                [3, 7, 6],
+            ],
+            &Default::default(),
+        );
+        let locked: FxHashSet<(u32, u32)> = [0, 1, 2, 3, 4, 7, 6, 5, 0]
+            .windows(2)
+            .map(|w: &[u32]| (w[0].min(w[1]), w[0].max(w[1])))
+            .collect();
+        let map = FaceMap {
+            ix: &ix,
+            lift3: &|k| base[k as usize].extend(0.0),
+            up: &up,
+        };
+        let start = vec![
+            El::Q([0, 1, 6, 5]),
+            El::T([1, 2, 6]),
+            El::T([2, 3, 6]),
+            El::Q([3, 4, 7, 6]),
+        ];
+        let mut keep = vec![true; 8];
+        let mut chords = |els: &mut Vec<El>, uv: &mut Vec<DVec2>, pos: &mut Vec<DVec3>| {
+            let acute = [false; 8];
+            chord_split(
+                els,
+                uv,
+                pos,
+                &mut keep,
+                &locked,
+                &acute,
+                f64::NEG_INFINITY,
+                &map,
+            )
+            .unwrap()
+        };
+        let mut els = start.clone();
+        let c = chords(&mut els, &mut uv, &mut pos);
+        assert_eq!((c.paths, c.unpaired), (0, 2));
+        // (2, 3, 6) moves one step right, into (3, 4, 7), and the quad between them is new
+        let mut els = start;
+        assert_eq!(
+            separate_pairs(&mut els, &uv, &pos, &locked, &[false; 8], &map),
+            1
+        );
+        assert_eq!(els[2].nodes(), &[3, 4, 7]);
+        assert_eq!(els[3].nodes(), &[7, 6, 2, 3]);
+        assert!(all_valid(&els, &uv, &pos, &map));
+        // nothing is left side by side: a second call moves nothing
+        assert_eq!(
+            separate_pairs(&mut els, &uv, &pos, &locked, &[false; 8], &map),
+            0
+        );
+        // and the chord through the new quad joins the two: five quads, two new points
+        let c = chords(&mut els, &mut uv, &mut pos);
+        assert_eq!((c.paths, c.points, c.unpaired), (1, 2, 0));
+        assert_eq!(els.len(), 5);
+        assert!(els.iter().all(|e| matches!(e, El::Q(_))), "{els:?}");
+        assert!(all_valid(&els, &uv, &pos, &map));
+        assert_eq!(&uv[..8], &base[..]);
     }
 }

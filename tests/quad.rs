@@ -247,8 +247,10 @@ fn every_face_with_a_free_or_feature_edge_gets_an_even_boundary() {
     };
     let (with, without) = (count_odd(true), count_odd(false));
     assert!(without >= 20, "without the parity step {without} odd faces");
-    assert!(
-        with <= 3,
+    // every face: W1000 has no frozen edge here and its faces all reach a free edge (before
+    // the parity step ran again after the side matching, 2 were left odd at 1x quad-only)
+    assert_eq!(
+        with, 0,
         "with the parity step {with} odd faces (without: {without})"
     );
 }
