@@ -61,12 +61,12 @@
 //!    Smoothing and worst-first moves follow, and a second pass ([`CHORD_PASSES`]) takes the
 //!    triangles whose chords were dropped; if any element is then invalid, the face keeps the
 //!    mesh of the pass before. In all-quad mode, two triangles left side by side whose union is
-//!    no quad (in a strip face without inner points, a fan of two onto a side split at its
-//!    midpoint: no chord reaches one from the other but across their own side) are moved
-//!    apart, one of them a step into a quad next to it (`separate_pairs`), and the chords run
-//!    once more; that is undone when it leaves a quad below [`SEPARATE_FLOOR`] and the face's
-//!    worst before (W1000 at 1×: 10 of 12 triangles left). All-quad mode then pairs two
-//!    neighbouring triangles left when
+//!    no quad or one below [`SEPARATE_FLOOR`] (in a strip face without inner points, a fan of
+//!    two onto a side split at its midpoint: no chord reaches one from the other but across
+//!    their own side) are moved apart, one of them a step into a quad next to it
+//!    (`separate_pairs`), and the chords run once more; that is undone when it leaves a quad
+//!    below [`SEPARATE_FLOOR`] and the face's worst before (W1000 whole at 1× and 0.5×: the
+//!    last 12 and 10 triangles). All-quad mode then pairs two neighbouring triangles left when
 //!    their quad is valid and no worse than they are ([`LAST_PAIR_FLOOR`]), and splits no quad;
 //!    quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 9). A face with an
 //!    odd number of boundary segments keeps one triangle: no all-quad mesh has an odd boundary,
@@ -1971,9 +1971,10 @@ fn template<V>(
 /// triangle and the new quad.
 type Separation = (f64, usize, usize, [u32; 3], [u32; 4]);
 
-/// Two triangles side by side whose union is no valid quad (in a strip face without inner
-/// points: a fan of two onto a side split at its midpoint) cannot be joined by a chord, whose
-/// only way between them would be their own common side. One of them is moved a step away: the
+/// Two triangles side by side whose union is no valid quad, or one below [`SEPARATE_FLOOR`] (in
+/// a strip face without inner points: a fan of two onto a side split at its midpoint), cannot
+/// be joined by a chord, whose only way between them would be their own common side; `pair_any`
+/// would make the poor quad or none. One of them is moved a step away: the
 /// pentagon of it and a quad next to it is split anew into a triangle and a quad (the best worst
 /// scaled Jacobian of the two over the splits that are valid, whose new diagonal is no edge yet
 /// and whose triangle no longer touches the other one), so a chord through the new quad joins
@@ -2010,8 +2011,10 @@ fn separate_pairs(
                 if j < i
                     || at_acute(&els[i], acute)
                     || at_acute(&els[j], acute)
-                    || pair_quad(ti, k, tj)
-                        .is_some_and(|q| el_ok(&q, |v| uv[v as usize], |v| pos[v as usize], map))
+                    || pair_quad(ti, k, tj).is_some_and(|q| {
+                        el_ok(&q, |v| uv[v as usize], |v| pos[v as usize], map)
+                            && quad_scaled_jacobian(q.map(|v| pos[v as usize])) >= SEPARATE_FLOOR
+                    })
                 {
                     continue;
                 }
