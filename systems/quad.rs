@@ -1990,8 +1990,9 @@ fn separate_pairs(
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
     let mut moves = 0;
     // each move changes two elements' sides: the map is built again after it (rare: a few per
-    // face at most)
-    'again: for _ in 0..els.len() {
+    // face at most), capped at one move per triangle (a move leaves its pair apart)
+    let tris = els.iter().filter(|e| matches!(e, El::T(_))).count();
+    'again: for _ in 0..tris {
         let side = side_map(els);
         let across = |i: usize, a: u32, b: u32| -> Option<usize> {
             let s = key(a, b);
