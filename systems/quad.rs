@@ -66,8 +66,9 @@
 //!    their own side) are moved apart, one of them a step into a quad next to it
 //!    (`separate_pairs`), and the chords run once more; that is undone when it leaves a quad
 //!    below [`SEPARATE_FLOOR`] and the face's worst before (W1000 whole at 1× and 0.5×: the
-//!    last 12 and 10 triangles). All-quad mode then pairs two neighbouring triangles left when
-//!    their quad is valid and no worse than they are ([`LAST_PAIR_FLOOR`]), and splits no quad;
+//!    10 and 6 triangles the parity fix had left). All-quad mode then pairs two neighbouring
+//!    triangles left when their quad is valid and no worse than they are ([`LAST_PAIR_FLOOR`]),
+//!    and splits no quad;
 //!    quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 9). A face with an
 //!    odd number of boundary segments keeps one triangle: no all-quad mesh has an odd boundary,
 //!    and frozen segments never change (for quad-only the discretization evens doubled skins
@@ -596,44 +597,25 @@ pub fn recombine(
     }
     if chords {
         // chords, then smoothing; a second pass takes the triangles whose chords were dropped
-        // (the mesh around them has changed). Then, when triangles are left side by side that
-        // no chord joined, one of each such pair moves a step away and the chords run again.
-        let worst_quad = |els: &[El], pos: &[DVec3]| {
-            els.iter()
-                .filter_map(|e| match e {
-                    El::Q(q) => Some(quad_scaled_jacobian(q.map(|k| pos[k as usize]))),
-                    El::T(_) => None,
-                })
-                .fold(f64::INFINITY, f64::min)
+        // (the mesh around them has changed). Every valid chord for all quads; in quad-dominant
+        // mode only good ones.
+        let floor = if o.all_quad {
+            f64::NEG_INFINITY
+        } else {
+            o.chord_quality
         };
-        let mut before = None;
-        for round in 0..2 {
-            if round == 1 {
-                if !o.all_quad || report.chords_undone || !els.iter().any(|e| matches!(e, El::T(_)))
-                {
-                    break;
-                }
-                let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
-                let worst = worst_quad(&els, pos);
-                report.separated = separate_pairs(&mut els, uv, pos, locked, &acute, map);
-                if report.separated == 0 {
-                    break;
-                }
-                before = Some((saved, worst));
-            }
+        let has_tris = |els: &[El]| els.iter().any(|e| matches!(e, El::T(_)));
+        let chord_passes = |els: &mut Vec<El>,
+                            uv: &mut Vec<DVec2>,
+                            pos: &mut Vec<DVec3>,
+                            keep: &mut Vec<bool>,
+                            report: &mut QuadReport| {
             for _ in 0..CHORD_PASSES {
-                if !els.iter().any(|e| matches!(e, El::T(_))) {
+                if !has_tris(els) {
                     break;
                 }
                 let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
-                // every valid chord for all quads; in quad-dominant mode only good ones
-                let floor = if o.all_quad {
-                    f64::NEG_INFINITY
-                } else {
-                    o.chord_quality
-                };
-                let Some(c) = chord_split(&mut els, uv, pos, &mut keep, locked, &acute, floor, map)
-                else {
+                let Some(c) = chord_split(els, uv, pos, keep, locked, &acute, floor, map) else {
                     report.chords_undone = true;
                     break;
                 };
@@ -643,23 +625,39 @@ pub fn recombine(
                     break;
                 }
                 report.moves += repeat(o.smoothing_passes, || {
-                    smooth(&els, uv, pos, n_fixed, &keep, map)
+                    smooth(els, uv, pos, n_fixed, keep, map)
                 });
-                report.moves += optimise_worst(&els, uv, pos, n_fixed, &keep, map, o.optimise());
-                if !all_valid(&els, uv, pos, map) {
+                report.moves += optimise_worst(els, uv, pos, n_fixed, keep, map, o.optimise());
+                if !all_valid(els, uv, pos, map) {
                     report.chords_undone = true;
-                    (els, *uv, *pos, keep) = saved;
+                    (*els, *uv, *pos, *keep) = saved;
                     break;
                 }
             }
-        }
-        // the separated pairs' chords are kept only when the worst quad is no worse than before
-        // or at least SEPARATE_FLOOR (on lever and car6 by part they made quads of 0.02-0.06
-        // where the worst had been 0.08)
-        if let Some((saved, worst)) = before {
-            if worst_quad(&els, pos) < worst.min(SEPARATE_FLOOR) {
-                (els, *uv, *pos, keep) = saved;
-                report.separated = 0;
+        };
+        chord_passes(&mut els, uv, pos, &mut keep, &mut report);
+        // all quads: triangles left side by side that no chord joined, one of each pair moved a
+        // step away, and the chords once more; kept only when the worst quad is no worse than
+        // before or at least SEPARATE_FLOOR (on lever and car6 by part they made quads of
+        // 0.016-0.056 where the deck's worst had been 0.072-0.093)
+        if o.all_quad && !report.chords_undone && has_tris(&els) {
+            let worst_quad = |els: &[El], pos: &[DVec3]| {
+                els.iter()
+                    .filter_map(|e| match e {
+                        El::Q(q) => Some(quad_scaled_jacobian(q.map(|k| pos[k as usize]))),
+                        El::T(_) => None,
+                    })
+                    .fold(f64::INFINITY, f64::min)
+            };
+            let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
+            let worst = worst_quad(&els, pos);
+            report.separated = separate_pairs(&mut els, uv, pos, locked, &acute, map);
+            if report.separated > 0 {
+                chord_passes(&mut els, uv, pos, &mut keep, &mut report);
+                if worst_quad(&els, pos) < worst.min(SEPARATE_FLOOR) {
+                    (els, *uv, *pos, keep) = saved;
+                    report.separated = 0;
+                }
             }
         }
         // last resort: two triangles left side by side make a poorer quad ([`pair_any`])
@@ -1967,18 +1965,12 @@ fn template<V>(
     Some(t)
 }
 
-/// A move of `separate_pairs`: quality, the triangle moved, the quad it moves into, the new
-/// triangle and the new quad.
-type Separation = (f64, usize, usize, [u32; 3], [u32; 4]);
-
 /// Two triangles side by side whose union is no valid quad, or one below [`SEPARATE_FLOOR`] (in
 /// a strip face without inner points: a fan of two onto a side split at its midpoint), cannot
 /// be joined by a chord, whose only way between them would be their own common side; `pair_any`
-/// would make the poor quad or none. One of them is moved a step away: the
-/// pentagon of it and a quad next to it is split anew into a triangle and a quad (the best worst
-/// scaled Jacobian of the two over the splits that are valid, whose new diagonal is no edge yet
-/// and whose triangle no longer touches the other one), so a chord through the new quad joins
-/// the two. Returns the moves made.
+/// would make the poor quad or none. One of them is moved a step away: the pentagon of it and a
+/// quad next to it is split anew into a triangle and a quad ([`split_pentagon`]), so a chord
+/// through the new quad joins the two. Returns the moves made.
 fn separate_pairs(
     els: &mut [El],
     uv: &[DVec2],
@@ -1988,6 +1980,7 @@ fn separate_pairs(
     map: &FaceMap,
 ) -> usize {
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let ok = |n: &[u32]| el_ok(n, |v| uv[v as usize], |v| pos[v as usize], map);
     let mut moves = 0;
     // each move changes two elements' sides: the map is built again after it (rare: a few per
     // face at most), capped at one move per triangle (a move leaves its pair apart)
@@ -2013,59 +2006,38 @@ fn separate_pairs(
                     || at_acute(&els[i], acute)
                     || at_acute(&els[j], acute)
                     || pair_quad(ti, k, tj).is_some_and(|q| {
-                        el_ok(&q, |v| uv[v as usize], |v| pos[v as usize], map)
-                            && quad_scaled_jacobian(q.map(|v| pos[v as usize])) >= SEPARATE_FLOOR
+                        ok(&q) && quad_scaled_jacobian(q.map(|v| pos[v as usize])) >= SEPARATE_FLOOR
                     })
                 {
                     continue;
                 }
                 let shared = key(ti[k], ti[(k + 1) % 3]);
-                let mut best: Option<Separation> = None;
+                // (triangle moved, quad it moves into, their new split)
+                let mut best: Option<(usize, usize, Split)> = None;
                 for (z, t) in [(j, tj), (i, ti)] {
                     for kk in 0..3 {
                         let (a, b, c) = (t[kk], t[(kk + 1) % 3], t[(kk + 2) % 3]);
-                        if key(a, b) == shared {
+                        let Some(w) = across(z, a, b).filter(|_| key(a, b) != shared) else {
                             continue;
-                        }
-                        let Some(w) = across(z, a, b) else { continue };
+                        };
                         let El::Q(q) = els[w] else { continue };
-                        if at_acute(&els[w], acute) {
-                            continue;
-                        }
                         // the quad runs b → a → d → e: the pentagon is a, d, e, b, c
                         let Some(r) = (0..4).find(|&r| q[r] == b && q[(r + 1) % 4] == a) else {
                             continue;
                         };
+                        if at_acute(&els[w], acute) {
+                            continue;
+                        }
                         let (d, e) = (q[(r + 2) % 4], q[(r + 3) % 4]);
                         let ring = [a, d, e, b, c];
-                        for s0 in 0..5 {
-                            let p = |m: usize| ring[(s0 + m) % 5];
-                            let nt = [p(0), p(1), p(2)];
-                            let nq = [p(2), p(3), p(4), p(0)];
-                            // the old split, a diagonal that is an edge already, a triangle
-                            // still on the common side
-                            let diag = key(p(0), p(2));
-                            if p(1) == c
-                                || side.contains_key(&diag)
-                                || locked.contains(&diag)
-                                || (0..3).any(|m| key(nt[m], nt[(m + 1) % 3]) == shared)
-                            {
-                                continue;
-                            }
-                            let ok =
-                                |n: &[u32]| el_ok(n, |v| uv[v as usize], |v| pos[v as usize], map);
-                            if !ok(&nt) || !ok(&nq) {
-                                continue;
-                            }
-                            let qual = tri_scaled_jacobian(nt.map(|v| pos[v as usize]))
-                                .min(quad_scaled_jacobian(nq.map(|v| pos[v as usize])));
-                            if best.as_ref().is_none_or(|x| qual > x.0) {
-                                best = Some((qual, z, w, nt, nq));
+                        if let Some(x) = split_pentagon(ring, shared, &side, locked, &ok, pos) {
+                            if best.as_ref().is_none_or(|b| x.0 > b.2 .0) {
+                                best = Some((z, w, x));
                             }
                         }
                     }
                 }
-                if let Some((_, z, w, nt, nq)) = best {
+                if let Some((z, w, (_, nt, nq))) = best {
                     els[z] = El::T(nt);
                     els[w] = El::Q(nq);
                     moves += 1;
@@ -2076,6 +2048,46 @@ fn separate_pairs(
         break;
     }
     moves
+}
+
+/// A split of [`split_pentagon`]: the worst 3D scaled Jacobian of the two, the triangle and the
+/// quad.
+type Split = (f64, [u32; 3], [u32; 4]);
+
+/// The best new split of the pentagon `ring` (counter-clockwise) into a triangle (an ear) and a
+/// quad: both valid (`ok`), the diagonal no edge yet (in `side`) nor locked, the triangle off the
+/// side `shared` (which the old triangle has, so the old split is never given back); best worst
+/// 3D scaled Jacobian of the two.
+fn split_pentagon(
+    ring: [u32; 5],
+    shared: (u32, u32),
+    side: &FxHashMap<(u32, u32), SmallVec<[u32; 2]>>,
+    locked: &FxHashSet<(u32, u32)>,
+    ok: &dyn Fn(&[u32]) -> bool,
+    pos: &[DVec3],
+) -> Option<Split> {
+    let key = |a: u32, b: u32| (a.min(b), a.max(b));
+    let mut best: Option<Split> = None;
+    for s0 in 0..5 {
+        let p = |m: usize| ring[(s0 + m) % 5];
+        let nt = [p(0), p(1), p(2)];
+        let nq = [p(2), p(3), p(4), p(0)];
+        let diag = key(p(0), p(2));
+        if side.contains_key(&diag)
+            || locked.contains(&diag)
+            || (0..3).any(|m| key(nt[m], nt[(m + 1) % 3]) == shared)
+            || !ok(&nt)
+            || !ok(&nq)
+        {
+            continue;
+        }
+        let qual = tri_scaled_jacobian(nt.map(|v| pos[v as usize]))
+            .min(quad_scaled_jacobian(nq.map(|v| pos[v as usize])));
+        if best.as_ref().is_none_or(|x| qual > x.0) {
+            best = Some((qual, nt, nq));
+        }
+    }
+    best
 }
 
 /// Pair neighbouring triangles into quads below [`QuadOptions::min_quality`] when the quad is
