@@ -51,9 +51,11 @@
 //!    [`QuadOptions::all_quad`], `--element quad-only`). The quads below [`SPLIT_BELOW`] are
 //!    split into two better triangles first, then each triangle is joined to the nearest other
 //!    one by a *chord*: the breadth-first path through the quads between them (the straight way
-//!    first; in a second search, also through triangles already paired), whose crossed sides get
-//!    a new midpoint. The chords' sides are summed modulo 2, so every triangle has one or three
-//!    split sides and every quad 0, 2 or 4, and each has a quad template (a triangle split once
+//!    first; in a second search, also through triangles already paired; at most
+//!    [`CHORD_VISITS`] elements in quad-dominant mode, the whole face for all quads), whose
+//!    crossed sides get a new midpoint. The chords' sides are summed modulo 2, so every
+//!    triangle has one or three split sides and every quad 0, 2 or 4, and each has a quad
+//!    template (a triangle split once
 //!    becomes one quad with its midpoint pushed out of it, [`CHORD_PUSH`]; three times, three
 //!    quads; a quad two, three or four). A chord whose templates are not valid first tries a
 //!    smaller push, then is dropped ([`CHORD_ROUNDS`]); in quad-dominant mode a chord is also
@@ -67,8 +69,10 @@
 //!    (`separate_pairs`), and the chords run once more; that is undone when it leaves a quad
 //!    below [`SEPARATE_FLOOR`] and the face's worst before (W1000 whole at 1× and 0.5×: the
 //!    10 and 6 triangles the parity fix had left). All-quad mode then pairs two neighbouring
-//!    triangles left when their quad is valid and no worse than they are ([`LAST_PAIR_FLOOR`]),
-//!    and splits no quad;
+//!    triangles left when their quad is valid and no worse than they are ([`LAST_PAIR_FLOOR`])
+//!    and, where it did, runs the chords once more under the same guard (such a pair can leave
+//!    two triangles a quad apart), splits no quad, and runs the worst-first moves once more,
+//!    up to [`POLISH_PASSES`], on the final elements;
 //!    quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 9). A face with an
 //!    odd number of boundary segments keeps one triangle: no all-quad mesh has an odd boundary,
 //!    and frozen segments never change (for quad-only the discretization evens doubled skins
@@ -107,7 +111,7 @@ use crate::quality::{quad_scaled_jacobian, tri_scaled_jacobian};
 use crate::uvmap::UvIndex;
 
 /// Elements one chord search (module docs, step 8) may visit before its triangle is left
-/// unpaired.
+/// unpaired, in quad-dominant mode; all-quad searches go on through the whole face.
 pub const CHORD_VISITS: usize = 4000;
 /// How far a chord's midpoint on a triangle's side is pushed out of the triangle, square to the
 /// side, as a fraction of the triangle's height over it (0: on the side, where the triangle's
@@ -150,6 +154,13 @@ pub const SPLIT_BELOW: f64 = 0.4;
 pub const SMOOTH_SKIP_ABOVE: f64 = 0.95;
 /// Passes of `optimise_worst`.
 pub const OPTIMISE_PASSES: usize = 4;
+/// Passes of the all-quad mode's last worst-first moves, once no element changes any more
+/// (module docs, step 8). Measured on the shared decks: 12 and 24 gave the same figures; the
+/// same polish in quad-dominant mode lowered wingbox's quad mean at 0.5x by part from 0.940 to
+/// 0.931 (its moves are guarded by the star's sum, which many passes wear down), so it is not
+/// run there. Running more passes before the chords instead changed which chords were taken
+/// (car6 by part: 6 triangles left became 18-22).
+pub const POLISH_PASSES: usize = 12;
 /// Stars whose worst scaled Jacobian is below this get `optimise_worst` (quad-dominant mode).
 /// Measured on the shared decks: from 0.6 to 0.9 (with the guards of [`Optimise::guarded`])
 /// every quad-dominant mean rose, by 0.011–0.045 (W1000 1× 0.888 → 0.908, car6 1× 0.894 →
@@ -205,6 +216,8 @@ pub struct Optimise {
     /// A move must also keep the star's sum of qualities within what its worst gains, and the
     /// moved point's sides at least [`MOVE_SIDE_FLOOR`] of their mean (quad-dominant mode).
     pub guarded: bool,
+    /// Passes at most (each after the first visits only the stars that changed).
+    pub passes: usize,
 }
 
 impl QuadOptions {
@@ -218,11 +231,13 @@ impl QuadOptions {
             Optimise {
                 below: OPTIMISE_BELOW_ALL_QUAD,
                 guarded: false,
+                passes: OPTIMISE_PASSES,
             }
         } else {
             Optimise {
                 below: OPTIMISE_BELOW,
                 guarded: true,
+                passes: OPTIMISE_PASSES,
             }
         }
     }
@@ -604,6 +619,10 @@ pub fn recombine(
         } else {
             o.chord_quality
         };
+        // all quads: a face's last triangles may lie far apart (wheel at 0.5x: two faces of
+        // some 7 000 quads each kept a pair 4 000 visits apart); quad-dominant keeps the cap
+        // (unlimited there only turned 70 of wheel 0.5x's triangles into 66)
+        let max_visits = if o.all_quad { usize::MAX } else { CHORD_VISITS };
         let has_tris = |els: &[El]| els.iter().any(|e| matches!(e, El::T(_)));
         let chord_passes = |els: &mut Vec<El>,
                             uv: &mut Vec<DVec2>,
@@ -615,7 +634,9 @@ pub fn recombine(
                     break;
                 }
                 let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
-                let Some(c) = chord_split(els, uv, pos, keep, locked, &acute, floor, map) else {
+                let Some(c) =
+                    chord_split(els, uv, pos, keep, locked, &acute, floor, max_visits, map)
+                else {
                     report.chords_undone = true;
                     break;
                 };
@@ -636,19 +657,19 @@ pub fn recombine(
             }
         };
         chord_passes(&mut els, uv, pos, &mut keep, &mut report);
+        let worst_quad = |els: &[El], pos: &[DVec3]| {
+            els.iter()
+                .filter_map(|e| match e {
+                    El::Q(q) => Some(quad_scaled_jacobian(q.map(|k| pos[k as usize]))),
+                    El::T(_) => None,
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
         // all quads: triangles left side by side that no chord joined, one of each pair moved a
         // step away, and the chords once more; kept only when the worst quad is no worse than
         // before or at least SEPARATE_FLOOR (on lever and car6 by part they made quads of
         // 0.016-0.056 where the deck's worst had been 0.072-0.093)
         if o.all_quad && !report.chords_undone && has_tris(&els) {
-            let worst_quad = |els: &[El], pos: &[DVec3]| {
-                els.iter()
-                    .filter_map(|e| match e {
-                        El::Q(q) => Some(quad_scaled_jacobian(q.map(|k| pos[k as usize]))),
-                        El::T(_) => None,
-                    })
-                    .fold(f64::INFINITY, f64::min)
-            };
             let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
             let worst = worst_quad(&els, pos);
             report.separated = separate_pairs(&mut els, uv, pos, locked, &acute, map);
@@ -663,8 +684,35 @@ pub fn recombine(
         // last resort: two triangles left side by side make a poorer quad ([`pair_any`])
         if o.all_quad {
             report.last_pairs = pair_any(&mut els, uv, pos, locked, map);
+            // those pairs may leave the triangles still alone a quad apart (a strip face
+            // without inner points, W1000 0.5x by part: a fan of six): the chords once more,
+            // under the guard of the moves apart
+            if report.last_pairs > 0 && !report.chords_undone && has_tris(&els) {
+                let saved = (
+                    els.clone(),
+                    uv.clone(),
+                    pos.clone(),
+                    keep.clone(),
+                    report.clone(),
+                );
+                let worst = worst_quad(&els, pos);
+                let before = report.chords;
+                chord_passes(&mut els, uv, pos, &mut keep, &mut report);
+                if report.chords > before && worst_quad(&els, pos) < worst.min(SEPARATE_FLOOR) {
+                    (els, *uv, *pos, keep, report) = saved;
+                }
+            }
         }
         report.unpaired = els.iter().filter(|e| matches!(e, El::T(_))).count();
+    }
+    if o.all_quad {
+        // the elements are final: the worst-first moves go on where the passes before stopped
+        // (car6 at 0.5x: a quad of 0.284 next to the chords' templates rose to 0.420)
+        let polish = Optimise {
+            passes: POLISH_PASSES,
+            ..o.optimise()
+        };
+        report.moves += optimise_worst(&els, uv, pos, n_fixed, &keep, map, polish);
     }
     let mut out = Recombined {
         keep,
@@ -1152,7 +1200,7 @@ fn optimise_worst(
         DVec2::new(a.cos(), a.sin())
     });
     let mut active = vec![true; n];
-    for _ in 0..OPTIMISE_PASSES {
+    for _ in 0..opt.passes {
         let mut next = vec![false; n];
         let before = moves;
         for v in n_fixed..n {
@@ -1509,7 +1557,7 @@ struct Chords {
     paths: usize,
     /// Points added (side midpoints and element centres).
     points: usize,
-    /// Triangles that found no partner within [`CHORD_VISITS`] elements, or whose chord was
+    /// Triangles that found no partner within the search's visits, or whose chord was
     /// dropped because it made an invalid element.
     unpaired: usize,
 }
@@ -1616,6 +1664,7 @@ fn chord_split(
     locked: &FxHashSet<(u32, u32)>,
     acute: &[bool],
     floor: f64,
+    max_visits: usize,
     map: &FaceMap,
 ) -> Option<Chords> {
     let key = |a: u32, b: u32| (a.min(b), a.max(b));
@@ -1679,7 +1728,7 @@ fn chord_split(
             let mut visits = 0;
             'search: while let Some(q) = queue.pop_front() {
                 visits += 1;
-                if visits > CHORD_VISITS {
+                if visits > max_visits {
                     break;
                 }
                 // the side it came in by, then (in a quad) the opposite one first; a triangle
@@ -2375,6 +2424,39 @@ mod tests {
         (pts, lp)
     }
 
+    /// [`chord_split`] as all-quad mode runs it on a face without acute corners (no quality
+    /// floor), with at most `visits` elements per search.
+    fn chords_within(
+        els: &mut Vec<El>,
+        uv: &mut Vec<DVec2>,
+        pos: &mut Vec<DVec3>,
+        keep: &mut Vec<bool>,
+        locked: &FxHashSet<(u32, u32)>,
+        visits: usize,
+        map: &FaceMap,
+    ) -> Chords {
+        let acute = vec![false; uv.len()];
+        chord_split(
+            els,
+            uv,
+            pos,
+            keep,
+            locked,
+            &acute,
+            f64::NEG_INFINITY,
+            visits,
+            map,
+        )
+        .unwrap()
+    }
+
+    /// The sides of the closed ring of points `ring` (its first point repeated last).
+    fn ring_sides(ring: &[u32]) -> FxHashSet<(u32, u32)> {
+        ring.windows(2)
+            .map(|w| (w[0].min(w[1]), w[0].max(w[1])))
+            .collect()
+    }
+
     /// Run `job` with the map of the 4 × 2 rectangle (flat, facing +z).
     fn on_rectangle(job: impl FnOnce(&FaceMap)) {
         let (bg, bt) = grid(4, 2);
@@ -2584,17 +2666,15 @@ mod tests {
         };
         let mut keep = vec![true; 6];
         let mut split = |els: &mut Vec<El>, uv: &mut Vec<DVec2>, pos: &mut Vec<DVec3>| {
-            chord_split(
+            chords_within(
                 els,
                 uv,
                 pos,
                 &mut keep,
                 &FxHashSet::default(),
-                &[false; 6],
-                f64::NEG_INFINITY,
+                usize::MAX,
                 &map,
             )
-            .unwrap()
         };
         let mut els = vec![El::T([0, 1, 2]), El::Q([0, 2, 3, 5]), El::T([3, 4, 5])];
         let c = split(&mut els, &mut uv, &mut pos);
@@ -2655,6 +2735,96 @@ mod tests {
     }
 
     #[test]
+    fn a_chord_search_of_all_quads_goes_on_past_the_quad_dominant_cap() {
+        // a strip one quad wide: the bottom at x = 0..=m, the top at x = 1..=m - 1, a triangle at
+        // each end and m - 2 quads between, more than CHORD_VISITS of them
+        let m = CHORD_VISITS as u32 + 500;
+        let b = |i: u32| i;
+        let t = |j: u32| m + 1 + j;
+        let mut uv: Vec<DVec2> = (0..=m).map(|i| DVec2::new(i as f64, 0.0)).collect();
+        uv.extend((1..m).map(|i| DVec2::new(i as f64, 1.0)));
+        let base = uv.clone();
+        let pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+        let mut start = vec![El::T([b(0), b(1), t(0)])];
+        let mut facets = vec![[b(0), b(1), t(0)]];
+        for i in 0..m - 2 {
+            start.push(El::Q([b(i + 1), b(i + 2), t(i + 1), t(i)]));
+            facets.push([b(i + 1), b(i + 2), t(i + 1)]);
+            facets.push([b(i + 1), t(i + 1), t(i)]);
+        }
+        start.push(El::T([b(m - 1), b(m), t(m - 2)]));
+        facets.push([b(m - 1), b(m), t(m - 2)]);
+        let ix = UvIndex::build(&uv, &facets, &Default::default());
+        let mut ring: Vec<u32> = (0..=m).collect();
+        ring.extend((0..m - 1).rev().map(t));
+        ring.push(b(0));
+        let locked = ring_sides(&ring);
+        let map = FaceMap {
+            ix: &ix,
+            lift3: &|k| base[k as usize].extend(0.0),
+            up: &up,
+        };
+        for (visits, paths) in [(CHORD_VISITS, 0), (usize::MAX, 1)] {
+            let (mut els, mut uv, mut pos) = (start.clone(), uv.clone(), pos.clone());
+            let mut keep = vec![true; uv.len()];
+            let c = chords_within(
+                &mut els, &mut uv, &mut pos, &mut keep, &locked, visits, &map,
+            );
+            assert_eq!(
+                (c.paths, c.unpaired),
+                (paths, 2 - 2 * paths),
+                "{visits} visits"
+            );
+            if paths == 1 {
+                // the chord splits every rung: two quads per quad, one per triangle
+                assert_eq!(c.points, m as usize - 1);
+                assert!(els.iter().all(|e| matches!(e, El::Q(_))));
+                assert_eq!(els.len(), 2 * (m as usize - 2) + 2);
+                assert!(all_valid(&els, &uv, &pos, &map));
+            }
+        }
+    }
+
+    #[test]
+    fn triangles_a_last_pair_apart_in_a_strip_are_joined_by_a_chord() {
+        // a strip of fixed points 2 × 1: the fan (b0, b1, t0), (b1, b2, t0), (b2, t1, t0),
+        // (b2, t2, t1); the first two and the last two have a straight angle in their union,
+        // the middle two make the unit square
+        let mut uv: Vec<DVec2> = [0.0, 1.0, 2.0]
+            .iter()
+            .map(|&x| DVec2::new(x, 0.0))
+            .chain([0.0, 1.0, 2.0].iter().map(|&x| DVec2::new(x, 1.0)))
+            .collect();
+        let (b0, b1, b2, t0, t1, t2) = (0, 1, 2, 3, 4, 5);
+        let base = uv.clone();
+        let mut pos: Vec<DVec3> = uv.iter().map(|q| q.extend(0.0)).collect();
+        let tris = [[b0, b1, t0], [b1, b2, t0], [b2, t1, t0], [b2, t2, t1]];
+        let ix = UvIndex::build(&uv, &tris, &Default::default());
+        let locked = ring_sides(&[b0, b1, b2, t2, t1, t0, b0]);
+        let map = FaceMap {
+            ix: &ix,
+            lift3: &|k| base[k as usize].extend(0.0),
+            up: &up,
+        };
+        let mut keep = vec![true; 6];
+        let mut chords = |els: &mut Vec<El>, uv: &mut Vec<DVec2>, pos: &mut Vec<DVec3>| {
+            chords_within(els, uv, pos, &mut keep, &locked, usize::MAX, &map)
+        };
+        let mut els: Vec<El> = tris.iter().map(|&t| El::T(t)).collect();
+        // no chord: every triangle's only way out is through another triangle
+        assert_eq!(chords(&mut els, &mut uv, &mut pos).paths, 0);
+        assert_eq!(els.len(), 4);
+        // the last pairs make the square, and the two ends are a quad apart
+        assert_eq!(pair_any(&mut els, &uv, &pos, &locked, &map), 1);
+        let c = chords(&mut els, &mut uv, &mut pos);
+        assert_eq!((c.paths, c.points), (1, 2));
+        assert_eq!(els.len(), 4);
+        assert!(els.iter().all(|e| matches!(e, El::Q(_))));
+        assert!(all_valid(&els, &uv, &pos, &map));
+        assert_eq!(&uv[..6], &base[..]);
+    }
+
+    #[test]
     fn two_triangles_fanned_onto_a_split_side_of_a_strip_are_moved_apart_and_joined() {
         // a strip of fixed points: the bottom at x = 0..4 (step 1), the top at x = 0, 2, 4; two
         // quads at its ends and between them the fan (1, 2, 6), (2, 3, 6) onto the bottom's
@@ -2679,10 +2849,7 @@ mod tests {
             ],
             &Default::default(),
         );
-        let locked: FxHashSet<(u32, u32)> = [0, 1, 2, 3, 4, 7, 6, 5, 0]
-            .windows(2)
-            .map(|w: &[u32]| (w[0].min(w[1]), w[0].max(w[1])))
-            .collect();
+        let locked = ring_sides(&[0, 1, 2, 3, 4, 7, 6, 5, 0]);
         let map = FaceMap {
             ix: &ix,
             lift3: &|k| base[k as usize].extend(0.0),
@@ -2696,18 +2863,7 @@ mod tests {
         ];
         let mut keep = vec![true; 8];
         let mut chords = |els: &mut Vec<El>, uv: &mut Vec<DVec2>, pos: &mut Vec<DVec3>| {
-            let acute = [false; 8];
-            chord_split(
-                els,
-                uv,
-                pos,
-                &mut keep,
-                &locked,
-                &acute,
-                f64::NEG_INFINITY,
-                &map,
-            )
-            .unwrap()
+            chords_within(els, uv, pos, &mut keep, &locked, usize::MAX, &map)
         };
         let mut els = start.clone();
         let c = chords(&mut els, &mut uv, &mut pos);
