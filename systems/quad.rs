@@ -55,9 +55,8 @@
 //!    [`CHORD_VISITS`] elements in quad-dominant mode, the whole face for all quads), whose
 //!    crossed sides get a new midpoint. The chords' sides are summed modulo 2, so every
 //!    triangle has one or three split sides and every quad 0, 2 or 4, and each has a quad
-//!    template (a triangle split once
-//!    becomes one quad with its midpoint pushed out of it, [`CHORD_PUSH`]; three times, three
-//!    quads; a quad two, three or four). A chord whose templates are not valid first tries a
+//!    template (a triangle split once becomes one quad with its midpoint pushed out of it,
+//!    [`CHORD_PUSH`]; three times, three quads; a quad two, three or four). A chord whose templates are not valid first tries a
 //!    smaller push, then is dropped ([`CHORD_ROUNDS`]); in quad-dominant mode a chord is also
 //!    dropped when a new quad is below [`QuadOptions::chord_quality`] as first placed.
 //!    Smoothing and worst-first moves follow, and a second pass ([`CHORD_PASSES`]) takes the
@@ -665,42 +664,54 @@ pub fn recombine(
                 })
                 .fold(f64::INFINITY, f64::min)
         };
-        // all quads: triangles left side by side that no chord joined, one of each pair moved a
-        // step away, and the chords once more; kept only when the worst quad is no worse than
-        // before or at least SEPARATE_FLOOR (on lever and car6 by part they made quads of
-        // 0.016-0.056 where the deck's worst had been 0.072-0.093)
+        // all quads, after a step that leaves triangles a chord may now join: the state before
+        // the step and its worst quad, then the chords once more; the step and its chords are
+        // undone together (report too) when they leave a quad below the worst before and
+        // SEPARATE_FLOOR (on lever and car6 by part the moves apart made quads of 0.016-0.056
+        // where the deck's worst had been 0.072-0.093)
+        type Before = (
+            (Vec<El>, Vec<DVec2>, Vec<DVec3>, Vec<bool>, QuadReport),
+            f64,
+        );
+        let before_step =
+            |els: &[El], uv: &[DVec2], pos: &[DVec3], keep: &[bool], r: &QuadReport| -> Before {
+                let saved = (
+                    els.to_vec(),
+                    uv.to_vec(),
+                    pos.to_vec(),
+                    keep.to_vec(),
+                    r.clone(),
+                );
+                (saved, worst_quad(els, pos))
+            };
+        let chords_after_step = |els: &mut Vec<El>,
+                                 uv: &mut Vec<DVec2>,
+                                 pos: &mut Vec<DVec3>,
+                                 keep: &mut Vec<bool>,
+                                 report: &mut QuadReport,
+                                 (saved, worst): Before| {
+            chord_passes(els, uv, pos, keep, report);
+            if worst_quad(els, pos) < worst.min(SEPARATE_FLOOR) {
+                (*els, *uv, *pos, *keep, *report) = saved;
+            }
+        };
+        // triangles left side by side that no chord joined: one of each pair moved a step away
         if o.all_quad && !report.chords_undone && has_tris(&els) {
-            let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
-            let worst = worst_quad(&els, pos);
+            let before = before_step(&els, uv, pos, &keep, &report);
             report.separated = separate_pairs(&mut els, uv, pos, locked, &acute, map);
             if report.separated > 0 {
-                chord_passes(&mut els, uv, pos, &mut keep, &mut report);
-                if worst_quad(&els, pos) < worst.min(SEPARATE_FLOOR) {
-                    (els, *uv, *pos, keep) = saved;
-                    report.separated = 0;
-                }
+                chords_after_step(&mut els, uv, pos, &mut keep, &mut report, before);
             }
         }
-        // last resort: two triangles left side by side make a poorer quad ([`pair_any`])
+        // last resort: two triangles left side by side make a poorer quad ([`pair_any`]); such
+        // pairs may leave the triangles still alone a quad apart (a strip face without inner
+        // points, W1000 0.5x by part: a fan of six)
         if o.all_quad {
             report.last_pairs = pair_any(&mut els, uv, pos, locked, map);
-            // those pairs may leave the triangles still alone a quad apart (a strip face
-            // without inner points, W1000 0.5x by part: a fan of six): the chords once more,
-            // under the guard of the moves apart
             if report.last_pairs > 0 && !report.chords_undone && has_tris(&els) {
-                let saved = (
-                    els.clone(),
-                    uv.clone(),
-                    pos.clone(),
-                    keep.clone(),
-                    report.clone(),
-                );
-                let worst = worst_quad(&els, pos);
-                let before = report.chords;
-                chord_passes(&mut els, uv, pos, &mut keep, &mut report);
-                if report.chords > before && worst_quad(&els, pos) < worst.min(SEPARATE_FLOOR) {
-                    (els, *uv, *pos, keep, report) = saved;
-                }
+                // the pairs stay whatever the chords give: the guard measures from them
+                let before = before_step(&els, uv, pos, &keep, &report);
+                chords_after_step(&mut els, uv, pos, &mut keep, &mut report, before);
             }
         }
         report.unpaired = els.iter().filter(|e| matches!(e, El::T(_))).count();
