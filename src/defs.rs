@@ -16,6 +16,7 @@
 //! element = "tri"          # tri (quad and quad-only come with the quad mesher)
 //! size = 5.0               # target element size (mm); or size_factor = 2.0 (× median edge length)
 //! transition = 1.25        # size growth per element layer from the frozen boundary spacing
+//! sliver_ratio = 0.05      # strips narrower than this × size between two feature chains join a neighbour face (0: off)
 //! node_label_start = 100001     # first label of new nodes; leave out for "above the deck's largest"
 //! element_label_start = 100001  # first label of new elements; likewise
 //! ```
@@ -46,6 +47,9 @@ pub const DEFAULT_SIZE_FACTOR: f64 = 1.0;
 /// Default of [`MeshDefinitions::transition`]: each element layer at most 25 % larger than the
 /// one before it.
 pub const DEFAULT_TRANSITION: f64 = 1.25;
+/// Default of [`MeshDefinitions::sliver_ratio`]: strips narrower than 5 % of the target size
+/// are collapsed (an element across one bends by at most that fraction of its size).
+pub const DEFAULT_SLIVER_RATIO: f64 = 0.05;
 
 /// The element type of the new mesh.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -119,6 +123,12 @@ pub struct MeshDefinitions {
     /// when the size grades from the frozen boundary spacing to `size`. Dimensionless, `> 1`.
     /// Default [`DEFAULT_TRANSITION`] (1.25).
     pub transition: f64,
+    /// Sliver width as a fraction of the target size, dimensionless, `0 ≤ r ≤ 0.5`: a strip of
+    /// a face narrower than `r × size` between two feature chains that nearly coincide joins a
+    /// neighbour face before the remesh, and the new mesh follows only the strip's other chain
+    /// ([`crate::systems::slivers`]; the report counts what was collapsed). 0 turns it off.
+    /// Default [`DEFAULT_SLIVER_RATIO`] (0.05).
+    pub sliver_ratio: f64,
     /// First label of the new nodes (then consecutive). Default `None`: above the deck's largest
     /// node label. The range must be free in the deck.
     pub node_label_start: Option<u64>,
@@ -139,6 +149,7 @@ impl Default for MeshDefinitions {
             size: None,
             size_factor: None,
             transition: DEFAULT_TRANSITION,
+            sliver_ratio: DEFAULT_SLIVER_RATIO,
             node_label_start: None,
             element_label_start: None,
         }
@@ -392,6 +403,17 @@ impl MeshDefinitions {
                 format!(
                     "{t} is not a growth factor above 1 (and at most 10); give the size ratio of \
                      two neighbouring element layers, e.g. {DEFAULT_TRANSITION}"
+                ),
+            ));
+        }
+        let r = self.sliver_ratio;
+        if !(r.is_finite() && (0.0..=0.5).contains(&r)) {
+            return Err(invalid(
+                "sliver_ratio".into(),
+                format!(
+                    "{r} is not a fraction of the size from 0 (off) to 0.5; give the width, as a \
+                     fraction of the target size, below which a strip between two feature chains \
+                     joins a neighbour face, e.g. {DEFAULT_SLIVER_RATIO}"
                 ),
             ));
         }

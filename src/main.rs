@@ -176,6 +176,11 @@ enum Cmd {
         /// (> 1, default 1.25).
         #[arg(long)]
         transition: Option<f64>,
+        /// Strips of a face narrower than this fraction of the target size, between two feature
+        /// chains that nearly coincide, join a neighbour face first (0 to 0.5, 0: off, default
+        /// 0.05); the report counts what was collapsed
+        #[arg(long)]
+        sliver_ratio: Option<f64>,
         /// Element type: tri, quad (quad-dominant: triangles recombined into quads, a triangle
         /// only where the matching leaves one) or quad-only (the triangles left joined by chords
         /// of split quads; an odd frozen boundary keeps one). Default tri.
@@ -476,6 +481,7 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
             size,
             size_factor,
             transition,
+            sliver_ratio,
             element,
             sel,
             report,
@@ -493,6 +499,9 @@ fn run_cmd(cmd: Cmd, prof: &mut Profile) -> Result<(), ExitCode> {
             }
             if let Some(t) = transition {
                 d.transition = t;
+            }
+            if let Some(r) = sliver_ratio {
+                d.sliver_ratio = r;
             }
             if let Some(e) = element {
                 d.element = e;

@@ -199,6 +199,10 @@ pub struct RemeshReport {
     pub faces: Vec<FaceOutcomeReport>,
     /// The stitch's counts, one per patch stitched.
     pub stitch: Vec<PatchStitch>,
+    /// Sliver strips (narrower than `sliver_ratio` × size between two feature chains) collapsed
+    /// into a neighbour face before the flattening ([`crate::systems::slivers`]): the dihedral
+    /// feature edges dropped there are not followed by the new mesh.
+    pub slivers: crate::systems::slivers::SliverReport,
     /// Per stage: name, seconds, items.
     pub stages: Vec<StageTime>,
 }
@@ -208,6 +212,7 @@ pub fn options_from(defs: &MeshDefinitions, median: f64) -> RemeshOptions {
     RemeshOptions {
         size: defs.target_size(median),
         transition: defs.transition,
+        sliver_ratio: defs.sliver_ratio,
         partition: partition::options_from(defs),
         quad: (defs.element != ElementKind::Tri).then(|| QuadOptions {
             all_quad: defs.element == ElementKind::QuadOnly,
@@ -665,6 +670,7 @@ pub fn remesh(
         patches,
         faces,
         stitch: stitched,
+        slivers: r.slivers.clone(),
         stages,
     })
 }
@@ -744,6 +750,14 @@ pub fn render_text(r: &RemeshReport) -> String {
     ];
     for (name, get) in rows {
         row(&mut s, name, get(&r.before), get(&r.after));
+    }
+    let sl = &r.slivers;
+    if sl.strips > 0 {
+        let _ = writeln!(
+            s,
+            "sliver strips collapsed: {} ({} facets, up to {:.3e} wide, under {:.3e}); {} feature edges dropped there",
+            sl.strips, sl.facets, sl.max_height, sl.width, sl.features_dropped
+        );
     }
     let _ = writeln!(s, "\npatches:");
     for p in &r.patches {

@@ -229,6 +229,10 @@ struct Ctx<'a> {
     facets: &'a Facets,
     mesh: &'a FacetMesh,
     opts: &'a FaceOptions,
+    /// Facets left out of the wrap test ([`Features::collapsed`]; empty: none).
+    collapsed: &'a [bool],
+    /// Nodes that are no corner by a turn alone ([`Features::dropped_nodes`]; empty: none).
+    dropped_nodes: &'a [bool],
 }
 
 impl Ctx<'_> {
@@ -519,11 +523,15 @@ fn needs_cut(
     if chi < 2 - loops as i64 {
         return true;
     }
-    // wrap
+    // wrap (a collapsed sliver strip, folded onto the face, does not count)
+    let counted = |f: usize| !ctx.collapsed.get(f).copied().unwrap_or(false);
     let mut nsum = DVec3::ZERO;
     let mut area = 0.0;
     for &f in ff {
         let f = f as usize;
+        if !counted(f) {
+            continue;
+        }
         nsum += ctx.oriented_normal(flip, f) * ctx.facets.area[f];
         area += ctx.facets.area[f];
     }
@@ -544,7 +552,7 @@ fn needs_cut(
     let c = lim.to_radians().cos();
     ff.iter().any(|&f| {
         let n = ctx.oriented_normal(flip, f as usize);
-        n != DVec3::ZERO && n.dot(m) < c
+        counted(f as usize) && n != DVec3::ZERO && n.dot(m) < c
     })
 }
 
@@ -654,6 +662,7 @@ fn group(c: EdgeClass) -> u8 {
         EdgeClass::NonManifold => 2,
         EdgeClass::PartChange => 3,
         EdgeClass::Cut => 4,
+        EdgeClass::Sliver => 7,
         EdgeClass::None => 6,
         _ => 5,
     }
@@ -676,6 +685,8 @@ impl Partition {
             facets,
             mesh,
             opts,
+            collapsed: &features.collapsed,
+            dropped_nodes: &features.dropped_nodes,
         };
         let class = &mut features.class;
         let mut stamps = Stamps::new(view.positions.len(), mesh.len());
@@ -809,8 +820,11 @@ impl Partition {
                     let p = ctx.pos[n];
                     let d1 = (p - ctx.pos[far(j1).idx()]).normalize_or_zero();
                     let d2 = (ctx.pos[far(j2).idx()] - p).normalize_or_zero();
-                    let sharp_turn =
-                        c1 != EdgeClass::Cut && c2 != EdgeClass::Cut && d1.dot(d2) < cos_corner;
+                    let dropped = ctx.dropped_nodes.get(n).copied().unwrap_or(false);
+                    let sharp_turn = c1 != EdgeClass::Cut
+                        && c2 != EdgeClass::Cut
+                        && !dropped
+                        && d1.dot(d2) < cos_corner;
                     is_corner[n] = group(c1) != group(c2)
                         || faces_of_edge(j1) != faces_of_edge(j2)
                         || sharp_turn;
@@ -1028,6 +1042,8 @@ pub fn recut(
         facets,
         mesh,
         opts,
+        collapsed: &features.collapsed,
+        dropped_nodes: &features.dropped_nodes,
     };
     let fl = Flood {
         facet_face: partition.facet_face.clone(),

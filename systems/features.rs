@@ -143,11 +143,15 @@ pub enum EdgeClass {
     PartChange,
     /// Virtual plane cut.
     Cut,
+    /// End of a sliver strip that joined a neighbour face ([`crate::systems::slivers`]): a
+    /// virtual boundary across the strip's old face, on no feature. Unlike a cut, its two sides
+    /// are not one smooth surface (a strip folded onto its new face on one side).
+    Sliver,
 }
 
 impl EdgeClass {
     /// All feature classes, in report order.
-    pub const FEATURES: [EdgeClass; 8] = [
+    pub const FEATURES: [EdgeClass; 9] = [
         EdgeClass::UStrong,
         EdgeClass::LStrong,
         EdgeClass::Clue,
@@ -156,6 +160,7 @@ impl EdgeClass {
         EdgeClass::NonManifold,
         EdgeClass::PartChange,
         EdgeClass::Cut,
+        EdgeClass::Sliver,
     ];
     /// Snake-case name as in the JSON report.
     pub fn name(self) -> &'static str {
@@ -169,6 +174,7 @@ impl EdgeClass {
             EdgeClass::NonManifold => "non_manifold",
             EdgeClass::PartChange => "part_change",
             EdgeClass::Cut => "cut",
+            EdgeClass::Sliver => "sliver",
         }
     }
     /// True for a feature edge (anything but `None`).
@@ -436,6 +442,13 @@ pub struct FeatureCounts {
     pub non_manifold: usize,
     pub part_change: usize,
     pub cut: usize,
+    /// Ends of collapsed sliver strips (left out of the JSON when 0).
+    #[serde(skip_serializing_if = "is_zero")]
+    pub sliver: usize,
+}
+
+fn is_zero(x: &usize) -> bool {
+    *x == 0
 }
 
 impl FeatureCounts {
@@ -453,6 +466,7 @@ impl FeatureCounts {
                 EdgeClass::NonManifold => c.non_manifold += 1,
                 EdgeClass::PartChange => c.part_change += 1,
                 EdgeClass::Cut => c.cut += 1,
+                EdgeClass::Sliver => c.sliver += 1,
             }
         }
         c
@@ -467,6 +481,7 @@ impl FeatureCounts {
             + self.non_manifold
             + self.part_change
             + self.cut
+            + self.sliver
     }
 }
 
@@ -481,6 +496,14 @@ pub struct Features {
     pub clues_not_found: Vec<[u64; 2]>,
     /// Nodes with an angle defect at or above the weak angle (cone-like corners), ascending.
     pub cone_nodes: Vec<NodeIdx>,
+    /// Per facet: part of a sliver strip collapsed into a neighbour face
+    /// ([`crate::systems::slivers`]); empty when none was. Such facets do not count in the
+    /// faces' wrap test (a strip folded at 90° onto its new face is no wrap).
+    pub collapsed: Vec<bool>,
+    /// Per node: an end of a dihedral feature edge dropped by the sliver collapse; empty when
+    /// none was. Such a node is no corner by the turn of its chain alone (the turn is the
+    /// strip's fold, which the new face no longer has).
+    pub dropped_nodes: Vec<bool>,
 }
 
 /// Inputs of the feature stage beside the facets.
@@ -728,6 +751,8 @@ impl Features {
             dihedral,
             clues_not_found,
             cone_nodes,
+            collapsed: Vec::new(),
+            dropped_nodes: Vec::new(),
         }
     }
 

@@ -23,6 +23,8 @@
 //! - [`quad`]: issue 6, the recombination of a face's triangles into quads (greedy pairing by 3D
 //!   quality, Edmonds augmenting paths, joins of triangles a few quads apart, isoparametric and
 //!   worst-first smoothing on the surface).
+//! - [`slivers`]: remesh stage 5a, virtual topology: strips of a face narrower than a fraction of
+//!   the target size (between two feature chains that nearly coincide) join a neighbour face.
 //! - [`stitch`]: issue 5 system 6, the transactional stitch: a patch's new mesh replaces its old
 //!   shells (labels, cards, deletion of unused nodes, conformity checks; all or nothing).
 
@@ -38,5 +40,6 @@ pub mod patch;
 pub mod quad;
 pub mod remesh;
 pub mod slide;
+pub mod slivers;
 pub mod stitch;
 pub mod topology;

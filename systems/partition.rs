@@ -168,6 +168,39 @@ pub fn recut(
     made
 }
 
+/// Collapse the sliver strips narrower than `width` (model units) into their neighbour faces
+/// and rebuild the faces ([`crate::systems::slivers`]). Debug builds check the invariants again
+/// when the partition changed.
+pub fn collapse_slivers(
+    input: &PartitionInput,
+    p: &mut Partitioned,
+    width: f64,
+    opts: &PartitionOptions,
+) -> crate::systems::slivers::SliverReport {
+    let r = crate::systems::slivers::collapse_slivers(
+        input.view,
+        &p.facets,
+        &p.mesh,
+        &mut p.features,
+        &mut p.partition,
+        &NodeMarks {
+            frozen: input.frozen,
+            hard: input.hard,
+        },
+        &opts.faces,
+        width,
+    );
+    #[cfg(debug_assertions)]
+    if r.strips > 0 {
+        if let Err(e) = check(input, p) {
+            panic!(
+                "partition invariant broken after a sliver collapse (please report this with the input): {e}"
+            );
+        }
+    }
+    r
+}
+
 /// The stage-boundary invariants: every facet in exactly one face; faces edge-connected; every face
 /// boundary edge a feature edge; faces within one part; loops closed and oriented with their
 /// facets; frozen and hard nodes on a virtual edge or listed as a hard point of a face.
@@ -495,7 +528,7 @@ pub fn render_text(r: &PartitionReport) -> String {
 
 /// Legacy VTK of the partition: facets coloured by `FaceId` (cell data; `Part` too) and feature
 /// edges as lines with `FeatureClass` (1 u_strong, 2 l_strong, 3 clue, 4 free, 5 frozen,
-/// 6 non_manifold, 7 part_change, 8 cut; -1 on facets, and `FaceId` -1 on lines).
+/// 6 non_manifold, 7 part_change, 8 cut, 9 sliver; -1 on facets, and `FaceId` -1 on lines).
 pub fn to_vtk(view: &SurfaceView, p: &Partitioned) -> Vec<u8> {
     use std::io::Write;
     let mut out = Vec::new();

@@ -15,6 +15,15 @@
 //!                 assemble: one node per global point, one element per triangle → PatchMesh
 //! ```
 //!
+//! ## Sliver strips (before the flattening)
+//! A strip of a face narrower than [`RemeshOptions::sliver_ratio`] × `H` (default 5 %) between
+//! two feature chains that nearly coincide joins a neighbour face first
+//! ([`crate::systems::slivers`]; `lever.stl`'s 0.0025–0.05 wide crescent between a boss wall and
+//! a bore), so no face is meshed across a width it cannot hold: the size field would otherwise
+//! shrink to the strip's width and grade thousands of elements around it, with slivers across
+//! it anyway. The partition is rebuilt when a strip was collapsed; [`PatchRemesh::slivers`]
+//! says what was.
+//!
 //! ## Size field ([`SizeField`])
 //! The target size `H` holds away from frozen edges. A frozen edge keeps its nodes, so next to it
 //! the mesh must start at the frozen spacing `h_b` (the mean length of the frozen edges at node
@@ -143,14 +152,20 @@ use crate::systems::flatten::{FaceUv, FlattenOptions};
 use crate::systems::mesh2d::{
     triangulate, triangulate_for_quads, Domain2d, Mesh2dOptions, Mesh2dReport,
 };
-use crate::systems::partition::{PartitionInput, PartitionOptions, Partitioned};
+use crate::systems::partition::{collapse_slivers, PartitionInput, PartitionOptions, Partitioned};
 use crate::systems::quad::{mapped, quad_min_mean, recombine, FaceMap, QuadOptions, QuadReport};
 use crate::systems::slide::{slide_edge_points, SlideReport};
+use crate::systems::slivers::SliverReport;
 use crate::uvmap::{UvIndex, UvIndexOptions};
 use crate::view::{ElemIdx, NodeIdx};
 
 /// Default [`RemeshOptions::transition`] (dimensionless growth per element layer).
 pub const DEFAULT_TRANSITION: f64 = crate::defs::DEFAULT_TRANSITION;
+
+/// Default [`RemeshOptions::sliver_ratio`] (dimensionless): strips narrower than 5 % of the
+/// target size are collapsed (an element across one bends by at most that fraction of its size).
+pub const DEFAULT_SLIVER_RATIO: f64 = crate::defs::DEFAULT_SLIVER_RATIO;
+
 /// A face narrower than the target is meshed at `NARROW_FACE_FACTOR · A / P` (its area over its
 /// loops' length): 4 gives twice the width of a strip (right-angled triangles across it, scaled
 /// Jacobian 0.82) and the diameter of a disk.
@@ -179,6 +194,10 @@ pub struct RemeshOptions {
     /// stay where the discretizer put them). Default
     /// [`crate::systems::slide::SLIDE_PASSES`].
     pub slide_passes: usize,
+    /// Sliver width as a fraction of `size`: strips of a face narrower than this between two
+    /// feature chains join a neighbour face before the flattening
+    /// ([`crate::systems::slivers`]; 0: off). Default [`DEFAULT_SLIVER_RATIO`].
+    pub sliver_ratio: f64,
     /// Partitioner options (used again when a face is recut for the flattening).
     pub partition: PartitionOptions,
     /// Flattening options.
@@ -199,6 +218,7 @@ impl Default for RemeshOptions {
             transition: DEFAULT_TRANSITION,
             smoothing_passes: DEFAULT_SMOOTHING_PASSES,
             slide_passes: crate::systems::slide::SLIDE_PASSES,
+            sliver_ratio: DEFAULT_SLIVER_RATIO,
             partition: PartitionOptions::default(),
             flatten: FlattenOptions::default(),
             discretize: DiscretizeOptions::default(),
@@ -1458,12 +1478,21 @@ pub struct PatchRemesh {
     pub doubled: Vec<bool>,
     /// The boundary sliding ([`slide_edge_points`]).
     pub slide: SlideReport,
+    /// The sliver strips collapsed before the flattening ([`crate::systems::slivers`]).
+    pub slivers: SliverReport,
 }
 
 /// Run the remesh stages on a partitioned patch (see the module docs). `p` is updated when the
 /// flattening recuts faces.
 pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptions) -> PatchRemesh {
     let mut stages = Vec::new();
+    let t = Instant::now();
+    let slivers = collapse_slivers(input, p, o.size * o.sliver_ratio, &o.partition);
+    stages.push(StageTime {
+        name: "sliver strips".into(),
+        seconds: t.elapsed().as_secs_f64(),
+        items: p.facets.tris.len(),
+    });
     let t = Instant::now();
     let domains = flatten_patch(input, p, &o.partition, &o.flatten);
     stages.push(StageTime {
@@ -1658,6 +1687,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         });
     }
     PatchRemesh {
+        slivers,
         slide,
         cut_moves,
         shared_chords_split: chords,

@@ -507,7 +507,7 @@ fn every_class_has_a_distinct_name() {
     let mut names: Vec<&str> = EdgeClass::FEATURES.iter().map(|c| c.name()).collect();
     names.sort_unstable();
     names.dedup();
-    assert_eq!(names.len(), 8);
+    assert_eq!(names.len(), 9);
 }
 
 // ---------------------------------------------------------------------------------------------

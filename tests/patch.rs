@@ -659,6 +659,7 @@ fn the_example_definitions_file_loads_with_every_field() {
     assert_eq!(d.size_factor, None);
     assert_eq!(d.target_size(3.0), 12.0);
     assert_eq!(d.transition, 1.3);
+    assert_eq!(d.sliver_ratio, 0.04);
     assert_eq!(d.node_label_start, Some(500001));
     assert_eq!(d.element_label_start, Some(500001));
 }
@@ -691,6 +692,7 @@ fn bad_definitions_give_errors_naming_the_file_and_line() {
         ("size and size factor", "size = 5.0\nsize_factor = 2.0\n"),
         ("zero size", "# size\nsize = 0.0\n"),
         ("transition not above 1", "transition = 0.9\n"),
+        ("sliver ratio above 0.5", "sliver_ratio = 0.8\n"),
         ("unknown element type", "element = \"hex\"\n"),
         ("label start 0", "node_label_start = 0\n"),
     ];

@@ -116,3 +116,33 @@ pub fn point_triangle_distance(x: glam::DVec3, t: [glam::DVec3; 3]) -> f64 {
     let den = 1.0 / (va + vb + vc);
     x.distance(a + ab * (vb * den) + ac * (vc * den))
 }
+
+/// A structured grid of `cols × rows` nodes (quads between them, part 1): node (i, j) at
+/// `pos(i, j)`, labels from 1 in row order.
+pub fn quad_grid(
+    cols: usize,
+    rows: usize,
+    pos: impl Fn(usize, usize) -> glam::DVec3,
+) -> orphan_remesh::view::SurfaceView {
+    use orphan_remesh::model::ShellKind;
+    use orphan_remesh::view::{Face, NodeIdx, SurfaceView};
+    let mut v = SurfaceView::default();
+    for j in 0..rows {
+        for i in 0..cols {
+            v.positions.push(pos(i, j));
+            v.node_labels.push(v.node_labels.len() as u64 + 1);
+        }
+    }
+    let id = |i: usize, j: usize| NodeIdx((j * cols + i) as u32);
+    for j in 0..rows.saturating_sub(1) {
+        for i in 0..cols.saturating_sub(1) {
+            v.elems.push(Face {
+                n: [id(i, j), id(i + 1, j), id(i + 1, j + 1), id(i, j + 1)],
+            });
+            v.elem_labels.push(v.elems.len() as u64);
+            v.parts.push(1);
+            v.kinds.push(ShellKind::Quad4);
+        }
+    }
+    v
+}
