@@ -159,6 +159,12 @@ pub fn collapse_slivers(
     // smaller pieces that are thin themselves (2A/P below the width: a facet between two strips)
     // go with the strips
     let mut in_strip: Vec<bool> = heights.iter().map(Option::is_some).collect();
+    let mut has_sliver = vec![false; partition.faces.len()];
+    for f in 0..nf {
+        if in_strip[f] {
+            has_sliver[face[f] as usize] = true;
+        }
+    }
     let mut piece = vec![u32::MAX; nf];
     let mut stack: Vec<u32> = Vec::new();
     let mut pieces: Vec<(u32, f64, Vec<u32>, bool)> = Vec::new(); // face, area, facets, thin
@@ -167,11 +173,7 @@ pub fn collapse_slivers(
             continue;
         }
         let fid = face[seed] as usize;
-        if !partition.faces[fid]
-            .facets
-            .iter()
-            .any(|&f| heights[f as usize].is_some())
-        {
+        if !has_sliver[fid] {
             continue;
         }
         piece[seed] = seed as u32;
