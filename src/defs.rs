@@ -16,7 +16,8 @@
 //! element = "tri"          # tri (quad and quad-only come with the quad mesher)
 //! size = 5.0               # target element size (mm); or size_factor = 2.0 (× median edge length)
 //! transition = 1.25        # size growth per element layer from the frozen boundary spacing
-//! sliver_ratio = 0.05      # strips narrower than this × size between two feature chains join a neighbour face (0: off)
+//! sliver_ratio = 0.05      # strips narrower than this × size between two feature chains
+//!                          # join a neighbour face first (0: off)
 //! node_label_start = 100001     # first label of new nodes; leave out for "above the deck's largest"
 //! element_label_start = 100001  # first label of new elements; likewise
 //! ```

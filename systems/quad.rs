@@ -56,8 +56,8 @@
 //!    crossed sides get a new midpoint. The chords' sides are summed modulo 2, so every
 //!    triangle has one or three split sides and every quad 0, 2 or 4, and each has a quad
 //!    template (a triangle split once becomes one quad with its midpoint pushed out of it,
-//!    [`CHORD_PUSH`]; three times, three quads; a quad two, three or four). A chord whose templates are not valid first tries a
-//!    smaller push, then is dropped ([`CHORD_ROUNDS`]); in quad-dominant mode a chord is also
+//!    [`CHORD_PUSH`]; three times, three quads; a quad two, three or four). A chord whose
+//!    templates are not valid first tries a smaller push, then is dropped ([`CHORD_ROUNDS`]); in quad-dominant mode a chord is also
 //!    dropped when a new quad is below [`QuadOptions::chord_quality`] as first placed.
 //!    Smoothing and worst-first moves follow, and a second pass ([`CHORD_PASSES`]) takes the
 //!    triangles whose chords were dropped; if any element is then invalid, the face keeps the

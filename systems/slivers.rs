@@ -14,9 +14,9 @@
 //! `l_strong`), its other two sides on none (a free side at the end of a strip is allowed),
 //! whose opposite corner `v` lies on another dihedral feature edge at a height over `s` below
 //! the sliver width `w`: the facet spans two feature chains less than `w` apart (a facet with
-//! two dihedral sides is the tip of a corner between them, not a strip). The remesh sets `w` to [`RemeshOptions::sliver_ratio`] × `H`
-//! (default [`DEFAULT_SLIVER_RATIO`], 5 %): an element of size `H` across a strip that narrow
-//! bends by at most 5 % of its size, well within the surface deviation of the input facets.
+//! two dihedral sides is the tip of a corner between them, not a strip). The remesh sets `w`
+//! to [`RemeshOptions::sliver_ratio`] × `H` (default [`DEFAULT_SLIVER_RATIO`], 5 %): an element
+//! of size `H` across a strip that narrow bends by at most 5 % of its size.
 //!
 //! **Strip.** Sliver facets joined across non-feature edges are a strip. Its dihedral sides are
 //! grouped by the face across them; the face with the longest shared length (of the strip's own
@@ -24,7 +24,10 @@
 //! (class `None`: the flood fill crosses them), and the strip's non-feature sides to the rest of
 //! its own face become `Sliver` edges (a virtual boundary with no feature on it; not `Cut`,
 //! whose points are smoothed across both sides as on one smooth surface, which a plate and a
-//! strip folded onto a wall are not), so the strip leaves its face and joins the neighbour. The partition is then built again:
+//! strip folded onto a wall are not), so the strip leaves its face and joins the neighbour.
+//! What is left of a face once its strips are out: the largest piece stays the face, smaller
+//! thin pieces (2A/P below `w`: a facet between two strips) go with the strips, and a face
+//! whose strips would cut off a thick piece keeps them. The partition is then built again:
 //! loops, corners, virtual edges and cuts follow from the new classes. Frozen, free,
 //! non-manifold, part-change, cut and clue edges are never dropped.
 //!
@@ -33,7 +36,8 @@
 //! still on the input surface (the strip's facets belong to the joined face and are lifted onto
 //! like any other). The report counts strips, facets, dropped feature edges and the widest
 //! facet collapsed, so an analyst sees what was suppressed. On the seven shared decks only
-//! `lever.stl` has sliver facets (at 5 % and 10 % of `H`, 0.5× and 1× the median edge).
+//! `lever.stl` has sliver facets (the `slivers__shared_*` snapshots: 5 % of 0.5×, 1× and 2× the
+//! median edge).
 //!
 //! Linear in the facets; deterministic (facets in index order, faces by id).
 //!
@@ -108,10 +112,12 @@ pub fn sliver_heights(
                 if h.is_nan() || h >= width {
                     continue;
                 }
+                // (the facet's own sides at `v` are not dihedral: any dihedral edge there is
+                // another chain's)
                 let on_other = mesh
                     .edges_of(v)
                     .iter()
-                    .any(|&e| dihedral(class[e as usize]) && !sides.contains(&e));
+                    .any(|&e| dihedral(class[e as usize]));
                 if on_other && best.is_none_or(|x| h < x) {
                     best = Some(h);
                 }
