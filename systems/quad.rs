@@ -72,14 +72,21 @@
 //!    and, where it did, runs the chords once more under the same guard (such a pair can leave
 //!    two triangles a quad apart), splits no quad, and runs the worst-first moves once more,
 //!    up to [`POLISH_PASSES`], on the final elements;
-//!    quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 9). A face with an
+//!    quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 10). A face with an
 //!    odd number of boundary segments keeps one triangle: no all-quad mesh has an odd boundary,
 //!    and frozen segments never change (for quad-only the discretization evens doubled skins
 //!    too). This is the chord (dual-cycle) insertion of quad-mesh cleanup, local to the
 //!    triangles, so the rows along the boundary stay.
-//! 9. **Poor quads** (quad-dominant): a quad below [`SPLIT_BELOW`] becomes two triangles when
-//!    both are better.
-//! 10. **Mapped faces** ([`mapped`], called by the remesh for a face with one loop and no
+//! 9. **Valence clean-up** ([`valence`], [`QuadOptions::clean_valence`], both modes) on the
+//!    final elements: diagonal collapses of 3-3 diamonds and rotations of sides between two
+//!    quads where they lower the number of irregular points and raise the quality around
+//!    them, then the smoothing and the worst-first moves again. The face keeps the result only
+//!    when its worst quad does not drop and its quad mean rises; it runs last so that no
+//!    pairing or chord is changed by it (run before the chords, it changed which chords were
+//!    taken, and lever's quad minimum at 1× fell from 0.422 to 0.367).
+//! 10. **Poor quads** (quad-dominant): a quad below [`SPLIT_BELOW`] becomes two triangles when
+//!     both are better.
+//! 11. **Mapped faces** ([`mapped`], called by the remesh for a face with one loop and no
 //!     constraint or hard point inside): a face whose loop has four corners with equal segment
 //!     counts on opposite sides also gets the structured grid of its sides (transfinite
 //!     interpolation in UV, smoothed as above), and keeps it instead of the recombination when
@@ -108,6 +115,8 @@ use smallvec::SmallVec;
 
 use crate::quality::{quad_scaled_jacobian, tri_scaled_jacobian};
 use crate::uvmap::UvIndex;
+
+pub mod valence;
 
 /// Elements one chord search (module docs, step 8) may visit before its triangle is left
 /// unpaired, in quad-dominant mode; all-quad searches go on through the whole face.
@@ -205,6 +214,10 @@ pub struct QuadOptions {
     pub chords: bool,
     /// See [`QuadOptions::chords`] (dimensionless, −1…1). Default [`DEFAULT_CHORD_QUALITY`].
     pub chord_quality: f64,
+    /// Run the valence clean-up ([`valence`]: diagonal collapses and edge rotations that lower
+    /// the number of irregular points, kept only where they raise the quality around them)
+    /// after the doublets. Default `true`.
+    pub clean_valence: bool,
 }
 
 /// How the worst-first moves (`optimise_worst`) run.
@@ -251,6 +264,7 @@ impl Default for QuadOptions {
             all_quad: false,
             chords: true,
             chord_quality: DEFAULT_CHORD_QUALITY,
+            clean_valence: true,
         }
     }
 }
@@ -268,6 +282,10 @@ pub struct QuadReport {
     pub joined: usize,
     /// Doublets removed.
     pub doublets: usize,
+    /// Valence clean-up: quads removed by collapsing their diagonal ([`valence`]).
+    pub collapses: usize,
+    /// Valence clean-up: sides of two quads rotated ([`valence`]).
+    pub rotations: usize,
     /// Poor quads split into two better triangles ([`SPLIT_BELOW`]).
     pub split: usize,
     /// Smoothing moves made.
@@ -725,6 +743,26 @@ pub fn recombine(
         };
         report.moves += optimise_worst(&els, uv, pos, n_fixed, &keep, map, polish);
     }
+    if o.clean_valence {
+        // on the final elements, so that no pairing or chord after it is changed by it; the
+        // face keeps it only when its worst quad holds and its quad mean rises
+        let saved = (els.clone(), uv.clone(), pos.clone(), keep.clone());
+        let (lo0, mean0) = quad_min_mean_els(&els, pos);
+        let c = valence::clean_valence(&mut els, uv, pos, n_fixed, &mut keep, locked, map);
+        if c.collapses + c.rotations > 0 {
+            let moves = repeat(o.smoothing_passes, || {
+                smooth(&els, uv, pos, n_fixed, &keep, map)
+            }) + optimise_worst(&els, uv, pos, n_fixed, &keep, map, o.optimise());
+            let (lo1, mean1) = quad_min_mean_els(&els, pos);
+            if lo1 >= lo0 - 1e-12 && mean1 > mean0 && all_valid(&els, uv, pos, map) {
+                report.collapses = c.collapses;
+                report.rotations = c.rotations;
+                report.moves += moves;
+            } else {
+                (els, *uv, *pos, keep) = saved;
+            }
+        }
+    }
     let mut out = Recombined {
         keep,
         ..Default::default()
@@ -994,14 +1032,7 @@ fn join_triangles(
             }
             add.extend(split.into_iter().map(El::Q));
         }
-        let mut out: Vec<El> = els
-            .iter()
-            .zip(&gone)
-            .filter(|(_, &g)| !g)
-            .map(|(e, _)| *e)
-            .collect();
-        out.extend(add);
-        *els = out;
+        drop_gone(els, &gone, add);
     }
     joined
 }
@@ -2216,6 +2247,20 @@ fn pair_any(
 
 /// Whether every element is valid: counter-clockwise (triangle) or strictly convex (quad) in UV,
 /// exact, and upright on the surface.
+/// The worst and the mean 3D scaled Jacobian of the quads of `els` (1, 1 without quads).
+fn quad_min_mean_els(els: &[El], pos: &[DVec3]) -> (f64, f64) {
+    let (mut lo, mut sum, mut n) = (1.0f64, 0.0, 0usize);
+    for e in els {
+        if let El::Q(q) = e {
+            let s = quad_scaled_jacobian(q.map(|k| pos[k as usize]));
+            lo = lo.min(s);
+            sum += s;
+            n += 1;
+        }
+    }
+    (lo, if n == 0 { 1.0 } else { sum / n as f64 })
+}
+
 fn all_valid(els: &[El], uv: &[DVec2], pos: &[DVec3], map: &FaceMap) -> bool {
     els.iter()
         .all(|e| el_ok(e.nodes(), |k| uv[k as usize], |k| pos[k as usize], map))
@@ -2292,16 +2337,21 @@ fn remove_doublets(
         removed += 1;
     }
     if removed > 0 {
-        let mut out: Vec<El> = els
-            .iter()
-            .zip(&gone)
-            .filter(|(_, &g)| !g)
-            .map(|(e, _)| *e)
-            .collect();
-        out.extend(merged);
-        *els = out;
+        drop_gone(els, &gone, merged);
     }
     removed
+}
+
+/// Drop the elements of `els` marked `gone` (keeping the others' order) and append `add`.
+fn drop_gone(els: &mut Vec<El>, gone: &[bool], add: Vec<El>) {
+    let mut out: Vec<El> = els
+        .iter()
+        .zip(gone)
+        .filter(|(_, &g)| !g)
+        .map(|(e, _)| *e)
+        .collect();
+    out.extend(add);
+    *els = out;
 }
 
 fn equilateral_apex(a: DVec2, b: DVec2) -> DVec2 {
