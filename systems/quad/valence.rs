@@ -17,18 +17,23 @@
 //! an operation is tried only when it lowers the energy of the points it changes. It is
 //! then applied to a copy of the elements around it, its points (new ones only) get
 //! [`LOCAL_SMOOTHING`] passes of the isoparametric smoothing in those elements, and it is kept
-//! only when every element there stays valid (convex in UV and upright on the surface), their worst quality does not
-//! drop (or stays at least [`super::GOOD_QUALITY`]) and their mean rises. Operations in one
+//! only when every element there stays valid (convex in UV and upright on the surface), their
+//! worst quality does not drop (or stays at least [`super::GOOD_QUALITY`]) and their mean
+//! rises. Operations in one
 //! pass touch disjoint neighbourhoods; [`CLEAN_PASSES`] passes at most. Index order throughout,
 //! so the same face gives the same bytes.
 //!
 //! **Measured** (the shared decks at 1× and 0.5× their median edge, whole and by part, against
-//! the recombination without it): every quad mean rose or stayed, quad-dominant by 0.002–0.005
-//! (W1000 by part at 1×: 0.899 → 0.902, over the bar), all-quad by 0.004–0.006, with no
-//! minimum lower (the face-level guard of [`super`], step 9) and 0.2–0.7 % fewer quads (the
-//! collapses). Rotations are seldom kept: a rotated pair of quads is measured after only a
-//! local smoothing of its six points, and most come out worse; they add about 0.001 to the
-//! means. Cost: wheel at 0.5× (52 000 quads), the recombination stage 2.30 → 2.68 s.
+//! the recombination without it): every quad mean rose or stayed, quad-dominant by 0–0.004
+//! (W1000 by part at 1×: 0.899 → 0.902, over the bar), all-quad by 0.003–0.006, no deck's
+//! minimum lower, and 0.1–0.7 % fewer quads (the collapses). The face-level guard of
+//! [`super`], step 9, holds at the recombination; the boundary sliding after it moves points
+//! again, so a face's final worst quad can still differ (W1000 by part, face 0: 0.437 →
+//! 0.428). Rotations are seldom kept: a rotated pair of quads is measured after only a local
+//! smoothing of its six points, and most come out worse (smoothing the ring of points around
+//! them too gave lower quad means on 13 of the 14 whole quad-dominant runs, the same on the
+//! other); they add about 0.001 to the means. Cost: wheel at 0.5× (52 000 quads), the
+//! recombination stage 2.30 → 2.68 s.
 
 use glam::{DVec2, DVec3};
 use rustc_hash::FxHashSet;
