@@ -33,7 +33,9 @@
 //!   can take a mapped grid, and every face an even count where it can
 //!   ([`DiscretizeOptions::even_faces`]): parity, then the side matching again, then parity
 //!   once more (a match flips the four-sided face across the bumped edge, which may not match
-//!   in turn).
+//!   in turn). Where the smaller side cannot take segments (frozen), the larger gives them
+//!   back; last, a resampled side opposite a frozen side takes the frozen side's spacing
+//!   (`profile_sides`), so the grid lines of the mapped mesh run straight across.
 //!
 //! ## Face boundary ([`face_boundary`])
 //! For one face, the UV of every point of its loops, interior constraint edges and hard points,
@@ -361,6 +363,10 @@ struct Plan {
     invalid_sizes: u32,
     capped: bool,
     error: Option<String>,
+    /// Where the points go instead of at equal integrals of 1/size: per piece, the arc-length
+    /// fractions (0..1, increasing, along the piece) of its inner points, copied from a frozen
+    /// side opposite (`profile_sides`), one value per inner point.
+    profile: Option<Vec<Vec<f64>>>,
 }
 
 impl Plan {
@@ -368,6 +374,29 @@ impl Plan {
         match &self.pieces {
             Some(p) => p.iter().map(|x| x.n as u64).sum(),
             None => v.edges.len() as u64,
+        }
+    }
+    /// Take one segment from the piece whose integral per segment would stay smallest (a piece
+    /// keeps at least one); false when no piece has two.
+    fn unbump(&mut self) -> bool {
+        let Some(pieces) = &mut self.pieces else {
+            return false;
+        };
+        let best = pieces
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p.n > 1)
+            .min_by(|(i, x), (j, y)| {
+                let r = |p: &Piece| p.total() / (p.n - 1) as f64;
+                r(x).total_cmp(&r(y)).then(i.cmp(j))
+            })
+            .map(|(i, _)| i);
+        match best {
+            Some(i) => {
+                pieces[i].n -= 1;
+                true
+            }
+            None => false,
         }
     }
     /// Add one segment to the piece with the largest integral per segment; false when it cannot.
@@ -552,38 +581,96 @@ fn place(p: &Partitioned, pos: &[DVec3], v: &VEdge, plan: Plan, k: usize) -> Edg
         }
         return out;
     };
-    for pc in &pieces {
+    let profile = plan.profile.filter(|pr| {
+        pr.len() == pieces.len()
+            && pr
+                .iter()
+                .zip(&pieces)
+                .all(|(f, pc)| f.len() + 1 == pc.n as usize)
+    });
+    for (pi, pc) in pieces.iter().enumerate() {
         keep_node(&mut out, v.nodes[pc.a]);
         let total = pc.total();
         if pc.n <= 1 || total <= 0.0 || !total.is_finite() {
             continue;
         }
-        let mut j = 0usize; // sub-interval index
-        let subs = pc.cum.len() - 1;
-        for q in 1..pc.n {
-            let c = total * q as f64 / pc.n as f64;
-            while j + 1 < subs && pc.cum[j + 1] <= c {
-                j += 1;
+        if let Some(pr) = profile.as_ref().map(|x| &x[pi]) {
+            // arc length along the vedge's polyline, the same sub-intervals as `cum`
+            let mut arc = Vec::with_capacity(pc.cum.len());
+            arc.push(0.0);
+            let mut acc = 0.0;
+            for i in pc.a..pc.a + (pc.cum.len() - 1) / k {
+                let sub = (pos[v.nodes[i + 1].idx()] - pos[v.nodes[i].idx()]).length() / k as f64;
+                for _ in 0..k {
+                    acc += sub;
+                    arc.push(acc);
+                }
             }
-            let w = pc.cum[j + 1] - pc.cum[j];
-            let frac = if w > 0.0 {
-                ((c - pc.cum[j]) / w).clamp(0.0, 1.0)
-            } else {
-                0.5
-            };
-            let i = pc.a + j / k; // node index of the mesh edge's start along the vedge
-            let s = ((j % k) as f64 + frac) / k as f64;
-            let e = v.edges[i];
-            let [e0, e1] = p.mesh.edges[e as usize];
-            let t = if e0 == v.nodes[i] { s } else { 1.0 - s };
-            out.points.push(EdgePoint::OnEdge { edge: e, t });
-            out.pos.push(pos[e0.idx()].lerp(pos[e1.idx()], t));
+            if acc > 0.0 && acc.is_finite() {
+                place_at(
+                    p,
+                    pos,
+                    v,
+                    pc.a,
+                    k,
+                    &arc,
+                    pr.iter().map(|f| f * acc),
+                    &mut out,
+                );
+                continue;
+            }
         }
+        let n = pc.n;
+        place_at(
+            p,
+            pos,
+            v,
+            pc.a,
+            k,
+            &pc.cum,
+            (1..n).map(|q| total * q as f64 / n as f64),
+            &mut out,
+        );
     }
     if !closes {
         keep_node(&mut out, v.nodes[v.nodes.len() - 1]);
     }
     out
+}
+
+/// Push the points of a piece starting at vedge node `a` at the increasing values `at` of
+/// `cum` (cumulative over the piece's sub-intervals, `k` per mesh edge).
+#[allow(clippy::too_many_arguments)]
+fn place_at(
+    p: &Partitioned,
+    pos: &[DVec3],
+    v: &VEdge,
+    a: usize,
+    k: usize,
+    cum: &[f64],
+    at: impl Iterator<Item = f64>,
+    out: &mut EdgeDiscretization,
+) {
+    let mut j = 0usize; // sub-interval index
+    let subs = cum.len() - 1;
+    for c in at {
+        while j + 1 < subs && cum[j + 1] <= c {
+            j += 1;
+        }
+        let w = cum[j + 1] - cum[j];
+        let frac = if w > 0.0 {
+            ((c - cum[j]) / w).clamp(0.0, 1.0)
+        } else {
+            0.5
+        };
+        let i = a + j / k; // node index of the mesh edge's start along the vedge
+        let s = ((j % k) as f64 + frac) / k as f64;
+        let e = v.edges[i];
+        let [e0, e1] = p.mesh.edges[e as usize];
+        let t = if e0 == v.nodes[i] { s } else { 1.0 - s };
+        out.points.push(EdgePoint::OnEdge { edge: e, t });
+        out.pos.push(pos[e0.idx()].lerp(pos[e1.idx()], t));
+    }
 }
 
 /// Discretize every virtual edge of `p` (see the module docs): one [`EdgeDiscretization`] per
@@ -682,6 +769,9 @@ fn discretize_refined(
     // not match in turn (gain limit, an edge it cannot bump): parity once more, a no-op where
     // every face is even (W1000 quad-only at 1×: faces 111 and 150 kept one triangle each)
     even_all(&mut plans);
+    if o.match_sides {
+        profile_sides(&mut plans, vedges, &four, pos);
+    }
     let k = o.samples_per_edge.max(1) as usize;
     vedges
         .iter()
@@ -705,7 +795,7 @@ pub const MATCH_SIDES_ROUNDS: usize = 4;
 pub const MATCH_SIDES_MAX_GAIN: f64 = 0.2;
 
 /// Each four-sided face with its four sides, runs of virtual edges from one corner to the next.
-type FourSided = Vec<(u32, Vec<Vec<u32>>)>;
+type FourSided = Vec<(u32, Vec<Vec<u32>>, Vec<Vec<bool>>)>;
 
 /// **Side matching** for mapped quads (`four_sided_faces` finds the faces, once;
 /// `match_sides` matches their counts, before and after the parity step): a face with one
@@ -714,7 +804,12 @@ type FourSided = Vec<(u32, Vec<Vec<u32>>)>;
 /// junction) and none of whose edges turns by more than that inside it or from end to end,
 /// has four sides; where two opposite sides have different segment counts, the smaller takes
 /// segments where its integral per segment is largest, up to [`MATCH_SIDES_MAX_GAIN`], until
-/// they are equal. Only edges whose faces are all such faces take segments, so a face that is
+/// they are equal; when the smaller side has no edge that can take one (it is frozen, or its
+/// edges also bound faces that are not four-sided), the larger side's resampled edges give
+/// segments back instead, where the integral per segment stays smallest (any resampled edge,
+/// whatever its other face: fewer segments keep that face within the size field), within the
+/// same limit (wingbox by part at 1×: fold lines graded to 36 segments beside a frozen side of
+/// 32, as the size field grades from the flange's 1-segment ends). Only edges whose faces are all such faces take segments, so a face that is
 /// not four-sided keeps the boundary the size field gave it (measured: bumping the edges of
 /// faces that the mapped mesh then refuses, five corners in UV, lowered their minima, W1000
 /// 0.415 → 0.291 at 0.5×). Frozen edges never change. [`MATCH_SIDES_ROUNDS`] rounds in face order: deterministic.
@@ -762,7 +857,7 @@ fn four_sided_faces(
         }
     };
     // each four-sided face's sides (runs of its edges from one corner to the next)
-    let mut four: Vec<(u32, Vec<Vec<u32>>)> = Vec::new();
+    let mut four: FourSided = Vec::new();
     for l in loops {
         if per_face.get(&l.face) != Some(&1)
             || l.vedges.len() < 4
@@ -800,13 +895,16 @@ fn four_sided_faces(
         }
         let first = corner.iter().position(|&c| c).unwrap_or(0);
         let mut sides: Vec<Vec<u32>> = Vec::with_capacity(4);
+        let mut fwd: Vec<Vec<bool>> = Vec::with_capacity(4);
         for j in 0..k {
             let i = (first + j) % k;
             if corner[i] {
                 sides.push(Vec::new());
+                fwd.push(Vec::new());
             }
-            if let Some(s) = sides.last_mut() {
+            if let (Some(s), Some(d)) = (sides.last_mut(), fwd.last_mut()) {
                 s.push(l.vedges[i].0);
+                d.push(l.vedges[i].1);
             }
         }
         // an edge on two sides of the face (a seam) makes no rectangle
@@ -815,7 +913,7 @@ fn four_sided_faces(
         if all.windows(2).any(|w| w[0] == w[1]) {
             continue;
         }
-        four.push((l.face, sides));
+        four.push((l.face, sides, fwd));
     }
     four
 }
@@ -825,7 +923,7 @@ fn four_sided_faces(
 fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32) {
     // only edges whose faces are all four-sided take segments: the other faces' boundaries stay
     // as the size field made them
-    let four_faces: rustc_hash::FxHashSet<u32> = four.iter().map(|(f, _)| *f).collect();
+    let four_faces: rustc_hash::FxHashSet<u32> = four.iter().map(|(f, _, _)| *f).collect();
     let bumpable = |e: u32| {
         vedges[e as usize].class != EdgeClass::Frozen
             && vedges[e as usize]
@@ -840,7 +938,7 @@ fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32)
     };
     for _ in 0..MATCH_SIDES_ROUNDS {
         let mut changed = false;
-        for (_, sides) in four {
+        for (_, sides, _) in four {
             for (a, b) in [(0, 2), (1, 3)] {
                 let (na, nb) = (count(plans, &sides[a]), count(plans, &sides[b]));
                 if na == nb {
@@ -849,6 +947,49 @@ fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32)
                 let lo = if na < nb { a } else { b };
                 let (nlo, nhi) = (na.min(nb), na.max(nb));
                 if (nhi - nlo) as f64 > MATCH_SIDES_MAX_GAIN * nhi as f64 {
+                    continue;
+                }
+                // the smaller side cannot take segments (frozen, or shared with a face that is
+                // not four-sided): the larger gives them back where it can
+                let lo_takes = sides[lo].iter().any(|&e| {
+                    bumpable(e)
+                        && plans[e as usize]
+                            .pieces
+                            .as_ref()
+                            .is_some_and(|ps| ps.iter().any(|x| x.n < max))
+                });
+                if !lo_takes {
+                    let hi = if lo == a { b } else { a };
+                    for _ in nlo..nhi {
+                        let best = sides[hi]
+                            .iter()
+                            .copied()
+                            .filter(|&e| {
+                                vedges[e as usize].class != EdgeClass::Frozen
+                                    && plans[e as usize]
+                                        .pieces
+                                        .as_ref()
+                                        .is_some_and(|ps| ps.iter().any(|x| x.n > 1))
+                            })
+                            .min_by(|&x, &y| {
+                                let r = |e: u32| {
+                                    plans[e as usize]
+                                        .pieces
+                                        .as_ref()
+                                        .map_or(f64::INFINITY, |ps| {
+                                            ps.iter()
+                                                .filter(|x| x.n > 1)
+                                                .map(|x| x.total() / (x.n - 1) as f64)
+                                                .fold(f64::INFINITY, f64::min)
+                                        })
+                                };
+                                r(x).total_cmp(&r(y)).then(x.cmp(&y))
+                            });
+                        match best {
+                            Some(e) if plans[e as usize].unbump() => changed = true,
+                            _ => break,
+                        }
+                    }
                     continue;
                 }
                 for _ in nlo..nhi {
@@ -882,6 +1023,135 @@ fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32)
             break;
         }
     }
+}
+
+/// **Spacing from a frozen side**: in a four-sided face whose side is frozen and whose opposite
+/// side is one resampled virtual edge of one piece with the same segment count, the resampled
+/// points go where the frozen nodes are, side for side (the same fractions of arc length,
+/// measured from the corners that face each other), not at equal integrals of 1/size: the
+/// frozen spacing is what the face must match, and the grading the size field adds near the
+/// side's ends would slant the grid lines (wingbox by part at 1×: flanges one element wide
+/// between a frozen part boundary and a fold line got 4 triangles each). The first face in
+/// order that asks for a vedge gives it its profile. Deterministic.
+fn profile_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, pos: &[DVec3]) {
+    for (_, sides, fwd) in four {
+        for (a, b) in [(0, 2), (1, 3), (2, 0), (3, 1)] {
+            // side `a` frozen, side `b` one resampled vedge of one piece
+            if !sides[a]
+                .iter()
+                .all(|&e| vedges[e as usize].class == EdgeClass::Frozen)
+            {
+                continue;
+            }
+            let [e] = sides[b][..] else {
+                continue;
+            };
+            let v = &vedges[e as usize];
+            let plan = &plans[e as usize];
+            let Some(pieces) = plan.pieces.as_deref() else {
+                continue;
+            };
+            if plan.profile.is_some() {
+                continue;
+            }
+            // the frozen side's nodes in loop order
+            let mut nodes: Vec<NodeIdx> = Vec::new();
+            for (&fe, &f) in sides[a].iter().zip(&fwd[a]) {
+                let fv = &vedges[fe as usize];
+                let it: Box<dyn Iterator<Item = &NodeIdx>> = if f {
+                    Box::new(fv.nodes.iter())
+                } else {
+                    Box::new(fv.nodes.iter().rev())
+                };
+                for &n in it {
+                    if nodes.last() != Some(&n) {
+                        nodes.push(n);
+                    }
+                }
+            }
+            let n: u32 = pieces.iter().map(|x| x.n).sum();
+            let n = n as usize;
+            if nodes.len() != n + 1 {
+                continue;
+            }
+            let Some(t) = arc_fractions(pos, &nodes) else {
+                continue;
+            };
+            // the resampled side runs the other way round the loop: its point j (from its
+            // corner in loop order) faces frozen node n − j; along the vedge from its start,
+            // frozen node i faces fraction t_i when the loop walks the vedge backwards, else
+            // 1 − t_(n−i)
+            let back = !fwd[b][0];
+            let u: Vec<f64> = (0..=n)
+                .map(|i| if back { t[i] } else { 1.0 - t[n - i] })
+                .collect();
+            // the vedge's kept nodes (piece ends) at their arc fractions, each taking the
+            // frozen node nearest it; every piece then gets the segments between its ends'
+            // frozen nodes (the total is unchanged), its inner points those nodes' fractions
+            let Some(w) = arc_fractions(pos, &v.nodes) else {
+                continue;
+            };
+            let mut ends: Vec<usize> = vec![0];
+            for pc in &pieces[1..] {
+                let x = w[pc.a];
+                let i = (0..=n)
+                    .min_by(|&i, &j| (u[i] - x).abs().total_cmp(&(u[j] - x).abs()))
+                    .unwrap_or(0);
+                ends.push(i);
+            }
+            ends.push(n);
+            if ends.windows(2).any(|p| p[1] <= p[0]) {
+                continue;
+            }
+            let mut prof = Vec::with_capacity(pieces.len());
+            for (k, pc) in pieces.iter().enumerate() {
+                let (i0, i1) = (ends[k], ends[k + 1]);
+                let (x0, x1) = (
+                    w[pc.a],
+                    if k + 1 < pieces.len() {
+                        w[pieces[k + 1].a]
+                    } else {
+                        1.0
+                    },
+                );
+                let (u0, u1) = (u[i0], u[i1]);
+                // the frozen fractions of this stretch mapped onto the piece, as fractions of it
+                let f: Vec<f64> = (i0 + 1..i1).map(|i| (u[i] - u0) / (u1 - u0)).collect();
+                if x1 <= x0 || u1 <= u0 || f.iter().any(|&y| !(y > 0.0 && y < 1.0)) {
+                    prof.clear();
+                    break;
+                }
+                prof.push(f);
+            }
+            if prof.len() == pieces.len() {
+                let pl = &mut plans[e as usize];
+                if let Some(ps) = pl.pieces.as_mut() {
+                    for (k, pc) in ps.iter_mut().enumerate() {
+                        pc.n = (ends[k + 1] - ends[k]) as u32;
+                    }
+                }
+                pl.profile = Some(prof);
+            }
+        }
+    }
+}
+
+/// Cumulative 3D arc length along `nodes` as fractions of the whole (0 first, 1 last); `None`
+/// for a missing position or a zero or non-finite length.
+fn arc_fractions(pos: &[DVec3], nodes: &[NodeIdx]) -> Option<Vec<f64>> {
+    let mut t = vec![0.0f64; nodes.len()];
+    for i in 1..nodes.len() {
+        t[i] = t[i - 1]
+            + pos
+                .get(nodes[i - 1].idx())?
+                .distance(*pos.get(nodes[i].idx())?);
+    }
+    let total = *t.last()?;
+    if !(total > 0.0 && total.is_finite()) {
+        return None;
+    }
+    t.iter_mut().for_each(|x| *x /= total);
+    Some(t)
 }
 
 /// **Parity** for quads: a face whose loops have an odd number of segments in all has an odd

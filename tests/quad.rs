@@ -330,3 +330,86 @@ fn quad_only_remesh_of_the_real_decks_is_all_quads_but_where_no_chord_reaches() 
     assert!(all_chords > 50, "{all_chords} chords");
     common::snapshot_settings().bind(|| insta::assert_snapshot!("quad_only_real", snap));
 }
+
+/// A flange one element wide: a vertical strip (part 1, 1.5 high) on the edge of a plate (part
+/// 2), the two joined along a line of unevenly spaced nodes. By part, that line is frozen; the
+/// flange's free top edge is resampled. It takes the frozen line's spacing (each top node above
+/// a bottom node) and the flange is one row of square-cornered quads, not graded from its short
+/// ends into a row with triangles in it (wingbox by part at 1× kept 4 triangles per flange).
+#[test]
+fn a_flange_one_element_wide_takes_its_frozen_sides_spacing_as_one_row_of_quads() {
+    let n = 16;
+    let xs: Vec<f64> = (0..=n)
+        .map(|i| 48.0 * (i as f64 / n as f64).powf(1.3))
+        .collect();
+    let mut s = String::from("BEGIN BULK\n");
+    let grid = |s: &mut String, id: usize, p: [f64; 3]| {
+        *s += &format!("GRID,{id},,{},{},{}\n", p[0], p[1], p[2]);
+    };
+    // plate rows y = -6, -3, 0 (ids 1..), flange top z = 1.5 (ids 1001..)
+    for (j, y) in [-6.0, -3.0, 0.0].iter().enumerate() {
+        for (i, &x) in xs.iter().enumerate() {
+            grid(&mut s, 1 + i + (n + 1) * j, [x, *y, 0.0]);
+        }
+    }
+    for (i, &x) in xs.iter().enumerate() {
+        grid(&mut s, 1001 + i, [x, 0.0, 1.5]);
+    }
+    let mut e = 1;
+    for j in 0..2 {
+        for i in 0..n {
+            let a = 1 + i + (n + 1) * j;
+            s += &format!("CQUAD4,{e},2,{a},{},{},{}\n", a + 1, a + n + 2, a + n + 1);
+            e += 1;
+        }
+    }
+    let base = 1 + (n + 1) * 2;
+    for i in 0..n {
+        let (a, t) = (base + i, 1001 + i);
+        s += &format!("CQUAD4,{e},1,{a},{},{},{t}\n", a + 1, t + 1);
+        e += 1;
+    }
+    s += "PSHELL,1,1,1.\nPSHELL,2,1,1.\nMAT1,1,210000.,,0.3\nENDDATA\n";
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("flange.bdf");
+    std::fs::write(&path, s).unwrap();
+    let mut deck = orphan_remesh::io::read(&path).unwrap();
+    let defs = MeshDefinitions {
+        by_part: true,
+        ..quad_defs(3.0)
+    };
+    let r = pipeline::remesh(&mut deck, &defs, |_| {}).unwrap();
+    assert_eq!(r.result, "remeshed");
+    let after = SurfaceView::build(&deck, |_| true);
+    let flange: Vec<usize> = (0..after.elems.len())
+        .filter(|&k| after.parts[k] == 1)
+        .collect();
+    let quads: Vec<[DVec3; 4]> = flange
+        .iter()
+        .filter(|&&k| after.elems[k].len() == 4)
+        .map(|&k| {
+            let c = after.elems[k].corners();
+            [0, 1, 2, 3].map(|m| after.positions[c[m].idx()])
+        })
+        .collect();
+    assert_eq!(
+        (flange.len(), quads.len()),
+        (n, n),
+        "the flange is one row of {n} quads"
+    );
+    for q in &quads {
+        let sj = quad_scaled_jacobian(*q);
+        assert!(sj > 0.999, "a flange quad of scaled Jacobian {sj}: {q:?}");
+    }
+    // every top node straight above a frozen node
+    for q in &quads {
+        for p in q.iter().filter(|p| p.z > 1.0) {
+            let near = xs.iter().map(|x| (x - p.x).abs()).fold(f64::MAX, f64::min);
+            assert!(
+                near < 1e-9,
+                "top node at x = {} is off the frozen spacing",
+                p.x
+            );
+        }
+    }
+}
