@@ -35,7 +35,8 @@
 //!   once more (a match flips the four-sided face across the bumped edge, which may not match
 //!   in turn). Where the smaller side cannot take segments (frozen), the larger gives them
 //!   back; last, a resampled side opposite a frozen side takes the frozen side's spacing
-//!   (`profile_sides`), so the grid lines of the mapped mesh run straight across.
+//!   (`profile_sides`), so the grid lines of the mapped mesh, or the rows of the recombined
+//!   triangles, run straight across.
 //!
 //! ## Face boundary ([`face_boundary`])
 //! For one face, the UV of every point of its loops, interior constraint edges and hard points,
@@ -1026,13 +1027,17 @@ fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32)
 }
 
 /// **Spacing from a frozen side**: in a four-sided face whose side is frozen and whose opposite
-/// side is one resampled virtual edge of one piece with the same segment count, the resampled
-/// points go where the frozen nodes are, side for side (the same fractions of arc length,
-/// measured from the corners that face each other), not at equal integrals of 1/size: the
-/// frozen spacing is what the face must match, and the grading the size field adds near the
-/// side's ends would slant the grid lines (wingbox by part at 1×: flanges one element wide
-/// between a frozen part boundary and a fold line got 4 triangles each). The first face in
-/// order that asks for a vedge gives it its profile. Deterministic.
+/// side is one resampled virtual edge with the same segment count, the resampled points go
+/// where the frozen nodes are, side for side (the same fractions of arc length, measured from
+/// the corners that face each other), not at equal integrals of 1/size: the frozen spacing is
+/// what the face must match, and the grading the size field adds near the side's ends would
+/// slant the rows (wingbox by part at 1×: flanges one element wide between a frozen part
+/// boundary and a fold line got 36 segments on the fold beside 32 frozen ones, and kept 4
+/// triangles each). The edge's own kept nodes (a hard node, a junction) stay: each takes the
+/// frozen node nearest it, and each piece between them gets the segments between those frozen
+/// nodes (the edge's total is unchanged, so no face's parity changes); when two kept nodes
+/// would take the same frozen node the edge keeps its spacing. The first face in order that
+/// asks for an edge gives it its spacing. Deterministic.
 fn profile_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, pos: &[DVec3]) {
     for (_, sides, fwd) in four {
         for (a, b) in [(0, 2), (1, 3), (2, 0), (3, 1)] {

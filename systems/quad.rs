@@ -1332,14 +1332,11 @@ fn optimise_worst(
 /// mapped mesh ([`mapped`]); every other point of the loop must be above it.
 pub const MAPPED_CORNER_DEG: f64 = 150.0;
 
-/// Fewest segments on each side of a face for the mapped mesh ([`mapped`]). One: a strip one
-/// element wide (a flange between a frozen part boundary and a fold line) is a row of quads.
-/// Its rungs join two boundary points; where another face joined the same two points too (a
-/// face wrapping round the strip), the stitch's conformity check would refuse the patch and
-/// leave it as it was, reported; none of the shared decks has such a face (the sweep remeshes
-/// all 84 runs). It was 2 before the spacing of frozen sides was copied across
-/// ([`crate::systems::discretize`]), when such strips kept 4 triangles each.
-pub const MAPPED_MIN_SEGMENTS: usize = 1;
+/// Fewest segments on each side of a face for the mapped mesh ([`mapped`]): with one, the grid's
+/// rungs would join two boundary points, an edge another face could also have. (A strip one
+/// element wide needs no grid: once its resampled side takes the frozen side's spacing, its
+/// recombination is the same row of quads. Measured with 1 here: every sweep row the same.)
+pub const MAPPED_MIN_SEGMENTS: usize = 2;
 
 /// A face's mapped (structured) quad mesh ([`mapped`]).
 #[derive(Clone, Debug, Default)]
