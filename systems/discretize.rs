@@ -377,27 +377,25 @@ impl Plan {
             None => v.edges.len() as u64,
         }
     }
-    /// Take one segment from the piece whose integral per segment would stay smallest (a piece
-    /// keeps at least one); false when no piece has two.
-    fn unbump(&mut self) -> bool {
-        let Some(pieces) = &mut self.pieces else {
-            return false;
-        };
-        let best = pieces
+    /// The piece whose integral per segment would stay smallest with one segment fewer, and
+    /// that integral; `None` when no piece has two segments (a piece keeps at least one).
+    fn unbump_target(&self) -> Option<(usize, f64)> {
+        self.pieces
+            .as_ref()?
             .iter()
             .enumerate()
             .filter(|(_, p)| p.n > 1)
-            .min_by(|(i, x), (j, y)| {
-                let r = |p: &Piece| p.total() / (p.n - 1) as f64;
-                r(x).total_cmp(&r(y)).then(i.cmp(j))
-            })
-            .map(|(i, _)| i);
-        match best {
-            Some(i) => {
+            .map(|(i, p)| (i, p.total() / (p.n - 1) as f64))
+            .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)))
+    }
+    /// Take one segment from the piece of [`Plan::unbump_target`]; false when it cannot.
+    fn unbump(&mut self) -> bool {
+        match (self.unbump_target(), self.pieces.as_mut()) {
+            (Some((i, _)), Some(pieces)) => {
                 pieces[i].n -= 1;
                 true
             }
-            None => false,
+            _ => false,
         }
     }
     /// Add one segment to the piece with the largest integral per segment; false when it cannot.
@@ -810,10 +808,11 @@ type FourSided = Vec<(u32, Vec<Vec<u32>>, Vec<Vec<bool>>)>;
 /// segments back instead, where the integral per segment stays smallest (any resampled edge,
 /// whatever its other face: fewer segments keep that face within the size field), within the
 /// same limit (wingbox by part at 1×: fold lines graded to 36 segments beside a frozen side of
-/// 32, as the size field grades from the flange's 1-segment ends). Only edges whose faces are all such faces take segments, so a face that is
-/// not four-sided keeps the boundary the size field gave it (measured: bumping the edges of
-/// faces that the mapped mesh then refuses, five corners in UV, lowered their minima, W1000
-/// 0.415 → 0.291 at 0.5×). Frozen edges never change. [`MATCH_SIDES_ROUNDS`] rounds in face order: deterministic.
+/// 32, as the size field grades from the flange's 1-segment ends). Only edges whose faces are
+/// all such faces take segments, so a face that is not four-sided keeps the boundary the size
+/// field gave it (measured: bumping the edges of faces that the mapped mesh then refuses, five
+/// corners in UV, lowered their minima, W1000 0.415 → 0.291 at 0.5×). Frozen edges never
+/// change. [`MATCH_SIDES_ROUNDS`] rounds in face order: deterministic.
 fn four_sided_faces(
     vedges: &[VEdge],
     loops: &[NodeLoop],
@@ -962,30 +961,14 @@ fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32)
                 if !lo_takes {
                     let hi = if lo == a { b } else { a };
                     for _ in nlo..nhi {
+                        // the resampled edge whose integral per segment stays smallest
                         let best = sides[hi]
                             .iter()
                             .copied()
-                            .filter(|&e| {
-                                vedges[e as usize].class != EdgeClass::Frozen
-                                    && plans[e as usize]
-                                        .pieces
-                                        .as_ref()
-                                        .is_some_and(|ps| ps.iter().any(|x| x.n > 1))
-                            })
-                            .min_by(|&x, &y| {
-                                let r = |e: u32| {
-                                    plans[e as usize]
-                                        .pieces
-                                        .as_ref()
-                                        .map_or(f64::INFINITY, |ps| {
-                                            ps.iter()
-                                                .filter(|x| x.n > 1)
-                                                .map(|x| x.total() / (x.n - 1) as f64)
-                                                .fold(f64::INFINITY, f64::min)
-                                        })
-                                };
-                                r(x).total_cmp(&r(y)).then(x.cmp(&y))
-                            });
+                            .filter(|&e| vedges[e as usize].class != EdgeClass::Frozen)
+                            .filter_map(|e| Some((e, plans[e as usize].unbump_target()?.1)))
+                            .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)))
+                            .map(|(e, _)| e);
                         match best {
                             Some(e) if plans[e as usize].unbump() => changed = true,
                             _ => break,
@@ -1041,7 +1024,7 @@ fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32)
 fn profile_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, pos: &[DVec3]) {
     for (_, sides, fwd) in four {
         for (a, b) in [(0, 2), (1, 3), (2, 0), (3, 1)] {
-            // side `a` frozen, side `b` one resampled vedge of one piece
+            // side `a` frozen, side `b` one resampled vedge
             if !sides[a]
                 .iter()
                 .all(|&e| vedges[e as usize].class == EdgeClass::Frozen)
@@ -1062,13 +1045,9 @@ fn profile_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, pos: &[
             // the frozen side's nodes in loop order
             let mut nodes: Vec<NodeIdx> = Vec::new();
             for (&fe, &f) in sides[a].iter().zip(&fwd[a]) {
-                let fv = &vedges[fe as usize];
-                let it: Box<dyn Iterator<Item = &NodeIdx>> = if f {
-                    Box::new(fv.nodes.iter())
-                } else {
-                    Box::new(fv.nodes.iter().rev())
-                };
-                for &n in it {
+                let ns = &vedges[fe as usize].nodes;
+                for k in 0..ns.len() {
+                    let n = if f { ns[k] } else { ns[ns.len() - 1 - k] };
                     if nodes.last() != Some(&n) {
                         nodes.push(n);
                     }
