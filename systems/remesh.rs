@@ -1237,18 +1237,30 @@ fn collapse_coincident(fm: &mut FaceMesh, n_in: usize, tol: f64) -> usize {
     merged
 }
 
-/// One pass of 3D-measured edge flips; returns the flips made.
-fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> usize {
-    // directed edge -> triangle
-    let mut he: FxHashMap<(u32, u32), u32> = FxHashMap::default();
-    he.reserve(fm.tris.len() * 3);
-    for (ti, t) in fm.tris.iter().enumerate() {
-        for k in 0..3 {
-            he.insert((t[k], t[(k + 1) % 3]), ti as u32);
+/// Point → triangles over `n` points (CSR offsets and triangle ids, each star ascending).
+fn tri_stars(tris: &[[u32; 3]], n: usize) -> (Vec<u32>, Vec<u32>) {
+    let mut off = vec![0u32; n + 1];
+    for t in tris {
+        for &v in t {
+            off[v as usize + 1] += 1;
         }
     }
-    let mut dirty = vec![false; fm.tris.len()];
-    let mut flips = 0;
+    for i in 0..n {
+        off[i + 1] += off[i];
+    }
+    let mut fill = off.clone();
+    let mut star = vec![0u32; off[n] as usize];
+    for (ti, t) in tris.iter().enumerate() {
+        for &v in t {
+            star[fill[v as usize] as usize] = ti as u32;
+            fill[v as usize] += 1;
+        }
+    }
+    (off, star)
+}
+
+/// One pass of 3D-measured edge flips; returns the flips made.
+fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> usize {
     let q = |pos: &[DVec3], a: u32, b: u32, c: u32| {
         tri_scaled_jacobian([pos[a as usize], pos[b as usize], pos[c as usize]])
     };
@@ -1257,6 +1269,28 @@ fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> u
         .iter()
         .map(|t| q(&fm.pos, t[0], t[1], t[2]))
         .collect();
+    // a flip needs a triangle below the threshold on one side
+    if !tq.iter().any(|&x| x < IMPROVE_ABOVE) {
+        return 0;
+    }
+    // the triangles at the pass's start, and each point's star among them (ascending): the
+    // triangle on a directed side and the sides that exist are looked up in these, as of the
+    // start of the pass (a flipped triangle is not visited again in it)
+    let orig = fm.tris.clone();
+    let (off, star) = tri_stars(&orig, fm.pos.len());
+    let star_of = |v: u32| &star[off[v as usize] as usize..off[v as usize + 1] as usize];
+    // the triangle with directed side x -> y (the last one, as a map filled in order would keep)
+    let on_side = |x: u32, y: u32| {
+        star_of(x).iter().rev().copied().find(|&t| {
+            let t = orig[t as usize];
+            (0..3).any(|k| t[k] == x && t[(k + 1) % 3] == y)
+        })
+    };
+    let joined = |x: u32, y: u32| star_of(x).iter().any(|&t| orig[t as usize].contains(&y));
+    // every locked side joins two boundary points, which come first
+    let lock_max = locked.iter().map(|&(_, b)| b).max();
+    let mut dirty = vec![false; fm.tris.len()];
+    let mut flips = 0;
     for t1 in 0..fm.tris.len() {
         if dirty[t1] {
             continue;
@@ -1267,10 +1301,10 @@ fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> u
                 fm.tris[t1][(k + 1) % 3],
                 fm.tris[t1][(k + 2) % 3],
             ];
-            if locked.contains(&(a.min(b), a.max(b))) {
+            if lock_max.is_some_and(|m| a.max(b) <= m) && locked.contains(&(a.min(b), a.max(b))) {
                 continue;
             }
-            let Some(&t2) = he.get(&(b, a)) else { continue };
+            let Some(t2) = on_side(b, a) else { continue };
             let t2 = t2 as usize;
             if t2 == t1 || dirty[t2] {
                 continue;
@@ -1291,7 +1325,7 @@ fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> u
                 continue;
             }
             // the new edge must not exist already
-            if he.contains_key(&(c, d)) || he.contains_key(&(d, c)) {
+            if joined(c, d) {
                 continue;
             }
             let old = tq[t1].min(tq[t2]);
@@ -1324,24 +1358,7 @@ fn smooth_pass(
     if n <= n_in {
         return 0;
     }
-    // vertex -> triangles (CSR)
-    let mut off = vec![0u32; n + 1];
-    for t in &fm.tris {
-        for &v in t {
-            off[v as usize + 1] += 1;
-        }
-    }
-    for i in 0..n {
-        off[i + 1] += off[i];
-    }
-    let mut fill = off.clone();
-    let mut star = vec![0u32; off[n] as usize];
-    for (ti, t) in fm.tris.iter().enumerate() {
-        for &v in t {
-            star[fill[v as usize] as usize] = ti as u32;
-            fill[v as usize] += 1;
-        }
-    }
+    let (off, star) = tri_stars(&fm.tris, n);
     let mut moves = 0;
     let mut nb: SmallVec<[u32; 16]> = SmallVec::new();
     for v in n_in..n {
@@ -2142,38 +2159,73 @@ fn doubled_facets(view: &crate::view::SurfaceView, p: &Partitioned) -> Vec<bool>
             (x.z + 0.0).to_bits(),
         ]
     };
+    // an element's corner positions, sorted (a triangle's fourth is past every position)
     let elem_key = |e: usize| {
-        let mut k: SmallVec<[[u64; 3]; 4]> =
-            view.elems[e].corners().iter().map(|&v| bits(v)).collect();
+        let mut k = [[u64::MAX; 3]; 4];
+        for (slot, &v) in k.iter_mut().zip(view.elems[e].corners()) {
+            *slot = bits(v);
+        }
         k.sort_unstable();
         k
     };
-    let mut elem_count: FxHashMap<SmallVec<[[u64; 3]; 4]>, u32> = FxHashMap::default();
-    for e in 0..view.elems.len() {
-        *elem_count.entry(elem_key(e)).or_default() += 1;
-    }
-    let facet_key = |t: &[NodeIdx; 3]| {
-        let mut k = t.map(bits);
+    let facet_key = |f: usize| {
+        let mut k = p.facets.tris[f].map(bits);
         k.sort_unstable();
         k
     };
-    let mut facet_count: FxHashMap<[[u64; 3]; 3], u32> = FxHashMap::default();
-    for t in &p.facets.tris {
-        *facet_count.entry(facet_key(t)).or_default() += 1;
-    }
+    let elem_doubled = has_twin(view.elems.len(), elem_key);
+    let facet_doubled = has_twin(p.facets.tris.len(), facet_key);
     (0..p.facets.tris.len())
         .map(|f| {
-            let by_elem = p.facets.elem.get(f).is_some_and(|e| {
-                elem_count
-                    .get(&elem_key(e.0 as usize))
-                    .is_some_and(|&c| c > 1)
-            });
-            let by_facet = facet_count
-                .get(&facet_key(&p.facets.tris[f]))
-                .is_some_and(|&c| c > 1);
-            by_elem || by_facet
+            facet_doubled[f]
+                || p.facets
+                    .elem
+                    .get(f)
+                    .is_some_and(|e| elem_doubled.get(e.0 as usize).copied().unwrap_or(false))
         })
         .collect()
+}
+
+/// Per item `0..n`: does another item have the same key? Sorts the items by a hash of their
+/// key (in parallel; ties by index, so deterministic) and compares keys only within runs of
+/// equal hashes: linear-logarithmic, with no map of all keys.
+fn has_twin<K, F>(n: usize, key: F) -> Vec<bool>
+where
+    K: PartialEq + std::hash::Hash + Send,
+    F: Fn(usize) -> K + Sync,
+{
+    use std::hash::{BuildHasher, BuildHasherDefault};
+    let hasher = BuildHasherDefault::<rustc_hash::FxHasher>::default();
+    let mut order: Vec<(u64, u32)> = (0..n)
+        .into_par_iter()
+        .map(|i| (hasher.hash_one(key(i)), i as u32))
+        .collect();
+    order.par_sort_unstable();
+    let mut twin = vec![false; n];
+    let mut start = 0;
+    while start < order.len() {
+        let mut end = start + 1;
+        while end < order.len() && order[end].0 == order[start].0 {
+            end += 1;
+        }
+        if end - start > 1 {
+            let run: Vec<(u32, K)> = order[start..end]
+                .iter()
+                .map(|&(_, i)| (i, key(i as usize)))
+                .collect();
+            for (x, (i, ki)) in run.iter().enumerate() {
+                if run
+                    .iter()
+                    .enumerate()
+                    .any(|(y, (_, kj))| y != x && kj == ki)
+                {
+                    twin[*i as usize] = true;
+                }
+            }
+        }
+        start = end;
+    }
+    twin
 }
 
 /// The global point of a face boundary point (as [`assemble`] numbers them).
