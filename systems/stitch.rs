@@ -657,6 +657,24 @@ impl Grid {
         let q = (p - self.origin) * self.inv;
         [q.x.floor() as i64, q.y.floor() as i64, q.z.floor() as i64]
     }
+
+    /// The cells that the box of half-width `r` around `p` meets, in ascending order (with
+    /// cells at least `2 r` wide, at most two per axis).
+    fn cells_near(&self, p: DVec3, r: f64) -> SmallVec<[[i64; 3]; 8]> {
+        let (lo, hi) = (
+            self.cell(p - DVec3::splat(r)),
+            self.cell(p + DVec3::splat(r)),
+        );
+        let mut out = SmallVec::new();
+        for x in lo[0]..=hi[0] {
+            for y in lo[1]..=hi[1] {
+                for z in lo[2]..=hi[2] {
+                    out.push([x, y, z]);
+                }
+            }
+        }
+        out
+    }
 }
 
 fn dist_point_segment(p: DVec3, a: DVec3, b: DVec3) -> f64 {
@@ -704,7 +722,10 @@ fn validate(
     let mut pents: Vec<Entity> = Vec::new();
     let mut ppos: Vec<DVec3> = Vec::new();
     let mut plabel: Vec<u64> = Vec::new();
+    // (a shell mesh has about as many nodes as elements and twice as many edges)
     let mut old_edges: FxHashMap<(u32, u32), OldEdge> = FxHashMap::default();
+    old_edges.reserve(2 * old_patch.len());
+    local.reserve(old_patch.len());
     for (i, &e) in old_patch.iter().enumerate() {
         let (Ok(shell), Ok(label)) = (w.get::<&Shell>(e), w.get::<&ElemLabel>(e)) else {
             return Err(StitchError::BadPatch {
@@ -937,7 +958,9 @@ fn validate(
         for (k, p) in new_positions.iter().enumerate() {
             pts.push(((np + k) as u32, *p));
         }
-        let cell = tol.max(diag * 1e-15);
+        // cells 4 tolerances wide: a point within the tolerance of another is in one of the
+        // (mostly one, at most eight) cells its tolerance box meets
+        let cell = (4.0 * tol).max(diag * 1e-15);
         let grid = Grid {
             origin: lo,
             inv: if cell > 0.0 && cell.is_finite() {
@@ -951,47 +974,43 @@ fn validate(
         for (i, &(v, p)) in pts.iter().enumerate() {
             let c = grid.cell(p);
             if i >= first_new {
-                for dx in -1..=1 {
-                    for dy in -1..=1 {
-                        for dz in -1..=1 {
-                            let Some(list) = cells.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
-                                continue;
-                            };
-                            for &q in list {
-                                let (u, pq) = pts[q as usize];
-                                let d = (pq - p).length();
-                                let coincide_ok = |x: u32| {
-                                    let i = node_of_vid(x);
-                                    ((x as usize) >= np || kept_by[x as usize] != u32::MAX)
-                                        && new.may_coincide.get(i).copied().unwrap_or(false)
-                                };
-                                if d <= tol && !(coincide_ok(u) && coincide_ok(v)) {
-                                    let da = |x: u32| {
-                                        if (x as usize) < np && kept_by[x as usize] == u32::MAX {
-                                            let x = x as usize;
-                                            if outside_label[x] != u64::MAX {
-                                                format!(
-                                                    "old node {} (used by element {} outside the patch)",
-                                                    plabel[x], outside_label[x]
-                                                )
-                                            } else {
-                                                format!(
-                                                    "old node {} (kept: another card references it)",
-                                                    plabel[x]
-                                                )
-                                            }
-                                        } else {
-                                            describe(node_of_vid(x))
-                                        }
-                                    };
-                                    return Err(StitchError::DuplicateNode {
-                                        a: da(u),
-                                        b: da(v),
-                                        distance: d,
-                                        tolerance: tol,
-                                    });
+                for near in grid.cells_near(p, tol) {
+                    let Some(list) = cells.get(&near) else {
+                        continue;
+                    };
+                    for &q in list {
+                        let (u, pq) = pts[q as usize];
+                        let d = (pq - p).length();
+                        let coincide_ok = |x: u32| {
+                            let i = node_of_vid(x);
+                            ((x as usize) >= np || kept_by[x as usize] != u32::MAX)
+                                && new.may_coincide.get(i).copied().unwrap_or(false)
+                        };
+                        if d <= tol && !(coincide_ok(u) && coincide_ok(v)) {
+                            let da = |x: u32| {
+                                if (x as usize) < np && kept_by[x as usize] == u32::MAX {
+                                    let x = x as usize;
+                                    if outside_label[x] != u64::MAX {
+                                        format!(
+                                            "old node {} (used by element {} outside the patch)",
+                                            plabel[x], outside_label[x]
+                                        )
+                                    } else {
+                                        format!(
+                                            "old node {} (kept: another card references it)",
+                                            plabel[x]
+                                        )
+                                    }
+                                } else {
+                                    describe(node_of_vid(x))
                                 }
-                            }
+                            };
+                            return Err(StitchError::DuplicateNode {
+                                a: da(u),
+                                b: da(v),
+                                distance: d,
+                                tolerance: tol,
+                            });
                         }
                     }
                 }
