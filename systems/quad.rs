@@ -2270,9 +2270,19 @@ fn all_valid(els: &[El], uv: &[DVec2], pos: &[DVec3], map: &FaceMap) -> bool {
 
 /// Vertex → elements (CSR over `n` points).
 fn stars(els: &[El], n: usize) -> (Vec<u32>, Vec<u32>) {
+    point_stars(els, n, El::nodes)
+}
+
+/// Point → items over `n` points, by a counting sort: CSR offsets and item ids, each point's
+/// items ascending. `nodes` gives an item's points (a triangle's, an element's corners).
+pub(crate) fn point_stars<T>(
+    items: &[T],
+    n: usize,
+    nodes: impl Fn(&T) -> &[u32],
+) -> (Vec<u32>, Vec<u32>) {
     let mut off = vec![0u32; n + 1];
-    for e in els {
-        for &v in e.nodes() {
+    for it in items {
+        for &v in nodes(it) {
             off[v as usize + 1] += 1;
         }
     }
@@ -2281,8 +2291,8 @@ fn stars(els: &[El], n: usize) -> (Vec<u32>, Vec<u32>) {
     }
     let mut fill = off.clone();
     let mut star = vec![0u32; off[n] as usize];
-    for (i, e) in els.iter().enumerate() {
-        for &v in e.nodes() {
+    for (i, it) in items.iter().enumerate() {
+        for &v in nodes(it) {
             star[fill[v as usize] as usize] = i as u32;
             fill[v as usize] += 1;
         }

@@ -153,7 +153,9 @@ use crate::systems::mesh2d::{
     triangulate, triangulate_for_quads, Domain2d, Mesh2dOptions, Mesh2dReport,
 };
 use crate::systems::partition::{collapse_slivers, PartitionInput, PartitionOptions, Partitioned};
-use crate::systems::quad::{mapped, quad_min_mean, recombine, FaceMap, QuadOptions, QuadReport};
+use crate::systems::quad::{
+    mapped, point_stars, quad_min_mean, recombine, FaceMap, QuadOptions, QuadReport,
+};
 use crate::systems::slide::{slide_edge_points, SlideReport};
 use crate::systems::slivers::SliverReport;
 use crate::uvmap::{UvIndex, UvIndexOptions};
@@ -1237,28 +1239,6 @@ fn collapse_coincident(fm: &mut FaceMesh, n_in: usize, tol: f64) -> usize {
     merged
 }
 
-/// Point → triangles over `n` points (CSR offsets and triangle ids, each star ascending).
-fn tri_stars(tris: &[[u32; 3]], n: usize) -> (Vec<u32>, Vec<u32>) {
-    let mut off = vec![0u32; n + 1];
-    for t in tris {
-        for &v in t {
-            off[v as usize + 1] += 1;
-        }
-    }
-    for i in 0..n {
-        off[i + 1] += off[i];
-    }
-    let mut fill = off.clone();
-    let mut star = vec![0u32; off[n] as usize];
-    for (ti, t) in tris.iter().enumerate() {
-        for &v in t {
-            star[fill[v as usize] as usize] = ti as u32;
-            fill[v as usize] += 1;
-        }
-    }
-    (off, star)
-}
-
 /// One pass of 3D-measured edge flips; returns the flips made.
 fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> usize {
     let q = |pos: &[DVec3], a: u32, b: u32, c: u32| {
@@ -1277,7 +1257,7 @@ fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> u
     // triangle on a directed side and the sides that exist are looked up in these, as of the
     // start of the pass (a flipped triangle is not visited again in it)
     let orig = fm.tris.clone();
-    let (off, star) = tri_stars(&orig, fm.pos.len());
+    let (off, star) = point_stars(&orig, fm.pos.len(), <[u32; 3]>::as_slice);
     let star_of = |v: u32| &star[off[v as usize] as usize..off[v as usize + 1] as usize];
     // the triangle with directed side x -> y (the last one, as a map filled in order would keep)
     let on_side = |x: u32, y: u32| {
@@ -1358,7 +1338,7 @@ fn smooth_pass(
     if n <= n_in {
         return 0;
     }
-    let (off, star) = tri_stars(&fm.tris, n);
+    let (off, star) = point_stars(&fm.tris, n, <[u32; 3]>::as_slice);
     let mut moves = 0;
     let mut nb: SmallVec<[u32; 16]> = SmallVec::new();
     for v in n_in..n {
