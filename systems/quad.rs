@@ -72,7 +72,7 @@
 //!    and, where it did, runs the chords once more under the same guard (such a pair can leave
 //!    two triangles a quad apart), splits no quad, and runs the worst-first moves once more,
 //!    up to [`POLISH_PASSES`], on the final elements;
-//!    quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 10). A face with an
+//!    quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 11). A face with an
 //!    odd number of boundary segments keeps one triangle: no all-quad mesh has an odd boundary,
 //!    and frozen segments never change (for quad-only the discretization evens doubled skins
 //!    too). This is the chord (dual-cycle) insertion of quad-mesh cleanup, local to the
@@ -84,9 +84,18 @@
 //!    when its worst quad does not drop and its quad mean rises; it runs last so that no
 //!    pairing or chord is changed by it (run before the chords, it changed which chords were
 //!    taken, and lever's quad minimum at 1× fell from 0.422 to 0.367).
-//! 10. **Poor quads** (quad-dominant): a quad below [`SPLIT_BELOW`] becomes two triangles when
+//! 10. **Mean-raising moves** ([`QuadOptions::raise_mean`], both modes; `raise_mean`) on the
+//!     final elements, and again after the boundary sliding: each new point whose star's worst
+//!     is below [`MEAN_SKIP_ABOVE`] moves in UV along the gradient of its star's *sum* of
+//!     quality, by the longest of [`MEAN_STEPS`] that raises it, keeping the star's worst at
+//!     least [`MEAN_FLOOR`] (or what it was, where lower), [`MEAN_PASSES`] passes.
+//!     The smoothing aims at ideal shapes and the worst-first moves at the worst element; this
+//!     aims at the mean. The face keeps the moves only when its worst element holds and its sum
+//!     rises. On the shared decks' 56 quad rows it raised every mean, by +0.021 on average.
+//!     The triangle mode runs the same moves on its triangles (`raise_mean_tris`).
+//! 11. **Poor quads** (quad-dominant): a quad below [`SPLIT_BELOW`] becomes two triangles when
 //!     both are better.
-//! 11. **Mapped faces** ([`mapped`], called by the remesh for a face with one loop and no
+//! 12. **Mapped faces** ([`mapped`], called by the remesh for a face with one loop and no
 //!     constraint or hard point inside): a face whose loop has four corners with equal segment
 //!     counts on opposite sides also gets the structured grid of its sides (transfinite
 //!     interpolation in UV, smoothed as above), and keeps it instead of the recombination when
@@ -94,16 +103,17 @@
 //!     On the shared decks such faces (flanges, strips between stiffeners, fillets) have grid
 //!     means of 0.89–1.0 where the recombination's rows met in a jumble (0.83–0.9).
 //!
-//! **Measured** (the shared decks at 0.5× and 1× their median edge, whole). Quad-dominant:
-//! 94.7–100 % quads (97.4–100 % without lever's thin ring), quad scaled Jacobian mean
-//! 0.87–0.96 (0.91–0.96 without lever), min 0.18–0.57 (0.40–0.57 without lever); before the
-//! chords it was 90–99 % quads. The triangles the matching leaves sit
-//! where fronts of different directions meet next to irregular boundary spacing (holes, short
-//! frozen segments): there the candidate graph itself has no perfect matching (deficiency of
-//! tens per thousand triangles, not parity), which is what the chords are for. All-quad:
-//! 99.8–100 % quads (lever 97–99 %), quad scaled Jacobian mean 0.88–0.94 and min 0.32–0.52,
-//! except where the input has needle faces (car6: 0.05) or lever's thin ring (0.06–0.1). The
-//! triangles left are in odd faces or in pockets no chord reaches.
+//! **Measured** (the shared decks at 0.5× and 1× their median edge, whole, judged by the
+//! shared `mesh_quality.py`; `.ci/remesh_sweep.py`). Quad-dominant: 98.6–100 % quads, quad
+//! scaled Jacobian mean 0.89–0.97 (lever at 1× 0.891, every other deck 0.919 or more), min
+//! 0.40–0.67. The triangles the matching leaves sit where fronts of different directions meet
+//! next to irregular boundary spacing (holes, short frozen segments): there the candidate
+//! graph itself has no perfect matching (deficiency of tens per thousand triangles, not
+//! parity), which is what the chords are for. All-quad: 100 % quads, quad scaled Jacobian
+//! mean 0.885–0.970, min 0.32–0.65 except on lever (0.20 at 0.5×, at an input corner of about
+//! 12°, and 0.28 at 1×). The
+//! mean-raising moves (step 10) gave +0.011 (quad-dominant) and +0.030 (all-quad) of these
+//! means on average over the 28 rows of each mode, whole and by part.
 //!
 //! Boundary, constraint and kept points never move. Everything is sequential in index order:
 //! the same face gives the same bytes.
@@ -169,6 +179,33 @@ pub const OPTIMISE_PASSES: usize = 4;
 /// run there. Running more passes before the chords instead changed which chords were taken
 /// (car6 by part: 6 triangles left became 18-22).
 pub const POLISH_PASSES: usize = 12;
+/// Gauss–Seidel passes of the mean-raising moves (`raise_mean`; each after the first visits
+/// only the stars that changed). Measured on the shared decks' 84 rows: 4 passes gave mean
+/// gains of +0.0148 on average, 8 passes +0.0157.
+pub const MEAN_PASSES: usize = 8;
+
+/// A mean-raising move (`raise_mean`) keeps its star's worst 3D scaled Jacobian at least this,
+/// or at least what it was where it was lower. Measured on the shared decks' 56 quad rows
+/// (with a compass search of the moves, floors 0.3, 0.5, 0.6, 0.7, 0.8, 0.9, 1): a low floor
+/// trades the worst element of a star for its sum and ends in poorer optima (mean gains
+/// +0.006 at 0.3, +0.012 at 0.6), 0.7 gave the most (+0.015 on average, +0.004 at least),
+/// higher floors a little less.
+pub const MEAN_FLOOR: f64 = 0.7;
+
+/// Stars whose worst 3D scaled Jacobian is at least this are left by `raise_mean`.
+pub const MEAN_SKIP_ABOVE: f64 = 0.98;
+
+/// The steps a mean-raising move tries along the gradient of its star's sum, longest first, as
+/// fractions of the moved point's mean side in UV; the first that is allowed and raises the sum
+/// is taken. A compass search instead (8 directions at 0.2, 0.1, 0.05 and 0.025, each round
+/// centred on the best before: 32 lifts a point where this needs 3 to 7) gave the same means
+/// (+0.0154 against +0.0157 over the 84 rows) and cost 1.4 s more on the 1M-shell deck.
+pub const MEAN_STEPS: [f64; 5] = [0.3, 0.15, 0.075, 0.0375, 0.01875];
+
+/// The forward-difference step of the gradient of a star's sum (`raise_mean`), as a fraction of
+/// the moved point's mean side in UV.
+pub const MEAN_GRADIENT_STEP: f64 = 1e-3;
+
 /// Stars whose worst scaled Jacobian is below this get `optimise_worst` (quad-dominant mode).
 /// Measured on the shared decks: from 0.6 to 0.9 (with the guards of [`Optimise::guarded`])
 /// every quad-dominant mean rose, by 0.011–0.045 (W1000 1× 0.888 → 0.908, car6 1× 0.894 →
@@ -218,6 +255,10 @@ pub struct QuadOptions {
     /// the number of irregular points, kept only where they raise the quality around them)
     /// after the doublets. Default `true`.
     pub clean_valence: bool,
+    /// Run the mean-raising moves (module docs, step 10: compass moves of the new points that
+    /// raise the sum of their stars' quality) on the final elements, after the valence
+    /// clean-up, and again after the boundary sliding. Default `true`.
+    pub raise_mean: bool,
 }
 
 /// How the worst-first moves (`optimise_worst`) run.
@@ -265,6 +306,7 @@ impl Default for QuadOptions {
             chords: true,
             chord_quality: DEFAULT_CHORD_QUALITY,
             clean_valence: true,
+            raise_mean: true,
         }
     }
 }
@@ -445,9 +487,15 @@ pub(crate) fn resmooth(
         .map(|&t| El::T(t))
         .chain(quads.iter().map(|&q| El::Q(q)))
         .collect();
-    repeat(o.smoothing_passes, || {
+    let moves = repeat(o.smoothing_passes, || {
         smooth(&els, uv, pos, n_fixed, active, map)
-    }) + optimise_worst(&els, uv, pos, n_fixed, active, map, o.optimise())
+    }) + optimise_worst(&els, uv, pos, n_fixed, active, map, o.optimise());
+    moves
+        + if o.raise_mean {
+            raise_mean(&els, uv, pos, n_fixed, active, map)
+        } else {
+            0
+        }
 }
 
 /// Whether element `e` with point `v` at `pv` (UV) / `x` (3D) is valid: counter-clockwise
@@ -762,6 +810,9 @@ pub fn recombine(
                 (els, *uv, *pos, keep) = saved;
             }
         }
+    }
+    if o.raise_mean {
+        report.moves += raise_mean(&els, uv, pos, n_fixed, &keep, map);
     }
     let mut out = Recombined {
         keep,
@@ -1155,6 +1206,20 @@ fn quadrangulate(
     best
 }
 
+/// The mean UV distance from point `v` to the other corners of the elements of its star `st`.
+fn star_side_mean(els: &[El], uv: &[DVec2], st: &[u32], v: usize) -> f64 {
+    let (mut len, mut cnt) = (0.0, 0);
+    for &e in st {
+        for &k in els[e as usize].nodes() {
+            if k as usize != v {
+                len += uv[k as usize].distance(uv[v]);
+                cnt += 1;
+            }
+        }
+    }
+    len / cnt.max(1) as f64
+}
+
 /// Worst and sum of the 3D scaled Jacobian of the star `st` of point `v` with `v` at `pv`.
 fn star_quality(els: &[El], pos: &[DVec3], st: &[u32], v: usize, pv: DVec3) -> (f64, f64) {
     st.iter()
@@ -1257,16 +1322,7 @@ fn optimise_worst(
             if q0 >= opt.below {
                 continue;
             }
-            let (mut len, mut cnt) = (0.0, 0);
-            for &e in st {
-                for &k in els[e as usize].nodes() {
-                    if k as usize != v {
-                        len += uv[k as usize].distance(uv[v]);
-                        cnt += 1;
-                    }
-                }
-            }
-            let len = len / cnt.max(1) as f64;
+            let len = star_side_mean(els, uv, st, v);
             // v's sides (guarded moves only): a move may shorten them only down to
             // MOVE_SIDE_FLOOR of their mean (or to the shortest they are already)
             let mut ends: SmallVec<[u32; 16]> = SmallVec::new();
@@ -1326,6 +1382,136 @@ fn optimise_worst(
         active = next;
     }
     moves
+}
+
+/// **Mean-raising moves** on a face's final elements, [`MEAN_PASSES`] Gauss–Seidel passes:
+/// each new point (index `>= n_fixed`, set in `active`) whose star's worst 3D scaled Jacobian
+/// is below [`MEAN_SKIP_ABOVE`] moves in UV along the gradient of its star's *sum* of 3D
+/// scaled Jacobians (forward differences, [`MEAN_GRADIENT_STEP`]), by the longest of
+/// [`MEAN_STEPS`] of its mean side that raises the sum, keeping the star's worst at least
+/// [`MEAN_FLOOR`] (or what it was, where lower), every element valid in UV, the point lifted
+/// without clamping and every element upright on the surface ([`checked_move`],
+/// [`star_upright`]). The smoothing before ([`smooth`]: the isoparametric ideal positions) and
+/// the worst-first moves do not aim at the mean: on the shared decks this pass raised every
+/// quad row's mean (quad-dominant +0.006 to +0.019, all-quad +0.019 to +0.043) and the
+/// triangle rows' by up to +0.012 (on the triangle meshes, [`raise_mean_tris`]).
+///
+/// The face keeps the moves only when its worst element (the quality the smoothers measure:
+/// the 3D scaled Jacobian, for quads capped for short sides, [`quad_quality`]) is no lower and
+/// the sum is higher; otherwise every point is put back. Returns the moves kept.
+fn raise_mean(
+    els: &[El],
+    uv: &mut [DVec2],
+    pos: &mut [DVec3],
+    n_fixed: usize,
+    active: &[bool],
+    map: &FaceMap,
+) -> usize {
+    let n = uv.len();
+    if n <= n_fixed {
+        return 0;
+    }
+    let measure = |pos: &[DVec3]| {
+        els.iter()
+            .map(|e| el_quality(pos, e, usize::MAX, DVec3::ZERO))
+            .fold((f64::INFINITY, 0.0), |(lo, sum), q| (lo.min(q), sum + q))
+    };
+    let (lo0, sum0) = measure(pos);
+    let saved: Vec<(DVec2, DVec3)> = (n_fixed..n).map(|v| (uv[v], pos[v])).collect();
+    let (off, star) = stars(els, n);
+    let mut moves = 0;
+    let mut visit: Vec<bool> = (0..n).map(|v| v >= n_fixed && active[v]).collect();
+    for _ in 0..MEAN_PASSES {
+        let mut next = vec![false; n];
+        let before = moves;
+        for v in n_fixed..n {
+            if !visit[v] {
+                continue;
+            }
+            let st = &star[off[v] as usize..off[v + 1] as usize];
+            if st.is_empty() {
+                continue;
+            }
+            let (q0, s0) = star_quality(els, pos, st, v, pos[v]);
+            if q0 >= MEAN_SKIP_ABOVE {
+                continue;
+            }
+            let len = star_side_mean(els, uv, st, v);
+            let floor = q0.min(MEAN_FLOOR);
+            // the gradient of the star's sum in UV by forward differences (the quality is a
+            // min over corners, so piecewise smooth), then the longest step along it that is
+            // taken
+            let h = MEAN_GRADIENT_STEP * len;
+            let sum_at = |q: DVec2| map.lift(q).map(|(x, _)| star_quality(els, pos, st, v, x).1);
+            let (Some(fx), Some(fy)) = (sum_at(uv[v] + DVec2::X * h), sum_at(uv[v] + DVec2::Y * h))
+            else {
+                continue;
+            };
+            let g = DVec2::new(fx - s0, fy - s0);
+            if !g.is_finite() || g.length_squared() <= 0.0 {
+                continue;
+            }
+            let d = g.normalize();
+            let mut best = (s0, uv[v], pos[v]);
+            for frac in MEAN_STEPS {
+                let cand = uv[v] + d * (frac * len);
+                let Some(x) = checked_move(els, uv, pos, st, v, cand, map) else {
+                    continue;
+                };
+                let (q, sum) = star_quality(els, pos, st, v, x);
+                if sum > s0 + 1e-9
+                    && q >= floor - 1e-12
+                    && star_upright(els, uv, pos, st, v, cand, x, map)
+                {
+                    best = (sum, cand, x);
+                    break;
+                }
+            }
+            if best.0 > s0 {
+                uv[v] = best.1;
+                pos[v] = best.2;
+                moves += 1;
+                for &e in st {
+                    for &k in els[e as usize].nodes() {
+                        next[k as usize] = k as usize >= n_fixed && active[k as usize];
+                    }
+                }
+            }
+        }
+        if moves == before {
+            break;
+        }
+        visit = next;
+    }
+    if moves == 0 {
+        return 0;
+    }
+    // every move checked its whole star (valid in UV, upright on the surface), and an element
+    // changes only when one of its corners moves: no element needs checking again here
+    let (lo1, sum1) = measure(pos);
+    if lo1 >= lo0 - 1e-12 && sum1 > sum0 {
+        moves
+    } else {
+        for (k, &(u, x)) in saved.iter().enumerate() {
+            uv[n_fixed + k] = u;
+            pos[n_fixed + k] = x;
+        }
+        0
+    }
+}
+
+/// [`raise_mean`] on a face's triangle mesh (the triangle mode's last smoothing step): the
+/// points `>= n_fixed` set in `active` move. Returns the moves kept.
+pub(crate) fn raise_mean_tris(
+    tris: &[[u32; 3]],
+    uv: &mut [DVec2],
+    pos: &mut [DVec3],
+    n_fixed: usize,
+    active: &[bool],
+    map: &FaceMap,
+) -> usize {
+    let els: Vec<El> = tris.iter().map(|&t| El::T(t)).collect();
+    raise_mean(&els, uv, pos, n_fixed, active, map)
 }
 
 /// A loop point whose interior angle (in UV) is below this, in degrees, is a corner of the

@@ -86,7 +86,12 @@
 //!    new point in UV towards the 3D centroid of its neighbours (the 3D step pulled back through the
 //!    facet's Jacobian), taken only when every triangle of its star stays counter-clockwise in UV
 //!    (exact), the point lifts without clamping, and the star's worst 3D scaled Jacobian does not
-//!    drop (full step, then halved twice). Kept and boundary points never move.
+//!    drop (full step, then halved twice). Then the **mean-raising moves**
+//!    ([`RemeshOptions::raise_mean`], the quads' step 10 in [`crate::systems::quad`]): each new
+//!    point steps along the gradient of its star's sum of 3D scaled Jacobians, its star's worst
+//!    kept at least [`crate::systems::quad::MEAN_FLOOR`] or what it was; a face keeps them
+//!    only when its worst holds (the smoothing aims at centroids, not at the mean: triangle
+//!    means on the shared decks rose by up to +0.012). Kept and boundary points never move.
 //! 4. **Quads** ([`RemeshOptions::quad`]): the 2D mesh is made for them
 //!    ([`triangulate_for_quads`]: halves of squares along a cross field, the 4-fold symmetric
 //!    mean of the nearest loop sides' directions, see [`CROSS_FIELD_SIDES`]), the triangle
@@ -191,6 +196,12 @@ pub struct RemeshOptions {
     /// Rounds of 3D-measured edge flips and smoothing after the lift. Default
     /// [`DEFAULT_SMOOTHING_PASSES`].
     pub smoothing_passes: usize,
+    /// Triangles: after the flips and smoothing, the mean-raising moves
+    /// (step 10 of [`crate::systems::quad`]: compass moves of the new points that raise the sum
+    /// of their stars' 3D scaled Jacobians, each star's worst kept at least
+    /// [`crate::systems::quad::MEAN_FLOOR`] or what it was; kept per face only when the face's
+    /// worst holds). Quads have their own switch, [`QuadOptions::raise_mean`]. Default `true`.
+    pub raise_mean: bool,
     /// Gauss–Seidel passes of the boundary sliding across faces (after the smoothing for
     /// triangles, after the recombination for quads; 0: the points of free and feature edges
     /// stay where the discretizer put them). Default
@@ -219,6 +230,7 @@ impl Default for RemeshOptions {
             size: 1.0,
             transition: DEFAULT_TRANSITION,
             smoothing_passes: DEFAULT_SMOOTHING_PASSES,
+            raise_mean: true,
             slide_passes: crate::systems::slide::SLIDE_PASSES,
             sliver_ratio: DEFAULT_SLIVER_RATIO,
             partition: PartitionOptions::default(),
@@ -762,9 +774,38 @@ pub fn mesh_face(
             break;
         }
     }
+    if o.quad.is_none() && o.raise_mean {
+        let all = vec![true; fm.uv.len()];
+        fm.report.moves += raise_mean_face(p, &vf.facets, &ix, lift3, &mut fm, n_in, &all);
+    }
     fm.report.scaled_jacobian = stat(fm.tris.iter().map(|t| sj(&fm, t)));
     set_templates(p, &vf.facets, &ix, &mut fm);
     Ok(fm)
+}
+
+/// The mean-raising moves ([`crate::systems::quad::raise_mean_tris`]) of a triangle face's new
+/// points (index `>= n_in`, set in `active`), on the face's surface map (`ix`, `lift3`, the oriented normals of
+/// its `facets`). Returns the moves kept.
+fn raise_mean_face(
+    p: &Partitioned,
+    facets: &[u32],
+    ix: &UvIndex,
+    lift3: impl Fn(u32) -> DVec3,
+    fm: &mut FaceMesh,
+    n_in: usize,
+    active: &[bool],
+) -> usize {
+    let up = |t: u32| {
+        facets
+            .get(t as usize)
+            .map_or(DVec3::ZERO, |&f| oriented_normal(p, f))
+    };
+    let map = crate::systems::quad::FaceMap {
+        ix,
+        lift3: &lift3,
+        up: &up,
+    };
+    crate::systems::quad::raise_mean_tris(&fm.tris, &mut fm.uv, &mut fm.pos, n_in, active, &map)
 }
 
 /// Each triangle's template (the original facet under its UV centroid; its element gives the
@@ -787,8 +828,11 @@ fn set_templates(p: &Partitioned, facets: &[u32], ix: &UvIndex, fm: &mut FaceMes
     fm.facet = facet;
 }
 
-/// Flip and smooth a face's new points again (step 3 of [`mesh_face`], `passes` rounds) after
-/// its boundary points slid ([`crate::systems::slide`]), then set its templates again.
+/// Flip and smooth a face's new points again (step 3 of [`mesh_face`], `o.smoothing_passes`
+/// rounds, then the mean-raising moves of the points within [`RESMOOTH_RINGS`] of the `moved`
+/// ones when `o.raise_mean`) after its boundary points slid ([`crate::systems::slide`]), then set its
+/// templates again.
+#[allow(clippy::too_many_arguments)]
 fn resmooth_face(
     input: &PartitionInput,
     p: &Partitioned,
@@ -796,7 +840,8 @@ fn resmooth_face(
     uv: &FaceUv,
     b: &FaceBoundary2d,
     fm: &mut FaceMesh,
-    passes: usize,
+    o: &RemeshOptions,
+    moved: &[u32],
 ) {
     let Some(vf) = p.partition.faces.get(face) else {
         return;
@@ -811,7 +856,7 @@ fn resmooth_face(
         .map(|&q| ix.locate(q).map_or(u32::MAX, |h| h.tri))
         .collect();
     let locked = locked_sides(b);
-    for _ in 0..passes {
+    for _ in 0..o.smoothing_passes {
         let f = flip_pass(fm, &locked);
         let mv = smooth_pass(fm, n_in, &ix, &uv.uv, &uv.tris, lift3, &mut hit_tri);
         fm.report.flips += f;
@@ -819,6 +864,10 @@ fn resmooth_face(
         if f == 0 && mv == 0 {
             break;
         }
+    }
+    if o.raise_mean {
+        let near = near_points(fm, moved);
+        fm.report.moves += raise_mean_face(p, &vf.facets, &ix, lift3, fm, n_in, &near);
     }
     fm.report.scaled_jacobian = stat(
         fm.tris
@@ -1044,23 +1093,8 @@ fn finish_recombined(p: &Partitioned, facets: &[u32], ix: &UvIndex, m: &mut Face
             .count();
 }
 
-/// Smooth a recombined face's new points within [`RESMOOTH_RINGS`] element rings of the
-/// `moved` points again ([`crate::systems::quad`]'s smoothing and worst-first moves) after its
-/// boundary points slid ([`crate::systems::slide`]), then set its templates and quality again.
-fn resmooth_recombined(
-    input: &PartitionInput,
-    p: &Partitioned,
-    face: usize,
-    uv: &FaceUv,
-    m: &mut FaceMesh,
-    moved: &[u32],
-    qo: &crate::systems::quad::QuadOptions,
-) {
-    let Some(vf) = p.partition.faces.get(face) else {
-        return;
-    };
-    let n_fixed = boundary_points(m);
-    // the points near the moved ones
+/// The points of face mesh `m` within [`RESMOOTH_RINGS`] element rings of the points `moved`.
+fn near_points(m: &FaceMesh, moved: &[u32]) -> Vec<bool> {
     let mut near = vec![false; m.points.len()];
     for &k in moved {
         if let Some(x) = near.get_mut(k as usize) {
@@ -1083,6 +1117,26 @@ fn resmooth_recombined(
         }
         near = next;
     }
+    near
+}
+
+/// Smooth a recombined face's new points within [`RESMOOTH_RINGS`] element rings of the
+/// `moved` points again ([`crate::systems::quad`]'s smoothing and worst-first moves) after its
+/// boundary points slid ([`crate::systems::slide`]), then set its templates and quality again.
+fn resmooth_recombined(
+    input: &PartitionInput,
+    p: &Partitioned,
+    face: usize,
+    uv: &FaceUv,
+    m: &mut FaceMesh,
+    moved: &[u32],
+    qo: &crate::systems::quad::QuadOptions,
+) {
+    let Some(vf) = p.partition.faces.get(face) else {
+        return;
+    };
+    let n_fixed = boundary_points(m);
+    let near = near_points(m, moved);
     with_face_map(input, p, &vf.facets, uv, |ix, map| {
         let moves = crate::systems::quad::resmooth(
             &m.tris, &m.quads, &mut m.uv, &mut m.pos, n_fixed, &near, map, qo,
@@ -1673,7 +1727,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
                 return;
             };
             match &o.quad {
-                None => resmooth_face(input, pr, f, uv, b, m, o.smoothing_passes),
+                None => resmooth_face(input, pr, f, uv, b, m, o, moved),
                 Some(qo) => resmooth_recombined(input, pr, f, uv, m, moved, qo),
             }
         });

@@ -457,3 +457,86 @@ fn edge_points_slide_along_their_polylines_and_mend_narrow_faces() {
     }
     eprintln!("sliding: SJ min {min0:.3} -> {min1:.3}, mean {mean0:.3} -> {mean1:.3}");
 }
+
+#[test]
+fn the_mean_raising_moves_raise_every_faces_quality_sum_and_keep_its_worst() {
+    use orphan_remesh::quality::quad_scaled_jacobian;
+    use orphan_remesh::systems::discretize::PointRef;
+    use orphan_remesh::systems::features::EdgeClass;
+    use orphan_remesh::systems::quad::QuadOptions;
+    use orphan_remesh::systems::remesh::FacePoint;
+    let deck = orphan_remesh::io::read(&common::fixture("real/W1000BOstat.dat")).unwrap();
+    let view = SurfaceView::of_deck(&deck);
+    let input = PartitionInput::whole(&view);
+    // (no boundary sliding: it moves boundary points by where the inner points are, so the two
+    // runs would differ by more than the moves)
+    let run = |quads: bool, raise_mean: bool| {
+        let mut p = partition(&input, &PartitionOptions::default());
+        let o = RemeshOptions {
+            size: 10.0,
+            slide_passes: 0,
+            raise_mean,
+            quad: quads.then(|| QuadOptions {
+                raise_mean,
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let r = remesh_faces(&input, &mut p, &o);
+        (p, r)
+    };
+    for quads in [false, true] {
+        let ((p, off), (_, on)) = (run(quads, false), run(quads, true));
+        let (mut sum0, mut sum1, mut n, mut raised) = (0.0, 0.0, 0usize, 0usize);
+        for (f, (a, b)) in off.faces.iter().zip(&on.faces).enumerate() {
+            let (FaceOutcome::Meshed(a), FaceOutcome::Meshed(b)) = (a, b) else {
+                panic!("face {f} failed");
+            };
+            assert_eq!((&a.tris, &a.quads), (&b.tris, &b.quads), "face {f}");
+            let sj = |m: &orphan_remesh::systems::remesh::FaceMesh| {
+                let t = m
+                    .tris
+                    .iter()
+                    .map(|t| tri_scaled_jacobian(t.map(|k| m.pos[k as usize])));
+                let q = m
+                    .quads
+                    .iter()
+                    .map(|q| quad_scaled_jacobian(q.map(|k| m.pos[k as usize])));
+                let v: Vec<f64> = t.chain(q).collect();
+                (
+                    v.iter().copied().fold(f64::INFINITY, f64::min),
+                    v.iter().sum::<f64>(),
+                    v.len(),
+                )
+            };
+            // (the points of cut edges are smoothed across the cut after the moves, by where
+            // the points next to them are: a face with cut edges is compared as a whole only)
+            let cut = |pt: &FacePoint| {
+                matches!(*pt, FacePoint::Boundary(PointRef::EdgePoint { vedge, .. })
+                    if p.partition.vedges[vedge as usize].class == EdgeClass::Cut)
+            };
+            let ((lo0, s0, k), (lo1, s1, _)) = (sj(a), sj(b));
+            if !a.points.iter().any(cut) {
+                assert!(lo1 >= lo0 - 1e-9, "face {f}: worst {lo0} -> {lo1}");
+                assert!(s1 >= s0 - 1e-9, "face {f}: sum {s0} -> {s1}");
+                raised += usize::from(s1 > s0 + 1e-9);
+            }
+            (sum0, sum1, n) = (sum0 + s0, sum1 + s1, n + k);
+            for (k, pt) in a.points.iter().enumerate() {
+                if matches!(pt, FacePoint::Boundary(_)) && !cut(pt) {
+                    assert_eq!(a.pos[k], b.pos[k], "face {f}: boundary point {k} moved");
+                }
+            }
+            assert_eq!(b.report.inverted, 0);
+        }
+        let (m0, m1) = (sum0 / n as f64, sum1 / n as f64);
+        eprintln!("quads {quads}: SJ mean {m0:.4} -> {m1:.4}, {raised} faces raised");
+        // (measured: triangles 0.904 -> 0.910, 21 faces raised; quads 0.916 -> 0.929, 39 faces
+        // raised; most of the deck's 168 faces are small, with few or no inner points)
+        assert!(
+            m1 >= m0 + 0.004,
+            "quads {quads}: SJ mean {m0:.4} -> {m1:.4}"
+        );
+        assert!(raised >= 10, "{raised} of {} faces raised", off.faces.len());
+    }
+}
