@@ -110,8 +110,8 @@
 //! next to irregular boundary spacing (holes, short frozen segments): there the candidate
 //! graph itself has no perfect matching (deficiency of tens per thousand triangles, not
 //! parity), which is what the chords are for. All-quad: 100 % quads, quad scaled Jacobian
-//! mean 0.885–0.970, min 0.32–0.65 except on lever (0.20 at 0.5×, at an input corner of about
-//! 12°, and 0.28 at 1×). The
+//! mean 0.885–0.970, min 0.32–0.65 except at lever's acute input corners (0.20 at 0.5×, a
+//! corner of about 12°; 0.28 at 1×, a quad at a 7.8° corner the sliding opened to 16°). The
 //! mean-raising moves (step 10) gave +0.011 (quad-dominant) and +0.030 (all-quad) of these
 //! means on average over the 28 rows of each mode, whole and by part.
 //!
@@ -255,8 +255,8 @@ pub struct QuadOptions {
     /// the number of irregular points, kept only where they raise the quality around them)
     /// after the doublets. Default `true`.
     pub clean_valence: bool,
-    /// Run the mean-raising moves (module docs, step 10: compass moves of the new points that
-    /// raise the sum of their stars' quality) on the final elements, after the valence
+    /// Run the mean-raising moves (module docs, step 10: steps of the new points along the
+    /// gradient of their stars' sum of quality) on the final elements, after the valence
     /// clean-up, and again after the boundary sliding. Default `true`.
     pub raise_mean: bool,
 }

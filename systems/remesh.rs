@@ -197,8 +197,8 @@ pub struct RemeshOptions {
     /// [`DEFAULT_SMOOTHING_PASSES`].
     pub smoothing_passes: usize,
     /// Triangles: after the flips and smoothing, the mean-raising moves
-    /// (step 10 of [`crate::systems::quad`]: compass moves of the new points that raise the sum
-    /// of their stars' 3D scaled Jacobians, each star's worst kept at least
+    /// (step 10 of [`crate::systems::quad`]: steps of the new points along the gradient of the
+    /// sum of their stars' 3D scaled Jacobians, each star's worst kept at least
     /// [`crate::systems::quad::MEAN_FLOOR`] or what it was; kept per face only when the face's
     /// worst holds). Quads have their own switch, [`QuadOptions::raise_mean`]. Default `true`.
     pub raise_mean: bool,
