@@ -1206,6 +1206,28 @@ fn quadrangulate(
     best
 }
 
+/// Point `v`'s star in the point → element CSR `(off, star)`, with its worst and sum of 3D
+/// quality, when it has elements and its worst is not at least `below` (the points a smoothing
+/// pass or a move visits).
+fn poor_star<'a>(
+    els: &[El],
+    pos: &[DVec3],
+    (off, star): (&[u32], &'a [u32]),
+    v: usize,
+    below: f64,
+) -> Option<(&'a [u32], f64, f64)> {
+    let st = &star[off[v] as usize..off[v + 1] as usize];
+    if st.is_empty() {
+        return None;
+    }
+    let (q0, sum0) = star_quality(els, pos, st, v, pos[v]);
+    if q0 >= below {
+        return None;
+    }
+    // (a NaN worst is visited)
+    Some((st, q0, sum0))
+}
+
 /// The mean UV distance from point `v` to the other corners of the elements of its star `st`.
 fn star_side_mean(els: &[El], uv: &[DVec2], st: &[u32], v: usize) -> f64 {
     let (mut len, mut cnt) = (0.0, 0);
@@ -1314,14 +1336,9 @@ fn optimise_worst(
             if !keep[v] || !active[v] {
                 continue;
             }
-            let st = &star[off[v] as usize..off[v + 1] as usize];
-            if st.is_empty() {
+            let Some((st, q0, sum0)) = poor_star(els, pos, (&off, &star), v, opt.below) else {
                 continue;
-            }
-            let (q0, sum0) = star_quality(els, pos, st, v, pos[v]);
-            if q0 >= opt.below {
-                continue;
-            }
+            };
             let len = star_side_mean(els, uv, st, v);
             // v's sides (guarded moves only): a move may shorten them only down to
             // MOVE_SIDE_FLOOR of their mean (or to the shortest they are already)
@@ -1428,14 +1445,9 @@ fn raise_mean(
             if !visit[v] {
                 continue;
             }
-            let st = &star[off[v] as usize..off[v + 1] as usize];
-            if st.is_empty() {
+            let Some((st, q0, s0)) = poor_star(els, pos, (&off, &star), v, MEAN_SKIP_ABOVE) else {
                 continue;
-            }
-            let (q0, s0) = star_quality(els, pos, st, v, pos[v]);
-            if q0 >= MEAN_SKIP_ABOVE {
-                continue;
-            }
+            };
             let len = star_side_mean(els, uv, st, v);
             let floor = q0.min(MEAN_FLOOR);
             // the gradient of the star's sum in UV by forward differences (the quality is a
@@ -2574,14 +2586,9 @@ fn smooth(
         if !keep[v] {
             continue;
         }
-        let st = &star[off[v] as usize..off[v + 1] as usize];
-        if st.is_empty() {
+        let Some((st, lo0, sum0)) = poor_star(els, pos, (&off, &star), v, SMOOTH_SKIP_ABOVE) else {
             continue;
-        }
-        let (lo0, sum0) = star_quality(els, pos, st, v, pos[v]);
-        if lo0 >= SMOOTH_SKIP_ABOVE {
-            continue;
-        }
+        };
         let mut target = DVec2::ZERO;
         for &e in st {
             let e = &els[e as usize];
