@@ -199,7 +199,8 @@ pub const MEAN_SKIP_ABOVE: f64 = 0.98;
 /// fractions of the moved point's mean side in UV; the first that is allowed and raises the sum
 /// is taken. A compass search instead (8 directions at 0.2, 0.1, 0.05 and 0.025, each round
 /// centred on the best before: 32 lifts a point where this needs 3 to 7) gave the same means
-/// (+0.0154 against +0.0157 over the 84 rows) and cost 1.4 s more on the 1M-shell deck.
+/// (+0.0154 against +0.0157 over the 84 rows) and, in one pair of runs on the 1M-shell deck,
+/// 1.4 s more in the triangle mesh stage (run-to-run noise there is about ±0.6 s).
 pub const MEAN_STEPS: [f64; 5] = [0.3, 0.15, 0.075, 0.0375, 0.01875];
 
 /// The forward-difference step of the gradient of a star's sum (`raise_mean`), as a fraction of
@@ -487,15 +488,13 @@ pub(crate) fn resmooth(
         .map(|&t| El::T(t))
         .chain(quads.iter().map(|&q| El::Q(q)))
         .collect();
-    let moves = repeat(o.smoothing_passes, || {
+    let mut moves = repeat(o.smoothing_passes, || {
         smooth(&els, uv, pos, n_fixed, active, map)
     }) + optimise_worst(&els, uv, pos, n_fixed, active, map, o.optimise());
+    if o.raise_mean {
+        moves += raise_mean(&els, uv, pos, n_fixed, active, map);
+    }
     moves
-        + if o.raise_mean {
-            raise_mean(&els, uv, pos, n_fixed, active, map)
-        } else {
-            0
-        }
 }
 
 /// Whether element `e` with point `v` at `pv` (UV) / `x` (3D) is valid: counter-clockwise
@@ -1434,6 +1433,11 @@ fn raise_mean(
             .fold((f64::INFINITY, 0.0), |(lo, sum), q| (lo.min(q), sum + q))
     };
     let (lo0, sum0) = measure(pos);
+    if lo0 >= MEAN_SKIP_ABOVE {
+        // no star is below the skip level (a generated panel's grid of squares): nothing to
+        // visit, so no CSR of stars either
+        return 0;
+    }
     let saved: Vec<(DVec2, DVec3)> = (n_fixed..n).map(|v| (uv[v], pos[v])).collect();
     let (off, star) = stars(els, n);
     let mut moves = 0;
@@ -1464,24 +1468,18 @@ fn raise_mean(
                 continue;
             }
             let d = g.normalize();
-            let mut best = (s0, uv[v], pos[v]);
-            for frac in MEAN_STEPS {
+            let step = MEAN_STEPS.iter().find_map(|&frac| {
                 let cand = uv[v] + d * (frac * len);
-                let Some(x) = checked_move(els, uv, pos, st, v, cand, map) else {
-                    continue;
-                };
+                let x = checked_move(els, uv, pos, st, v, cand, map)?;
                 let (q, sum) = star_quality(els, pos, st, v, x);
-                if sum > s0 + 1e-9
+                (sum > s0 + 1e-9
                     && q >= floor - 1e-12
-                    && star_upright(els, uv, pos, st, v, cand, x, map)
-                {
-                    best = (sum, cand, x);
-                    break;
-                }
-            }
-            if best.0 > s0 {
-                uv[v] = best.1;
-                pos[v] = best.2;
+                    && star_upright(els, uv, pos, st, v, cand, x, map))
+                .then_some((cand, x))
+            });
+            if let Some((cand, x)) = step {
+                uv[v] = cand;
+                pos[v] = x;
                 moves += 1;
                 for &e in st {
                     for &k in els[e as usize].nodes() {

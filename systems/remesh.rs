@@ -784,8 +784,8 @@ pub fn mesh_face(
 }
 
 /// The mean-raising moves ([`crate::systems::quad::raise_mean_tris`]) of a triangle face's new
-/// points (index `>= n_in`, set in `active`), on the face's surface map (`ix`, `lift3`, the oriented normals of
-/// its `facets`). Returns the moves kept.
+/// points (index `>= n_in`, set in `active`), on the face's surface map (`ix`, `lift3`, the
+/// oriented normals of its `facets`). Returns the moves kept.
 fn raise_mean_face(
     p: &Partitioned,
     facets: &[u32],
@@ -795,11 +795,7 @@ fn raise_mean_face(
     n_in: usize,
     active: &[bool],
 ) -> usize {
-    let up = |t: u32| {
-        facets
-            .get(t as usize)
-            .map_or(DVec3::ZERO, |&f| oriented_normal(p, f))
-    };
+    let up = facet_up(p, facets);
     let map = crate::systems::quad::FaceMap {
         ix,
         lift3: &lift3,
@@ -830,8 +826,8 @@ fn set_templates(p: &Partitioned, facets: &[u32], ix: &UvIndex, fm: &mut FaceMes
 
 /// Flip and smooth a face's new points again (step 3 of [`mesh_face`], `o.smoothing_passes`
 /// rounds, then the mean-raising moves of the points within [`RESMOOTH_RINGS`] of the `moved`
-/// ones when `o.raise_mean`) after its boundary points slid ([`crate::systems::slide`]), then set its
-/// templates again.
+/// ones when `o.raise_mean`) after its boundary points slid ([`crate::systems::slide`]), then
+/// set its templates again.
 #[allow(clippy::too_many_arguments)]
 fn resmooth_face(
     input: &PartitionInput,
@@ -1017,6 +1013,16 @@ fn mappable<'a>(b: &'a FaceBoundary2d, m: &FaceMesh, n_fixed: usize) -> Option<&
 
 /// Run `job` with face `uv`'s UV index and the [`FaceMap`] the quad stages lift and orient
 /// through (`facets`: the face's facets, in the order of `uv`'s triangles).
+/// The oriented normal of the original facet under a triangle of a face's flattening (`facets`
+/// maps its triangles to facets): [`FaceMap::up`].
+fn facet_up<'a>(p: &'a Partitioned, facets: &'a [u32]) -> impl Fn(u32) -> DVec3 + 'a {
+    move |t: u32| {
+        facets
+            .get(t as usize)
+            .map_or(DVec3::ZERO, |&f| oriented_normal(p, f))
+    }
+}
+
 fn with_face_map<R>(
     input: &PartitionInput,
     p: &Partitioned,
@@ -1027,11 +1033,7 @@ fn with_face_map<R>(
     let pos3 = &input.view.positions;
     let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
     let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
-    let up = |t: u32| {
-        facets
-            .get(t as usize)
-            .map_or(DVec3::ZERO, |&f| oriented_normal(p, f))
-    };
+    let up = facet_up(p, facets);
     let map = FaceMap {
         ix: &ix,
         lift3: &lift3,
