@@ -221,6 +221,7 @@ pub fn options_from(defs: &MeshDefinitions, median: f64) -> RemeshOptions {
         discretize: crate::systems::discretize::DiscretizeOptions {
             even_faces: defs.element != ElementKind::Tri,
             match_sides: defs.element != ElementKind::Tri,
+            stagger_sides: defs.element == ElementKind::Tri,
             even_doubled: defs.element == ElementKind::QuadOnly,
             ..Default::default()
         },

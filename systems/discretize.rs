@@ -37,6 +37,10 @@
 //!   back; last, a resampled side opposite a frozen side takes the frozen side's spacing
 //!   (`profile_sides`), so the grid lines of the mapped mesh, or the rows of the recombined
 //!   triangles, run straight across.
+//! - For triangles, the long sides of a one-row strip (a four-sided face narrower than its side
+//!   spacing) are staggered instead ([`DiscretizeOptions::stagger_sides`]): a side that is one
+//!   resampled virtual edge takes its points halfway between those opposite it, so the row
+//!   holds isosceles triangles, not right-angled pairs (`stagger_sides`).
 //!
 //! ## Face boundary ([`face_boundary`])
 //! For one face, the UV of every point of its loops, interior constraint edges and hard points,
@@ -124,6 +128,12 @@ pub struct DiscretizeOptions {
     /// free and feature edges allow it (`match_sides`), so the face can take a mapped quad grid
     /// ([`crate::systems::quad::mapped`]). Default false (on for the quad modes).
     pub match_sides: bool,
+    /// Stagger the two long sides of every one-row strip (a four-sided face narrower than its
+    /// side spacing): a side that is one resampled virtual edge takes its points halfway
+    /// between the points opposite (`stagger_sides`), so the triangles across the strip are
+    /// isosceles instead of right-angled pairs. Default false (on for triangles; quads want the
+    /// sides aligned, `match_sides`).
+    pub stagger_sides: bool,
 }
 
 impl Default for DiscretizeOptions {
@@ -136,6 +146,7 @@ impl Default for DiscretizeOptions {
             even_faces: false,
             even_doubled: false,
             match_sides: false,
+            stagger_sides: false,
         }
     }
 }
@@ -742,7 +753,7 @@ fn discretize_refined(
     let pos = &input.view.positions;
     let part = &p.partition;
     // the four-sided faces do not depend on the counts: found once for both matchings
-    let four = if o.match_sides {
+    let four = if o.match_sides || o.stagger_sides {
         four_sided_faces(vedges, &part.loops, &part.faces, pos)
     } else {
         Vec::new()
@@ -772,6 +783,9 @@ fn discretize_refined(
         profile_sides(&mut plans, vedges, &four, pos);
     }
     let k = o.samples_per_edge.max(1) as usize;
+    if o.stagger_sides {
+        stagger_sides(&mut plans, p, &four, pos, k, refine);
+    }
     vedges
         .iter()
         .zip(plans)
@@ -1061,14 +1075,7 @@ fn profile_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, pos: &[
             let Some(t) = arc_fractions(pos, &nodes) else {
                 continue;
             };
-            // the resampled side runs the other way round the loop: its point j (from its
-            // corner in loop order) faces frozen node n − j; along the vedge from its start,
-            // frozen node i faces fraction t_i when the loop walks the vedge backwards, else
-            // 1 − t_(n−i)
-            let back = !fwd[b][0];
-            let u: Vec<f64> = (0..=n)
-                .map(|i| if back { t[i] } else { 1.0 - t[n - i] })
-                .collect();
+            let u = facing_fractions(&t, !fwd[b][0]);
             // the vedge's kept nodes (piece ends) at their arc fractions, each taking the
             // frozen node nearest it; every piece then gets the segments between its ends'
             // frozen nodes (the total is unchanged), its inner points those nodes' fractions
@@ -1115,6 +1122,153 @@ fn profile_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, pos: &[
                     }
                 }
                 pl.profile = Some(prof);
+            }
+        }
+    }
+}
+
+/// Where the points of a face's side, at arc fractions `t` (0 to 1 in loop order), fall along
+/// the opposite side's virtual edge, as fractions of it from its start: that side runs the other
+/// way round the loop, so its point `j` (from its corner in loop order) faces point `n − j`;
+/// along the edge from its start, point `i` faces `t_i` when the loop walks the edge backwards
+/// (`back`), else `1 − t_(n−i)`. Increasing either way.
+fn facing_fractions(t: &[f64], back: bool) -> Vec<f64> {
+    let n = t.len().saturating_sub(1);
+    (0..t.len())
+        .map(|i| if back { t[i] } else { 1.0 - t[n - i] })
+        .collect()
+}
+
+/// Largest ratio of the two long sides' lengths of a strip that `stagger_sides` staggers.
+pub const STAGGER_LENGTH_RATIO: f64 = 1.25;
+
+/// **Staggered strip sides** for triangles: in a four-sided face whose opposite sides `a` and
+/// `b` are about as long (within [`STAGGER_LENGTH_RATIO`]), at least twice as long as the face
+/// is wide, and spaced wider than that width (one row of triangles across, no interior point),
+/// where side `b` is one resampled virtual edge without kept nodes inside, `b`'s points go
+/// halfway between the points of `a` as they face it (the same arc-length fractions, measured
+/// from the corners that face each other): `n` segments on `a` give `b` `n + 1`, half ones at
+/// its ends. Both sides sampled alone fall opposite each other where their lengths and sizes
+/// agree, and the strip is a row of right-angled pairs (wingbox by part at 2×: flanges one
+/// wide beside a frozen side spaced 3, scaled Jacobian 0.37, where the staggered row holds
+/// isosceles triangles of 0.64). The width is the face's area over its sides' mean length. A
+/// side used as `a` (its points final) is never staggered later, and an edge is staggered once:
+/// so a junction between two strips is staggered against both or is the reference of both. An
+/// edge the crossing refinement of [`discretize_faces`] doubled is not staggered (its count
+/// would undo the refinement). Faces in order, then the pairs (0, 2), (1, 3), (2, 0), (3, 1): deterministic.
+fn stagger_sides(
+    plans: &mut [Plan],
+    p: &Partitioned,
+    four: &FourSided,
+    pos: &[DVec3],
+    k: usize,
+    refine: &[u32],
+) {
+    let vedges = &p.partition.vedges;
+    let mut done = vec![false; vedges.len()];
+    for (face, sides, fwd) in four {
+        let Some(vf) = p.partition.faces.get(*face as usize) else {
+            continue;
+        };
+        for (a, b) in [(0, 2), (1, 3), (2, 0), (3, 1)] {
+            let [e] = sides[b][..] else {
+                continue;
+            };
+            let eu = e as usize;
+            let v = &vedges[eu];
+            if done[eu] || v.class == EdgeClass::Frozen || plans[eu].profile.is_some() {
+                continue;
+            }
+            // an edge refined because its chords crossed another loop keeps its refinement
+            if plans[eu].pieces.is_none() || refine.get(eu).is_some_and(|&r| r != 1) {
+                continue;
+            }
+            // side a's points (as they will be placed) in loop order
+            let mut pts: Vec<DVec3> = Vec::new();
+            for (&fe, &f) in sides[a].iter().zip(&fwd[a]) {
+                // a side's edges are never closed, so this holds both end nodes
+                let mut q = place(p, pos, &vedges[fe as usize], plans[fe as usize].clone(), k).pos;
+                if !f {
+                    q.reverse();
+                }
+                for x in q {
+                    if pts.last() != Some(&x) {
+                        pts.push(x);
+                    }
+                }
+            }
+            let n = pts.len().saturating_sub(1);
+            if n < 2 || pts.iter().any(|x| !x.is_finite()) {
+                continue;
+            }
+            let mut t = vec![0.0f64; n + 1];
+            for i in 1..=n {
+                t[i] = t[i - 1] + pts[i - 1].distance(pts[i]);
+            }
+            let la = t[n];
+            let lb: f64 = v
+                .nodes
+                .windows(2)
+                .map(|x| match (pos.get(x[0].idx()), pos.get(x[1].idx())) {
+                    (Some(p0), Some(p1)) => p0.distance(*p1),
+                    _ => f64::NAN,
+                })
+                .sum();
+            let width = vf.area / (0.5 * (la + lb));
+            let spacing = la / n as f64;
+            let ratio = la.max(lb) / la.min(lb);
+            if !(la > 0.0
+                && ratio <= STAGGER_LENGTH_RATIO
+                && width > 0.0
+                && width < spacing
+                && la.min(lb) >= 2.0 * width)
+            {
+                continue;
+            }
+            t.iter_mut().for_each(|x| *x /= la);
+            let u = facing_fractions(&t, !fwd[b][0]);
+            // the midpoints between a's points as b's points, piece by piece between b's kept
+            // nodes; none nearer a kept node than a quarter of a's mean spacing
+            let Some(wb) = arc_fractions(pos, &v.nodes) else {
+                continue;
+            };
+            let Some(pieces) = plans[eu].pieces.as_ref() else {
+                continue;
+            };
+            let margin = 0.25 / n as f64;
+            let mids: Vec<f64> = u.windows(2).map(|x| 0.5 * (x[0] + x[1])).collect();
+            let mut prof = Vec::with_capacity(pieces.len());
+            for (j, pc) in pieces.iter().enumerate() {
+                let x0 = wb[pc.a];
+                let x1 = pieces.get(j + 1).map_or(1.0, |q| wb[q.a]);
+                if x1 <= x0 {
+                    prof.clear();
+                    break;
+                }
+                let f: Vec<f64> = mids
+                    .iter()
+                    .filter(|&&y| y > x0 + margin && y < x1 - margin)
+                    .map(|&y| (y - x0) / (x1 - x0))
+                    .collect();
+                prof.push(f);
+            }
+            if prof.len() != pieces.len()
+                || prof.iter().any(|f| {
+                    f.windows(2).any(|x| x[1] <= x[0]) || f.iter().any(|&y| !(y > 0.0 && y < 1.0))
+                })
+            {
+                continue;
+            }
+            let pl = &mut plans[eu];
+            if let Some(ps) = pl.pieces.as_mut() {
+                for (pc, f) in ps.iter_mut().zip(&prof) {
+                    pc.n = f.len() as u32 + 1;
+                }
+            }
+            pl.profile = Some(prof);
+            done[eu] = true;
+            for &fe in &sides[a] {
+                done[fe as usize] = true;
             }
         }
     }

@@ -37,12 +37,14 @@
 //! **Narrow faces.** A face narrower than `H` cannot hold well-shaped triangles of size `H`
 //! (a strip 3 wide meshed at 8 gives 20° slivers). Its width `w` is estimated as `2A/P` (area
 //! over the length of all its loops: the width of a strip, the radius of a disk, the width of a
-//! ring), and where `2w` ([`NARROW_FACE_FACTOR`]) is below `H` its nodes are fine sources at
-//! `2w` (right-angled triangles across a strip; `w` for a face with cut edges, half of a tube,
-//! whose chords would coincide with the other half's), so the face is meshed at
-//! its width and its neighbours grade up from it. A face with frozen edges is capped at no less
-//! than their largest spacing (a one-element flange between a frozen edge and a free one meshes
-//! best with the free side at the frozen spacing, not finer).
+//! ring), and where `1.5w` ([`NARROW_FACE_FACTOR`] × `w / 2`,
+//! [`RemeshOptions::narrow_face_factor`]) is below `H` its nodes are fine sources at `1.5w` (a
+//! row of isosceles triangles across a strip whose sides the discretizer staggers; `2w` in
+//! the quad modes, rectangles of 2:1; `w` for a face with cut edges, half of a tube, whose
+//! chords would coincide with the other half's), so the face is meshed at its width and its
+//! neighbours grade up from it. A face with frozen edges is capped at no less than their largest
+//! spacing (a one-element flange between a frozen edge and a free one meshes best with the free
+//! side at the frozen spacing, staggered for triangles, not finer).
 //!
 //! **Short segments.** A virtual edge shorter than the field between two kept nodes (a corner
 //! next to a corner, a hard node near a corner: the input's own short edge) cannot be resampled
@@ -173,10 +175,21 @@ pub const DEFAULT_TRANSITION: f64 = crate::defs::DEFAULT_TRANSITION;
 /// target size are collapsed (an element across one bends by at most that fraction of its size).
 pub const DEFAULT_SLIVER_RATIO: f64 = crate::defs::DEFAULT_SLIVER_RATIO;
 
-/// A face narrower than the target is meshed at `NARROW_FACE_FACTOR · A / P` (its area over its
-/// loops' length): 4 gives twice the width of a strip (right-angled triangles across it, scaled
-/// Jacobian 0.82) and the diameter of a disk.
-pub const NARROW_FACE_FACTOR: f64 = 4.0;
+/// Default [`RemeshOptions::narrow_face_factor`] (triangles): a face narrower than the target is
+/// meshed at `NARROW_FACE_FACTOR · A / P` (its area over its loops' length). 3 gives a strip
+/// one and a half times its width along it: with its sides staggered
+/// ([`crate::systems::discretize::DiscretizeOptions::stagger_sides`]) the triangles across are
+/// isosceles at 0.92. Measured on the shared decks' 28 triangle rows, with the staggering: 4
+/// (right-angled pairs at 0.82) lowered wingbox 2× whole from 0.906 to 0.883 and lever 2× from
+/// 0.872 to 0.866; 2.31 (equilateral) added 21–33 % elements on W1000, lever and wingbox at 2×
+/// for means within ±0.01 and lower minima (W1000 0.489 → 0.472, lever 0.389 → 0.313).
+pub const NARROW_FACE_FACTOR: f64 = 3.0;
+/// [`RemeshOptions::narrow_face_factor`] in the quad modes: twice a strip's width, so its
+/// triangles pair into rectangles of 2:1. Measured against 3 on the shared decks' quad rows:
+/// quad-dominant lever 1× mean 0.891 (3: 0.884), W1000 1× 0.924 (0.921), wingbox 0.946 (0.959);
+/// all-quad lever 1× min 0.284 (3: 0.361), but W1000 by part kept 1 triangle (3: 3, in two
+/// crescent faces) and W1000 1× whole's min was 0.405 (0.369).
+pub const NARROW_FACE_FACTOR_QUAD: f64 = 4.0;
 /// The 3D flips and smoothing leave alone triangles (and stars) whose scaled Jacobian is at least
 /// this: they are good already, and most of the mesh is.
 pub const IMPROVE_ABOVE: f64 = 0.8;
@@ -211,6 +224,11 @@ pub struct RemeshOptions {
     /// feature chains join a neighbour face before the flattening
     /// ([`crate::systems::slivers`]; 0: off). Default [`DEFAULT_SLIVER_RATIO`].
     pub sliver_ratio: f64,
+    /// A face narrower than the target is meshed at this factor times its area over its
+    /// perimeter (dimensionless; see the module docs, "Narrow faces"). Default `None`:
+    /// [`NARROW_FACE_FACTOR`] (3, one and a half times a strip's width) for triangles,
+    /// [`NARROW_FACE_FACTOR_QUAD`] (4) when [`RemeshOptions::quad`] is set.
+    pub narrow_face_factor: Option<f64>,
     /// Partitioner options (used again when a face is recut for the flattening).
     pub partition: PartitionOptions,
     /// Flattening options.
@@ -233,6 +251,7 @@ impl Default for RemeshOptions {
             raise_mean: true,
             slide_passes: crate::systems::slide::SLIDE_PASSES,
             sliver_ratio: DEFAULT_SLIVER_RATIO,
+            narrow_face_factor: None,
             partition: PartitionOptions::default(),
             flatten: FlattenOptions::default(),
             discretize: DiscretizeOptions::default(),
@@ -267,17 +286,20 @@ fn key(x: f64) -> u64 {
 impl SizeField {
     /// Build the field of a patch: sources are the nodes of `input.frozen_edges`, and the nodes
     /// of faces narrower than the target (see the module docs).
+    /// Narrow faces are meshed at [`NARROW_FACE_FACTOR`] times their area over their perimeter.
     pub fn build(input: &PartitionInput, p: &Partitioned, target: f64, transition: f64) -> Self {
-        Self::build_with(input, p, target, transition, &[])
+        Self::build_with(input, p, target, transition, NARROW_FACE_FACTOR, &[])
     }
 
-    /// [`SizeField::build`] with extra fine sources: node and size (a boundary the discretizer
-    /// had to refine, whose spacing the face interior must grade from).
+    /// [`SizeField::build`] with the narrow faces' factor `narrow`
+    /// ([`RemeshOptions::narrow_face_factor`]) and extra fine sources: node and size (a boundary
+    /// the discretizer had to refine, whose spacing the face interior must grade from).
     pub fn build_with(
         input: &PartitionInput,
         p: &Partitioned,
         target: f64,
         transition: f64,
+        narrow: f64,
         extra: &[(NodeIdx, f64)],
     ) -> Self {
         let mesh = &p.mesh;
@@ -331,7 +353,7 @@ impl SizeField {
                     })
                 })
             });
-            let factor = if cut { 2.0 } else { NARROW_FACE_FACTOR };
+            let factor = if cut { 2.0 } else { narrow };
             let c = (factor * vf.area / perimeter).max(frozen_h);
             if !(c.is_finite() && c > 0.0 && c < target) {
                 continue;
@@ -1554,7 +1576,12 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
         items: p.facets.tris.len(),
     });
     let t = Instant::now();
-    let size = SizeField::build(input, p, o.size, o.transition);
+    let narrow = o.narrow_face_factor.unwrap_or(if o.quad.is_some() {
+        NARROW_FACE_FACTOR_QUAD
+    } else {
+        NARROW_FACE_FACTOR
+    });
+    let size = SizeField::build_with(input, p, o.size, o.transition, narrow, &[]);
     stages.push(StageTime {
         name: "size field".into(),
         seconds: t.elapsed().as_secs_f64(),
@@ -1578,7 +1605,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
     let mut discretized = if sources.is_empty() {
         discretized
     } else {
-        let size = SizeField::build_with(input, p, o.size, o.transition, &sources);
+        let size = SizeField::build_with(input, p, o.size, o.transition, narrow, &sources);
         discretize_faces(
             input,
             p,
@@ -1591,7 +1618,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
     let size = if sources.is_empty() {
         size
     } else {
-        SizeField::build_with(input, p, o.size, o.transition, &sources)
+        SizeField::build_with(input, p, o.size, o.transition, narrow, &sources)
     };
     stages.push(StageTime {
         name: "discretize".into(),

@@ -540,3 +540,70 @@ fn the_mean_raising_moves_raise_every_faces_quality_sum_and_keep_its_worst() {
         assert!(raised >= 10, "{raised} of {} faces raised", off.faces.len());
     }
 }
+
+#[test]
+fn the_sides_of_one_row_strips_are_staggered_so_their_triangles_are_isosceles() {
+    // wingbox at H = 6 by part: flanges one wide between a frozen part boundary spaced 3 and a
+    // fold line; sampled alone the fold line's points fall opposite the frozen nodes and the
+    // row is right-angled pairs (3 x 1, scaled Jacobian 0.37)
+    let run = |stagger: bool| {
+        let mut deck =
+            orphan_remesh::io::read(&common::fixture("real/wingbox_stitched_together-000.bdf"))
+                .unwrap();
+        let defs = orphan_remesh::defs::MeshDefinitions {
+            size: Some(6.0),
+            by_part: true,
+            ..Default::default()
+        };
+        let mut o = orphan_remesh::pipeline::options_from(&defs, 3.0);
+        o.discretize.stagger_sides = stagger;
+        let pr = orphan_remesh::systems::partition::run(&mut deck, &defs, &o.partition).unwrap();
+        let mut p = pr.result.clone();
+        let r = remesh_faces(&pr.input(), &mut p, &o);
+        // per face: min and mean 3D scaled Jacobian, and whether every triangle has its three
+        // corners on the boundary (a row)
+        r.faces
+            .iter()
+            .map(|f| {
+                let FaceOutcome::Meshed(m) = f else {
+                    panic!("a face failed");
+                };
+                let q: Vec<f64> = m
+                    .tris
+                    .iter()
+                    .map(|t| tri_scaled_jacobian(t.map(|k| m.pos[k as usize])))
+                    .collect();
+                let row = !m.tris.is_empty()
+                    && m.points
+                        .iter()
+                        .all(|pt| matches!(pt, FacePoint::Boundary(_)));
+                let lo = q.iter().copied().fold(f64::INFINITY, f64::min);
+                (
+                    lo,
+                    q.iter().sum::<f64>() / q.len().max(1) as f64,
+                    row,
+                    q.len(),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    use orphan_remesh::systems::remesh::FacePoint;
+    let (off, on) = (run(false), run(true));
+    assert_eq!(off.len(), on.len());
+    let rows: Vec<usize> = (0..on.len())
+        .filter(|&f| on[f].2 && on[f].3 >= 20)
+        .collect();
+    for &f in &rows {
+        eprintln!("face {f}: {:?} -> {:?}", off[f], on[f]);
+    }
+    assert!(rows.len() >= 8, "{} strip rows", rows.len());
+    let worst =
+        |v: &[(f64, f64, bool, usize)]| rows.iter().map(|&f| v[f].0).fold(f64::INFINITY, f64::min);
+    let (w0, w1) = (worst(&off), worst(&on));
+    eprintln!("strip rows' worst {w0:.3} -> {w1:.3}");
+    assert!(w1 >= 0.6, "staggered rows' worst {w1}");
+    assert!(
+        w0 < 0.45,
+        "the unstaggered rows were right-angled pairs: {w0}"
+    );
+}
