@@ -70,8 +70,11 @@
 //! strip narrower than the size between two boundary runs whose points face each other) or that
 //! sits in an acute input corner keeps the quality the boundary gives it: the constrained Delaunay
 //! triangulation already maximises the smallest angle over the fixed points, and a new point
-//! there would be closer than `min_distance · size`. The fix for those is upstream (grade the
-//! size to the strip width, stagger the points of the two runs); see `tests/mesh2d_quality.rs`.
+//! there would be closer than `min_distance · size`. The fix for those is upstream: the size
+//! field grades the size to the strip width, and for triangles the discretizer staggers the
+//! points of a one-row strip's two runs
+//! ([`crate::systems::discretize::DiscretizeOptions::stagger_sides`]); see
+//! `tests/mesh2d_quality.rs`.
 //!
 //! **Cost** (release, shared 2-core VM, the 100k triangles of `benches/mesh2d.rs`: 0.26–0.31 s,
 //! of which frontal insertion about 60 %, smoothing 20 %, flips 10 %, checks and report 9 %;
