@@ -34,7 +34,8 @@
 //!   ([`DiscretizeOptions::even_faces`]): parity, then the side matching again, then parity
 //!   once more (a match flips the four-sided face across the bumped edge, which may not match
 //!   in turn). Where the smaller side cannot take segments (frozen), the larger gives them
-//!   back; last, a resampled side opposite a frozen side takes the frozen side's spacing
+//!   back; a strip narrower than its frozen side's spacing matches it whatever the gain
+//!   (`frozen_strips`); last, a resampled side opposite a frozen side takes the frozen side's spacing
 //!   (`profile_sides`), so the grid lines of the mapped mesh, or the rows of the recombined
 //!   triangles, run straight across.
 //! - For triangles, the long sides of a one-row strip (a four-sided face narrower than its side
@@ -758,7 +759,8 @@ fn discretize_refined(
     } else {
         Vec::new()
     };
-    let match_all = |plans: &mut [Plan]| match_sides(plans, vedges, &four, max);
+    let strips = frozen_strips(vedges, &part.faces, &four, pos);
+    let match_all = |plans: &mut [Plan]| match_sides(plans, vedges, &four, &strips, max);
     let even_all = |plans: &mut [Plan]| {
         if o.even_faces {
             even_faces(
@@ -822,7 +824,14 @@ type FourSided = Vec<(u32, Vec<Vec<u32>>, Vec<Vec<bool>>)>;
 /// segments back instead, where the integral per segment stays smallest (any resampled edge,
 /// whatever its other face: fewer segments keep that face within the size field), within the
 /// same limit (wingbox by part at 1×: fold lines graded to 36 segments beside a frozen side of
-/// 32, as the size field grades from the flange's 1-segment ends). Only edges whose faces are
+/// 32, as the size field grades from the flange's 1-segment ends). The limit does not hold
+/// for a pair of sides one of which is all frozen and spaced wider than the face is across
+/// (`frozen_strips`: area over the pair's mean length): no grading fits between that side and
+/// its opposite, whose count the size field took from the fine short ends, so the face can
+/// only be the frozen side's row (car6 by part at 1×: box-section rails 85 wide between frozen
+/// nodes 470 apart and a fold line at 26 segments were jumbles with 470 triangles in all,
+/// quad scaled Jacobian mean 0.872; matched, 128 triangles and 0.882, all-quad mean 0.773 →
+/// 0.844); there only edges whose faces are all four-sided change. Only edges whose faces are
 /// all such faces take segments, so a face that is not four-sided keeps the boundary the size
 /// field gave it (measured: bumping the edges of faces that the mapped mesh then refuses, five
 /// corners in UV, lowered their minima, W1000 0.415 → 0.291 at 0.5×). Frozen edges never
@@ -934,7 +943,61 @@ fn four_sided_faces(
 
 /// Match the opposite sides' segment counts of the faces `four_sided_faces` found (see its
 /// docs), changing only edges whose faces are all four-sided.
-fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32) {
+/// Per four-sided face (as in `four`), per pair of opposite sides ((0, 2), (1, 3)): whether one
+/// of the two is all frozen and spaced wider than the face is across (`match_sides` matches such
+/// a pair whatever the gain).
+fn frozen_strips(
+    vedges: &[VEdge],
+    faces: &[VFace],
+    four: &FourSided,
+    pos: &[DVec3],
+) -> Vec<[bool; 2]> {
+    let length = |e: u32| -> f64 {
+        vedges[e as usize]
+            .nodes
+            .windows(2)
+            .map(|x| match (pos.get(x[0].idx()), pos.get(x[1].idx())) {
+                (Some(a), Some(b)) => a.distance(*b),
+                _ => f64::NAN,
+            })
+            .sum()
+    };
+    four.iter()
+        .map(|(face, sides, _)| {
+            let area = faces.get(*face as usize).map_or(f64::NAN, |f| f.area);
+            let len: Vec<f64> = sides
+                .iter()
+                .map(|s| s.iter().map(|&e| length(e)).sum())
+                .collect();
+            let frozen_spacing = |s: usize| -> Option<f64> {
+                let all = sides[s]
+                    .iter()
+                    .all(|&e| vedges[e as usize].class == EdgeClass::Frozen);
+                let n: usize = sides[s]
+                    .iter()
+                    .map(|&e| vedges[e as usize].edges.len())
+                    .sum();
+                (all && n > 0).then(|| len[s] / n as f64)
+            };
+            [(0, 2), (1, 3)].map(|(a, b)| {
+                let width = area / (0.5 * (len[a] + len[b]));
+                let spacing = frozen_spacing(a)
+                    .into_iter()
+                    .chain(frozen_spacing(b))
+                    .fold(f64::NAN, f64::max);
+                width > 0.0 && width < spacing
+            })
+        })
+        .collect()
+}
+
+fn match_sides(
+    plans: &mut [Plan],
+    vedges: &[VEdge],
+    four: &FourSided,
+    strips: &[[bool; 2]],
+    max: u32,
+) {
     // only edges whose faces are all four-sided take segments: the other faces' boundaries stay
     // as the size field made them
     let four_faces: rustc_hash::FxHashSet<u32> = four.iter().map(|(f, _, _)| *f).collect();
@@ -952,15 +1015,18 @@ fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32)
     };
     for _ in 0..MATCH_SIDES_ROUNDS {
         let mut changed = false;
-        for (_, sides, _) in four {
-            for (a, b) in [(0, 2), (1, 3)] {
+        for ((_, sides, _), strip) in four.iter().zip(strips) {
+            for (pair, (a, b)) in [(0, 2), (1, 3)].into_iter().enumerate() {
                 let (na, nb) = (count(plans, &sides[a]), count(plans, &sides[b]));
                 if na == nb {
                     continue;
                 }
                 let lo = if na < nb { a } else { b };
                 let (nlo, nhi) = (na.min(nb), na.max(nb));
-                if (nhi - nlo) as f64 > MATCH_SIDES_MAX_GAIN * nhi as f64 {
+                // beyond the gain limit only in a frozen strip, and only on edges whose faces
+                // are all four-sided
+                let beyond = (nhi - nlo) as f64 > MATCH_SIDES_MAX_GAIN * nhi as f64;
+                if beyond && !strip[pair] {
                     continue;
                 }
                 // the smaller side cannot take segments (frozen, or shared with a face that is
@@ -980,6 +1046,7 @@ fn match_sides(plans: &mut [Plan], vedges: &[VEdge], four: &FourSided, max: u32)
                             .iter()
                             .copied()
                             .filter(|&e| vedges[e as usize].class != EdgeClass::Frozen)
+                            .filter(|&e| !beyond || bumpable(e))
                             .filter_map(|e| Some((e, plans[e as usize].unbump_target()?.1)))
                             .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)))
                             .map(|(e, _)| e);

@@ -331,6 +331,34 @@ fn quad_only_remesh_of_the_real_decks_is_all_quads_but_where_no_chord_reaches() 
     common::snapshot_settings().bind(|| insta::assert_snapshot!("quad_only_real", snap));
 }
 
+/// Remesh the Nastran deck `text` by part in quad-dominant mode at size `h`; part 1's element
+/// count after, and its quads' corners.
+fn part_1_after_quad_remesh_by_part(text: &str, h: f64) -> (usize, Vec<[DVec3; 4]>) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("deck.bdf");
+    std::fs::write(&path, text).unwrap();
+    let mut deck = orphan_remesh::io::read(&path).unwrap();
+    let defs = MeshDefinitions {
+        by_part: true,
+        ..quad_defs(h)
+    };
+    let r = pipeline::remesh(&mut deck, &defs, |_| {}).unwrap();
+    assert_eq!(r.result, "remeshed");
+    let after = SurfaceView::build(&deck, |_| true);
+    let part: Vec<usize> = (0..after.elems.len())
+        .filter(|&k| after.parts[k] == 1)
+        .collect();
+    let quads = part
+        .iter()
+        .filter(|&&k| after.elems[k].len() == 4)
+        .map(|&k| {
+            let c = after.elems[k].corners();
+            [0, 1, 2, 3].map(|m| after.positions[c[m].idx()])
+        })
+        .collect();
+    (part.len(), quads)
+}
+
 /// A flange one element wide: a vertical strip (part 1, 1.5 high) on the edge of a plate (part
 /// 2), the two joined along a line of unevenly spaced nodes. By part, that line is frozen; the
 /// flange's free top edge is resampled. It takes the frozen line's spacing (each top node above
@@ -370,30 +398,9 @@ fn a_flange_one_element_wide_takes_its_frozen_sides_spacing_as_one_row_of_quads(
         e += 1;
     }
     s += "PSHELL,1,1,1.\nPSHELL,2,1,1.\nMAT1,1,210000.,,0.3\nENDDATA\n";
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("flange.bdf");
-    std::fs::write(&path, s).unwrap();
-    let mut deck = orphan_remesh::io::read(&path).unwrap();
-    let defs = MeshDefinitions {
-        by_part: true,
-        ..quad_defs(3.0)
-    };
-    let r = pipeline::remesh(&mut deck, &defs, |_| {}).unwrap();
-    assert_eq!(r.result, "remeshed");
-    let after = SurfaceView::build(&deck, |_| true);
-    let flange: Vec<usize> = (0..after.elems.len())
-        .filter(|&k| after.parts[k] == 1)
-        .collect();
-    let quads: Vec<[DVec3; 4]> = flange
-        .iter()
-        .filter(|&&k| after.elems[k].len() == 4)
-        .map(|&k| {
-            let c = after.elems[k].corners();
-            [0, 1, 2, 3].map(|m| after.positions[c[m].idx()])
-        })
-        .collect();
+    let (flange, quads) = part_1_after_quad_remesh_by_part(&s, 3.0);
     assert_eq!(
-        (flange.len(), quads.len()),
+        (flange, quads.len()),
         (n, n),
         "the flange is one row of {n} quads"
     );
@@ -410,6 +417,89 @@ fn a_flange_one_element_wide_takes_its_frozen_sides_spacing_as_one_row_of_quads(
                 "top node at x = {} is off the frozen spacing",
                 p.x
             );
+        }
+    }
+}
+
+/// A flange two elements high (part 1, 1.5 high) between a plate (part 2) whose frozen line is
+/// spaced 6 and two end caps (part 3) whose frozen ends are spaced 0.75, remeshed by part at
+/// H = 1.5: graded from its ends, the free top edge took more segments than the frozen line
+/// beside it, further apart than the side matching's gain limit allows, and the flange was a
+/// jumble of 8 quads and 6 triangles (quad scaled Jacobian 0.47; car6 by part at 1×: 470
+/// triangles, most of them in such strips of its box-section rails). A strip narrower than its
+/// frozen side's spacing takes that side's count whatever the gain: the input's 6 × 2 grid of
+/// rectangles.
+#[test]
+fn a_strip_narrower_than_its_frozen_sides_spacing_takes_its_count_and_is_a_grid() {
+    let (n, step) = (6usize, 6.0);
+    let xs: Vec<f64> = (0..=n).map(|i| step * i as f64).collect();
+    let mut s = String::from("BEGIN BULK\n");
+    let grid = |s: &mut String, id: usize, p: [f64; 3]| {
+        *s += &format!("GRID,{id},,{},{},{}\n", p[0], p[1], p[2]);
+    };
+    // plate rows y = -6, -3, 0 (ids 1..), flange rows z = 0.75, 1.5 (ids 1001.., 1101..),
+    // end caps at y = 1 (ids 2001.., 2011..)
+    for (j, y) in [-6.0, -3.0, 0.0].iter().enumerate() {
+        for (i, &x) in xs.iter().enumerate() {
+            grid(&mut s, 1 + i + (n + 1) * j, [x, *y, 0.0]);
+        }
+    }
+    for (k, z) in [0.75, 1.5].iter().enumerate() {
+        for (i, &x) in xs.iter().enumerate() {
+            grid(&mut s, 1001 + 100 * k + i, [x, 0.0, *z]);
+        }
+    }
+    for (c, x) in [0.0, xs[n]].iter().enumerate() {
+        for (k, z) in [0.0, 0.75, 1.5].iter().enumerate() {
+            grid(&mut s, 2001 + 10 * c + k, [*x, 1.0, *z]);
+        }
+    }
+    let mut e = 1;
+    let mut quad = |s: &mut String, pid: u32, q: [usize; 4]| {
+        *s += &format!("CQUAD4,{e},{pid},{},{},{},{}\n", q[0], q[1], q[2], q[3]);
+        e += 1;
+    };
+    for j in 0..2 {
+        for i in 0..n {
+            let a = 1 + i + (n + 1) * j;
+            quad(&mut s, 2, [a, a + 1, a + n + 2, a + n + 1]);
+        }
+    }
+    let rows: [Vec<usize>; 3] = [
+        (0..=n).map(|i| 1 + (n + 1) * 2 + i).collect(),
+        (0..=n).map(|i| 1001 + i).collect(),
+        (0..=n).map(|i| 1101 + i).collect(),
+    ];
+    for k in 0..2 {
+        for i in 0..n {
+            let q = [
+                rows[k][i],
+                rows[k][i + 1],
+                rows[k + 1][i + 1],
+                rows[k + 1][i],
+            ];
+            quad(&mut s, 1, q);
+        }
+    }
+    for (c, i) in [0, n].into_iter().enumerate() {
+        for k in 0..2 {
+            let cap = 2001 + 10 * c + k;
+            quad(&mut s, 3, [rows[k][i], cap, cap + 1, rows[k + 1][i]]);
+        }
+    }
+    s += "PSHELL,1,1,1.\nPSHELL,2,1,1.\nPSHELL,3,1,1.\nMAT1,1,210000.,,0.3\nENDDATA\n";
+    let (flange, quads) = part_1_after_quad_remesh_by_part(&s, 1.5);
+    assert_eq!(
+        (flange, quads.len()),
+        (2 * n, 2 * n),
+        "the flange is the {n} x 2 grid"
+    );
+    for q in &quads {
+        let sj = quad_scaled_jacobian(*q);
+        assert!(sj > 0.999, "a flange quad of scaled Jacobian {sj}: {q:?}");
+        for p in q {
+            let near = xs.iter().map(|x| (x - p.x).abs()).fold(f64::MAX, f64::min);
+            assert!(near < 1e-9, "node at x = {} is off the frozen spacing", p.x);
         }
     }
 }
