@@ -35,11 +35,12 @@
 //!   once more (a match flips the four-sided face across the bumped edge, which may not match
 //!   in turn). Where the smaller side cannot take segments (frozen), the larger gives them
 //!   back; a strip narrower than its frozen side's spacing matches it whatever the gain
-//!   (`frozen_strips`); last, a resampled side opposite a frozen side takes the frozen side's spacing
-//!   (`profile_sides`), so the grid lines of the mapped mesh, or the rows of the recombined
-//!   triangles, run straight across.
-//! - For triangles, the long sides of a one-row strip (a four-sided face narrower than its side
-//!   spacing) are staggered instead ([`DiscretizeOptions::stagger_sides`]): a side that is one
+//!   (`frozen_strips`); last, a resampled side opposite a frozen side takes the frozen side's
+//!   spacing (`profile_sides`), so the grid lines of the mapped mesh, or the rows of the
+//!   recombined triangles, run straight across.
+//! - For triangles, the counts are matched the same way, then the long sides of a one-row
+//!   strip (a four-sided face narrower than its side spacing) are staggered instead of
+//!   profiled ([`DiscretizeOptions::stagger_sides`]): a side that is one
 //!   resampled virtual edge takes its points halfway between those opposite it, so the row
 //!   holds isosceles triangles, not right-angled pairs (`stagger_sides`).
 //!
@@ -127,7 +128,11 @@ pub struct DiscretizeOptions {
     pub even_doubled: bool,
     /// Give the opposite sides of every four-sided face the same number of segments where its
     /// free and feature edges allow it (`match_sides`), so the face can take a mapped quad grid
-    /// ([`crate::systems::quad::mapped`]). Default false (on for the quad modes).
+    /// ([`crate::systems::quad::mapped`]), and a resampled side opposite a frozen one the frozen
+    /// spacing (`profile_sides`). Default false (on for the quad modes). The count matching
+    /// alone also runs with [`DiscretizeOptions::stagger_sides`], before the staggering
+    /// (measured without it for triangles: wingbox by part 2× min 0.641 → 0.570, hinge 2×
+    /// mean 0.875 → 0.871).
     pub match_sides: bool,
     /// Stagger the two long sides of every one-row strip (a four-sided face narrower than its
     /// side spacing): a side that is one resampled virtual edge takes its points halfway
@@ -760,6 +765,7 @@ fn discretize_refined(
         Vec::new()
     };
     let strips = frozen_strips(vedges, &part.faces, &four, pos);
+    // the count matching runs for both (see `DiscretizeOptions::match_sides`)
     let match_all = |plans: &mut [Plan]| match_sides(plans, vedges, &four, &strips, max);
     let even_all = |plans: &mut [Plan]| {
         if o.even_faces {
