@@ -836,8 +836,11 @@ type FourSided = Vec<(u32, Vec<Vec<u32>>, Vec<Vec<bool>>)>;
 /// its opposite, whose count the size field took from the fine short ends, so the face can
 /// only be the frozen side's row (car6 by part at 1×: box-section rails 85 wide between frozen
 /// nodes 470 apart and a fold line at 26 segments were jumbles with 470 triangles in all,
-/// quad scaled Jacobian mean 0.872; matched, 128 triangles and 0.882, all-quad mean 0.773 →
-/// 0.844); there only edges whose faces are all four-sided change. Only edges whose faces are
+/// quad scaled Jacobian 0.172 / 0.872; matched, 78 triangles and 0.292 / 0.895, all-quad
+/// mean 0.773 → 0.867). The face across such an edge takes the coarse spacing too (car6's
+/// web beside a rail's flange, whose hard nodes pin it at the input's spacing anyway; giving
+/// back only on edges whose faces are all four-sided left 128 triangles and 0.213 / 0.882).
+/// Only edges whose faces are
 /// all such faces take segments, so a face that is not four-sided keeps the boundary the size
 /// field gave it (measured: bumping the edges of faces that the mapped mesh then refuses, five
 /// corners in UV, lowered their minima, W1000 0.415 → 0.291 at 0.5×). Frozen edges never
@@ -1029,10 +1032,8 @@ fn match_sides(
                 }
                 let lo = if na < nb { a } else { b };
                 let (nlo, nhi) = (na.min(nb), na.max(nb));
-                // beyond the gain limit only in a frozen strip, and only on edges whose faces
-                // are all four-sided
-                let beyond = (nhi - nlo) as f64 > MATCH_SIDES_MAX_GAIN * nhi as f64;
-                if beyond && !strip[pair] {
+                // beyond the gain limit only in a frozen strip
+                if (nhi - nlo) as f64 > MATCH_SIDES_MAX_GAIN * nhi as f64 && !strip[pair] {
                     continue;
                 }
                 // the smaller side cannot take segments (frozen, or shared with a face that is
@@ -1052,7 +1053,6 @@ fn match_sides(
                             .iter()
                             .copied()
                             .filter(|&e| vedges[e as usize].class != EdgeClass::Frozen)
-                            .filter(|&e| !beyond || bumpable(e))
                             .filter_map(|e| Some((e, plans[e as usize].unbump_target()?.1)))
                             .min_by(|x, y| x.1.total_cmp(&y.1).then(x.0.cmp(&y.0)))
                             .map(|(e, _)| e);
