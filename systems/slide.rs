@@ -17,7 +17,7 @@
 //! move. The positions tried are [`SLIDE_SAMPLES`] evenly spaced ones between the neighbours,
 //! then the same number around the best of them at a quarter of the spacing; a move is taken
 //! when the worst quality over the point's elements in every face rises (and neither that of
-//! its quads nor that of its triangles drops), every element stays counter-clockwise (a
+//! its quads nor that of its triangles drops, nor its quads' plain scaled Jacobian), every element stays counter-clockwise (a
 //! triangle) or strictly convex (a quad) in its face's UV (exact `orient2d`) and none turns
 //! against its template facet. Points of cut edges (their own smoothing, off the polyline) and of doubled
 //! faces (whose copies must stay coincident) stay. Points in (virtual edge, index) order,
@@ -53,12 +53,14 @@ struct Holder {
 /// A position tried: worst quality, mesh edge, parameter, 3D position, UV per copy.
 type Trial = (Worst, u32, f64, DVec3, SmallVec<[DVec2; 2]>);
 
-/// The worst quality of a point's elements: of all, of its quads, of its triangles.
+/// The worst quality of a point's elements: of all, of its quads, of its triangles, and the
+/// worst plain scaled Jacobian of its quads.
 #[derive(Clone, Copy, Debug)]
 struct Worst {
     all: f64,
     quads: f64,
     tris: f64,
+    quad_sj: f64,
 }
 
 impl Default for Worst {
@@ -67,23 +69,32 @@ impl Default for Worst {
             all: f64::INFINITY,
             quads: f64::INFINITY,
             tris: f64::INFINITY,
+            quad_sj: f64::INFINITY,
         }
     }
 }
 
 impl Worst {
-    fn add(&mut self, quad: bool, q: f64) {
+    /// An element of quality `q`; for a quad also its plain scaled Jacobian `sj`.
+    fn add(&mut self, quad: bool, q: f64, sj: f64) {
         self.all = self.all.min(q);
         if quad {
             self.quads = self.quads.min(q);
+            self.quad_sj = self.quad_sj.min(sj);
         } else {
             self.tris = self.tris.min(q);
         }
     }
     /// The worst of all rises, and neither the worst quad nor the worst triangle drops (a
-    /// quad is not traded for a triangle, nor a triangle for a quad).
+    /// quad is not traded for a triangle, nor a triangle for a quad), nor the worst quad's
+    /// plain scaled Jacobian: the quad measure caps a long thin quad at its side ratio, and
+    /// without this a row of rectangles a frozen side spaced them into (car6 by part at 1×:
+    /// 430 × 42, scaled Jacobian 1) was skewed to 0.33 to shorten its longest quad.
     fn better_than(&self, o: &Worst) -> bool {
-        self.all > o.all + 1e-9 && self.quads >= o.quads && self.tris >= o.tris
+        self.all > o.all + 1e-9
+            && self.quads >= o.quads
+            && self.tris >= o.tris
+            && self.quad_sj >= o.quad_sj
     }
 }
 
@@ -335,12 +346,14 @@ pub fn slide_edge_points(
                         if !convex {
                             return None;
                         }
-                        let (normal, tmpl, quality) = if e < nt {
+                        let (normal, tmpl, quality, sj) = if e < nt {
                             let c = [x3[0], x3[1], x3[2]];
+                            let sj = tri_scaled_jacobian(c);
                             (
                                 (c[1] - c[0]).cross(c[2] - c[0]),
                                 m.facet.get(e).copied().unwrap_or(0),
-                                tri_scaled_jacobian(c),
+                                sj,
+                                sj,
                             )
                         } else {
                             let c = [x3[0], x3[1], x3[2], x3[3]];
@@ -348,12 +361,13 @@ pub fn slide_edge_points(
                                 (c[2] - c[0]).cross(c[3] - c[1]),
                                 m.quad_facet.get(e - nt).copied().unwrap_or(0),
                                 crate::systems::quad::quad_quality(c),
+                                crate::quality::quad_scaled_jacobian(c),
                             )
                         };
                         if normal.dot(normal_of(tmpl)) <= 0.0 {
                             return None;
                         }
-                        q.add(e >= nt, quality);
+                        q.add(e >= nt, quality, sj);
                     }
                 }
                 Some(q)

@@ -331,9 +331,8 @@ fn quad_only_remesh_of_the_real_decks_is_all_quads_but_where_no_chord_reaches() 
     common::snapshot_settings().bind(|| insta::assert_snapshot!("quad_only_real", snap));
 }
 
-/// Remesh the Nastran deck `text` by part in quad-dominant mode at size `h`; part 1's element
-/// count after, and its quads' corners.
-fn part_1_after_quad_remesh_by_part(text: &str, h: f64) -> (usize, Vec<[DVec3; 4]>) {
+/// Remesh the Nastran deck `text` by part in quad-dominant mode at size `h`: the deck after.
+fn remeshed_by_part(text: &str, h: f64) -> SurfaceView {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("deck.bdf");
     std::fs::write(&path, text).unwrap();
@@ -344,9 +343,13 @@ fn part_1_after_quad_remesh_by_part(text: &str, h: f64) -> (usize, Vec<[DVec3; 4
     };
     let r = pipeline::remesh(&mut deck, &defs, |_| {}).unwrap();
     assert_eq!(r.result, "remeshed");
-    let after = SurfaceView::build(&deck, |_| true);
+    SurfaceView::build(&deck, |_| true)
+}
+
+/// Part `pid`'s element count in `after`, and its quads' corners.
+fn part_quads(after: &SurfaceView, pid: u64) -> (usize, Vec<[DVec3; 4]>) {
     let part: Vec<usize> = (0..after.elems.len())
-        .filter(|&k| after.parts[k] == 1)
+        .filter(|&k| after.parts[k] == pid)
         .collect();
     let quads = part
         .iter()
@@ -398,7 +401,7 @@ fn a_flange_one_element_wide_takes_its_frozen_sides_spacing_as_one_row_of_quads(
         e += 1;
     }
     s += "PSHELL,1,1,1.\nPSHELL,2,1,1.\nMAT1,1,210000.,,0.3\nENDDATA\n";
-    let (flange, quads) = part_1_after_quad_remesh_by_part(&s, 3.0);
+    let (flange, quads) = part_quads(&remeshed_by_part(&s, 3.0), 1);
     assert_eq!(
         (flange, quads.len()),
         (n, n),
@@ -488,7 +491,7 @@ fn a_strip_narrower_than_its_frozen_sides_spacing_takes_its_count_and_is_a_grid(
         }
     }
     s += "PSHELL,1,1,1.\nPSHELL,2,1,1.\nPSHELL,3,1,1.\nMAT1,1,210000.,,0.3\nENDDATA\n";
-    let (flange, quads) = part_1_after_quad_remesh_by_part(&s, 1.5);
+    let (flange, quads) = part_quads(&remeshed_by_part(&s, 1.5), 1);
     assert_eq!(
         (flange, quads.len()),
         (2 * n, 2 * n),
@@ -502,4 +505,120 @@ fn a_strip_narrower_than_its_frozen_sides_spacing_takes_its_count_and_is_a_grid(
             assert!(near < 1e-9, "node at x = {} is off the frozen spacing", p.x);
         }
     }
+}
+
+/// A U channel (part 1: two walls and a top, each two elements across, 1.5 wide) on two plates
+/// (part 2, 3 wide) with end caps (part 3), its frozen lines spaced 6 but the last 12, remeshed
+/// by part at H = 1.5. Every strip takes its frozen side's spacing (the folds and the plates'
+/// free edges are profiled) and is a grid of rectangles; the boundary sliding then skewed the
+/// plates to 0.80 to shorten their long end quad, since its quad measure caps a long thin quad
+/// at its side ratio (car6 by part: its rails' rows of 430 x 42 rectangles went to 0.33). A
+/// slide never lowers a quad's plain scaled Jacobian now.
+#[test]
+fn the_boundary_sliding_does_not_skew_rows_of_rectangles_to_shorten_their_longest_quad() {
+    let xs = [0.0, 6.0, 12.0, 18.0, 24.0, 30.0, 42.0];
+    let sec = [
+        (0.0, 0.0),
+        (0.0, 0.75),
+        (0.0, 1.5),
+        (0.75, 1.5),
+        (1.5, 1.5),
+        (1.5, 0.75),
+        (1.5, 0.0),
+    ];
+    let mut els: Vec<(u32, [[f64; 3]; 4])> = Vec::new();
+    for w in xs.windows(2) {
+        let (x0, x1) = (w[0], w[1]);
+        for k in 0..sec.len() - 1 {
+            let (a, b) = (sec[k], sec[k + 1]);
+            els.push((
+                1,
+                [
+                    [x0, a.0, a.1],
+                    [x1, a.0, a.1],
+                    [x1, b.0, b.1],
+                    [x0, b.0, b.1],
+                ],
+            ));
+        }
+        els.push((
+            2,
+            [
+                [x0, -3.0, 0.0],
+                [x1, -3.0, 0.0],
+                [x1, 0.0, 0.0],
+                [x0, 0.0, 0.0],
+            ],
+        ));
+        els.push((
+            2,
+            [
+                [x0, 1.5, 0.0],
+                [x1, 1.5, 0.0],
+                [x1, 4.5, 0.0],
+                [x0, 4.5, 0.0],
+            ],
+        ));
+    }
+    for (x, dx) in [(xs[0], -1.0), (xs[6], 1.0)] {
+        for k in 0..sec.len() - 1 {
+            let (a, b) = (sec[k], sec[k + 1]);
+            let q = [
+                [x, a.0, a.1],
+                [x, b.0, b.1],
+                [x + dx, b.0, b.1],
+                [x + dx, a.0, a.1],
+            ];
+            els.push((
+                3,
+                if dx > 0.0 {
+                    q
+                } else {
+                    [q[0], q[3], q[2], q[1]]
+                },
+            ));
+        }
+    }
+    let mut ids: Vec<[f64; 3]> = Vec::new();
+    let mut id = |p: [f64; 3]| match ids.iter().position(|q| *q == p) {
+        Some(i) => i + 1,
+        None => {
+            ids.push(p);
+            ids.len()
+        }
+    };
+    let cards: Vec<String> = els
+        .iter()
+        .enumerate()
+        .map(|(e, (pid, q))| {
+            let n = q.map(&mut id);
+            format!(
+                "CQUAD4,{},{pid},{},{},{},{}\n",
+                e + 1,
+                n[0],
+                n[1],
+                n[2],
+                n[3]
+            )
+        })
+        .collect();
+    let mut s = String::from("BEGIN BULK\n");
+    for (i, p) in ids.iter().enumerate() {
+        s += &format!("GRID,{},,{},{},{}\n", i + 1, p[0], p[1], p[2]);
+    }
+    s += &cards.concat();
+    s += "PSHELL,1,1,1.\nPSHELL,2,1,1.\nPSHELL,3,1,1.\nMAT1,1,210000.,,0.3\nENDDATA\n";
+    let after = remeshed_by_part(&s, 1.5);
+    let mut counts = Vec::new();
+    for pid in [1, 2] {
+        let (n, quads) = part_quads(&after, pid);
+        assert_eq!(n, quads.len(), "a triangle in part {pid}");
+        for q in &quads {
+            let sj = quad_scaled_jacobian(*q);
+            assert!(sj > 0.999, "part {pid} quad of scaled Jacobian {sj}: {q:?}");
+        }
+        counts.push(n);
+    }
+    // the channel's three strips and the two plates: 6 x 2 each
+    assert_eq!(counts, [36, 24]);
 }
