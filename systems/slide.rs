@@ -54,13 +54,13 @@ struct Holder {
 type Trial = (Worst, u32, f64, DVec3, SmallVec<[DVec2; 2]>);
 
 /// The worst quality of a point's elements: of all, of its quads, of its triangles, and the
-/// worst plain scaled Jacobian of its quads.
+/// worst plain scaled Jacobian of all (a quad's quality is capped at its side ratio).
 #[derive(Clone, Copy, Debug)]
 struct Worst {
     all: f64,
     quads: f64,
     tris: f64,
-    quad_sj: f64,
+    plain: f64,
 }
 
 impl Default for Worst {
@@ -69,32 +69,35 @@ impl Default for Worst {
             all: f64::INFINITY,
             quads: f64::INFINITY,
             tris: f64::INFINITY,
-            quad_sj: f64::INFINITY,
+            plain: f64::INFINITY,
         }
     }
 }
 
 impl Worst {
-    /// An element of quality `q`; for a quad also its plain scaled Jacobian `sj`.
+    /// An element of quality `q` and plain scaled Jacobian `sj`.
     fn add(&mut self, quad: bool, q: f64, sj: f64) {
         self.all = self.all.min(q);
+        self.plain = self.plain.min(sj);
         if quad {
             self.quads = self.quads.min(q);
-            self.quad_sj = self.quad_sj.min(sj);
         } else {
             self.tris = self.tris.min(q);
         }
     }
     /// The worst of all rises, and neither the worst quad nor the worst triangle drops (a
-    /// quad is not traded for a triangle, nor a triangle for a quad), nor the worst quad's
-    /// plain scaled Jacobian: the quad measure caps a long thin quad at its side ratio, and
-    /// without this a row of rectangles a frozen side spaced them into (car6 by part at 1×:
-    /// 430 × 42, scaled Jacobian 1) was skewed to 0.33 to shorten its longest quad.
+    /// quad is not traded for a triangle, nor a triangle for a quad), nor the worst plain
+    /// scaled Jacobian: the quad measure caps a long thin quad at its side ratio, and without
+    /// this a row of rectangles a frozen side spaced them into (car6 by part at 1×: 430 × 42,
+    /// scaled Jacobian 1) was skewed to 0.33 to shorten its longest quad. (Holding each quad's
+    /// own scaled Jacobian instead blocked moves that raised a poor triangle beside good
+    /// quads: W1000 quad-dominant by part at 2× min 0.260 → 0.129, where this gives 0.316;
+    /// but it met car6 by part at 0.5×, quad min 0.400, where this gives 0.367.)
     fn better_than(&self, o: &Worst) -> bool {
         self.all > o.all + 1e-9
             && self.quads >= o.quads
             && self.tris >= o.tris
-            && self.quad_sj >= o.quad_sj
+            && self.plain >= o.plain
     }
 }
 
