@@ -818,33 +818,31 @@ pub const MATCH_SIDES_MAX_GAIN: f64 = 0.2;
 /// Each four-sided face with its four sides, runs of virtual edges from one corner to the next.
 type FourSided = Vec<(u32, Vec<Vec<u32>>, Vec<Vec<bool>>)>;
 
-/// **Side matching** for mapped quads (`four_sided_faces` finds the faces, once;
-/// `match_sides` matches their counts, before and after the parity step): a face with one
-/// loop, no hard point and no interior constraint, whose virtual edges meet at exactly four
-/// corners ([`SIDE_CORNER_TURN_DEG`], judged on the 3D directions of the mesh edges at each
-/// junction) and none of whose edges turns by more than that inside it or from end to end,
-/// has four sides; where two opposite sides have different segment counts, the smaller takes
-/// segments where its integral per segment is largest, up to [`MATCH_SIDES_MAX_GAIN`], until
-/// they are equal; when the smaller side has no edge that can take one (it is frozen, or its
-/// edges also bound faces that are not four-sided), the larger side's resampled edges give
-/// segments back instead, where the integral per segment stays smallest (any resampled edge,
-/// whatever its other face: fewer segments keep that face within the size field), within the
-/// same limit (wingbox by part at 1×: fold lines graded to 36 segments beside a frozen side of
-/// 32, as the size field grades from the flange's 1-segment ends). The limit does not hold
-/// for a pair of sides one of which is all frozen and spaced wider than the face is across
-/// (`frozen_strips`: area over the pair's mean length): no grading fits between that side and
-/// its opposite, whose count the size field took from the fine short ends, so the face can
-/// only be the frozen side's row (car6 by part at 1×: box-section rails 85 wide between frozen
-/// nodes 470 apart and a fold line at 26 segments were jumbles with 470 triangles in all,
-/// quad scaled Jacobian 0.172 / 0.872; matched, 78 triangles and 0.292 / 0.895, all-quad
-/// mean 0.773 → 0.867). The face across such an edge takes the coarse spacing too (car6's
-/// web beside a rail's flange, whose hard nodes pin it at the input's spacing anyway; giving
-/// back only on edges whose faces are all four-sided left 128 triangles and 0.213 / 0.882).
-/// Only edges whose faces are
-/// all such faces take segments, so a face that is not four-sided keeps the boundary the size
-/// field gave it (measured: bumping the edges of faces that the mapped mesh then refuses, five
-/// corners in UV, lowered their minima, W1000 0.415 → 0.291 at 0.5×). Frozen edges never
-/// change. [`MATCH_SIDES_ROUNDS`] rounds in face order: deterministic.
+/// **Side matching** for mapped quads (`four_sided_faces` finds the faces, once; `match_sides`
+/// matches their counts, before and after the parity step): a face with one loop, no hard point and
+/// no interior constraint, whose virtual edges meet at exactly four corners
+/// ([`SIDE_CORNER_TURN_DEG`], judged on the 3D directions of the mesh edges at each junction) and
+/// none of whose edges turns by more than that inside it or from end to end, has four sides; where
+/// two opposite sides have different segment counts, the smaller takes segments where its integral
+/// per segment is largest, up to [`MATCH_SIDES_MAX_GAIN`], until they are equal; when the smaller
+/// side has no edge that can take one (it is frozen, or its edges also bound faces that are not
+/// four-sided), the larger side's resampled edges give segments back instead, where the integral
+/// per segment stays smallest (any resampled edge, whatever its other face: fewer segments keep
+/// that face within the size field), within the same limit (wingbox by part at 1×: fold lines
+/// graded to 36 segments beside a frozen side of 32, as the size field grades from the flange's
+/// 1-segment ends). The limit does not hold for a pair of sides one of which is all frozen and
+/// spaced wider than the face is across (`frozen_strips`: area over the pair's mean length): no
+/// grading fits between that side and its opposite, whose count the size field took from the fine
+/// short ends, so the face can only be the frozen side's row (car6 by part at 1×: box-section rails
+/// 85 wide between frozen nodes 470 apart and a fold line at 26 segments were jumbles with 470
+/// triangles in all, quad scaled Jacobian 0.172 / 0.872; matched, 78 triangles and 0.292 / 0.895,
+/// all-quad mean 0.773 → 0.867). The face across such an edge takes the coarse spacing too (car6's
+/// web beside a rail's flange, whose hard nodes pin it at the input's spacing anyway; giving back
+/// only on edges whose faces are all four-sided left 128 triangles and 0.213 / 0.882). Only edges
+/// whose faces are all such faces take segments, so a face that is not four-sided keeps the
+/// boundary the size field gave it (measured: bumping the edges of faces that the mapped mesh then
+/// refuses, five corners in UV, lowered their minima, W1000 0.415 → 0.291 at 0.5×). Frozen edges
+/// never change. [`MATCH_SIDES_ROUNDS`] rounds in face order: deterministic.
 fn four_sided_faces(
     vedges: &[VEdge],
     loops: &[NodeLoop],
@@ -950,8 +948,6 @@ fn four_sided_faces(
     four
 }
 
-/// Match the opposite sides' segment counts of the faces `four_sided_faces` found (see its
-/// docs), changing only edges whose faces are all four-sided.
 /// Per four-sided face (as in `four`), per pair of opposite sides ((0, 2), (1, 3)): whether one
 /// of the two is all frozen and spaced wider than the face is across (`match_sides` matches such
 /// a pair whatever the gain).
@@ -1000,6 +996,9 @@ fn frozen_strips(
         .collect()
 }
 
+/// Match the opposite sides' segment counts of the faces `four_sided_faces` found (see its
+/// docs): segments are added only on edges whose faces are all four-sided, given back on any
+/// resampled edge, within the gain limit unless `strips` says the pair is a frozen strip.
 fn match_sides(
     plans: &mut [Plan],
     vedges: &[VEdge],

@@ -11,17 +11,17 @@
 //! shared by the faces on both sides (two, or more at a non-manifold edge), so it moves once
 //! for all of them, here, after every face is meshed.
 //!
-//! A point moves only along its virtual edge, between its two neighbours on it, so it stays on
-//! the input's feature polyline (a mesh edge at a parameter, as the discretizer placed it,
-//! [`EdgePoint::OnEdge`]) and on the input surface; kept nodes (corners, frozen, hard) never
-//! move. The positions tried are [`SLIDE_SAMPLES`] evenly spaced ones between the neighbours,
-//! then the same number around the best of them at a quarter of the spacing; a move is taken
-//! when the worst quality over the point's elements in every face rises (and neither that of
-//! its quads nor that of its triangles drops, nor its quads' plain scaled Jacobian), every element stays counter-clockwise (a
-//! triangle) or strictly convex (a quad) in its face's UV (exact `orient2d`) and none turns
-//! against its template facet. Points of cut edges (their own smoothing, off the polyline) and of doubled
-//! faces (whose copies must stay coincident) stay. Points in (virtual edge, index) order,
-//! Gauss–Seidel, so the result does not depend on threads.
+//! A point moves only along its virtual edge, between its two neighbours on it, so it stays on the
+//! input's feature polyline (a mesh edge at a parameter, as the discretizer placed it,
+//! [`EdgePoint::OnEdge`]) and on the input surface; kept nodes (corners, frozen, hard) never move.
+//! The positions tried are [`SLIDE_SAMPLES`] evenly spaced ones between the neighbours, then the
+//! same number around the best of them at a quarter of the spacing; a move is taken when the worst
+//! quality over the point's elements in every face rises (and neither that of its quads nor that of
+//! its triangles drops, nor the worst plain scaled Jacobian of all), every element stays
+//! counter-clockwise (a triangle) or strictly convex (a quad) in its face's UV (exact `orient2d`)
+//! and none turns against its template facet. Points of cut edges (their own smoothing, off the
+//! polyline) and of doubled faces (whose copies must stay coincident) stay. Points in (virtual
+//! edge, index) order, Gauss–Seidel, so the result does not depend on threads.
 
 use std::collections::BTreeMap;
 
