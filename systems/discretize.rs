@@ -957,16 +957,7 @@ fn frozen_strips(
     four: &FourSided,
     pos: &[DVec3],
 ) -> Vec<[bool; 2]> {
-    let length = |e: u32| -> f64 {
-        vedges[e as usize]
-            .nodes
-            .windows(2)
-            .map(|x| match (pos.get(x[0].idx()), pos.get(x[1].idx())) {
-                (Some(a), Some(b)) => a.distance(*b),
-                _ => f64::NAN,
-            })
-            .sum()
-    };
+    let length = |e: u32| polyline_length(pos, &vedges[e as usize].nodes);
     four.iter()
         .map(|(face, sides, _)| {
             let area = faces.get(*face as usize).map_or(f64::NAN, |f| f.area);
@@ -1278,14 +1269,7 @@ fn stagger_sides(
                 t[i] = t[i - 1] + pts[i - 1].distance(pts[i]);
             }
             let la = t[n];
-            let lb: f64 = v
-                .nodes
-                .windows(2)
-                .map(|x| match (pos.get(x[0].idx()), pos.get(x[1].idx())) {
-                    (Some(p0), Some(p1)) => p0.distance(*p1),
-                    _ => f64::NAN,
-                })
-                .sum();
+            let lb = polyline_length(pos, &v.nodes);
             let width = vf.area / (0.5 * (la + lb));
             let spacing = la / n as f64;
             let ratio = la.max(lb) / la.min(lb);
@@ -1344,6 +1328,17 @@ fn stagger_sides(
             }
         }
     }
+}
+
+/// 3D length of the polyline through `nodes` (NaN when a position is missing).
+fn polyline_length(pos: &[DVec3], nodes: &[NodeIdx]) -> f64 {
+    nodes
+        .windows(2)
+        .map(|x| match (pos.get(x[0].idx()), pos.get(x[1].idx())) {
+            (Some(a), Some(b)) => a.distance(*b),
+            _ => f64::NAN,
+        })
+        .sum()
 }
 
 /// Cumulative 3D arc length along `nodes` as fractions of the whole (0 first, 1 last); `None`
