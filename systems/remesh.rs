@@ -163,7 +163,7 @@ use crate::systems::partition::{collapse_slivers, PartitionInput, PartitionOptio
 use crate::systems::quad::{
     mapped, point_stars, quad_min_mean, recombine, FaceMap, QuadOptions, QuadReport,
 };
-use crate::systems::slide::{slide_edge_points, SlideReport};
+use crate::systems::slide::{slide_edge_points, SlidePasses, SlideReport};
 use crate::systems::slivers::SliverReport;
 use crate::uvmap::{UvIndex, UvIndexOptions};
 use crate::view::{ElemIdx, NodeIdx};
@@ -220,6 +220,9 @@ pub struct RemeshOptions {
     /// stay where the discretizer put them). Default
     /// [`crate::systems::slide::SLIDE_PASSES`].
     pub slide_passes: usize,
+    /// Mean-raising passes of the boundary sliding, after those (0: off). Default
+    /// [`crate::systems::slide::SLIDE_MEAN_PASSES`].
+    pub slide_mean_passes: usize,
     /// Sliver width as a fraction of `size`: strips of a face narrower than this between two
     /// feature chains join a neighbour face before the flattening
     /// ([`crate::systems::slivers`]; 0: off). Default [`DEFAULT_SLIVER_RATIO`].
@@ -250,6 +253,7 @@ impl Default for RemeshOptions {
             smoothing_passes: DEFAULT_SMOOTHING_PASSES,
             raise_mean: true,
             slide_passes: crate::systems::slide::SLIDE_PASSES,
+            slide_mean_passes: crate::systems::slide::SLIDE_MEAN_PASSES,
             sliver_ratio: DEFAULT_SLIVER_RATIO,
             narrow_face_factor: None,
             partition: PartitionOptions::default(),
@@ -1735,7 +1739,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
     // holds them (after the smoothing for triangles, after the recombination for quads), and
     // the faces whose points moved are smoothed again
     let mut slide = SlideReport::default();
-    if o.slide_passes > 0 {
+    if o.slide_passes + o.slide_mean_passes > 0 {
         let t = Instant::now();
         slide = slide_edge_points(
             input,
@@ -1744,7 +1748,10 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
             &mut discretized.edges,
             &doubled,
             &mut faces,
-            o.slide_passes,
+            SlidePasses {
+                worst: o.slide_passes,
+                mean: o.slide_mean_passes,
+            },
         );
         let pr: &Partitioned = p;
         faces.par_iter_mut().enumerate().for_each(|(f, fo)| {

@@ -22,6 +22,19 @@
 //! and none turns against its template facet. Points of cut edges (their own smoothing, off the
 //! polyline) and of doubled faces (whose copies must stay coincident) stay. Points in (virtual
 //! edge, index) order, Gauss–Seidel, so the result does not depend on threads.
+//!
+//! **Mean-raising passes** ([`SLIDE_MEAN_PASSES`]) follow: the same positions are tried for every
+//! point with an element below [`MEAN_ABOVE`] (not only those below
+//! [`crate::systems::remesh::IMPROVE_ABOVE`]), and a move is taken when the sum of the plain
+//! scaled Jacobians of the point's elements rises and none of the four worst values drops. The
+//! worst-first passes leave a narrow face's two independently sampled sides at whatever spacing
+//! makes its worst element acceptable; its other elements stay at 0.7–0.85 (W1000 at twice the
+//! input's size: strips 17 wide between feature chains sampled 10–20 apart). Measured on the
+//! shared decks (triangles at 2×): W1000 mean 0.883 → 0.890, by part 0.874 → 0.879, lever
+//! 0.872 → 0.875, wheel 0.909 → 0.911, wingbox by part at 0.5× min 0.524 → 0.551; quad-dominant
+//! W1000 at 1× 0.924 → 0.932, wingbox at 0.5× 0.947 → 0.965; minima held except hinge all-quad
+//! at 1× 0.543 → 0.520 and wingbox quad-dominant at 1× 0.573 → 0.568 (the faces' smoothing after
+//! the slide moves other points). Cost on the 1M-element generated deck: 1.7 → 2.5 s.
 
 use std::collections::BTreeMap;
 
@@ -39,10 +52,14 @@ use crate::systems::remesh::{FaceOutcome, FacePoint, IMPROVE_ABOVE};
 /// Positions tried per point and level (evenly spaced between its neighbours on the edge, then
 /// around the best at a quarter of that spacing).
 pub const SLIDE_SAMPLES: usize = 8;
-/// Default Gauss–Seidel passes of [`slide_edge_points`].
+/// Default Gauss–Seidel passes of [`slide_edge_points`] that raise the worst quality.
 pub const SLIDE_PASSES: usize = 4;
+/// Default Gauss–Seidel passes of [`slide_edge_points`] that raise the mean, after those.
+pub const SLIDE_MEAN_PASSES: usize = 2;
 /// A point keeps at least this fraction of the distance to each neighbour on its edge.
 const SLIDE_MARGIN: f64 = 0.1;
+/// The mean-raising passes skip a point whose elements all have at least this scaled Jacobian.
+pub const MEAN_ABOVE: f64 = 0.98;
 
 /// One copy of a slid point: the face that holds it and its index in that face's mesh.
 struct Holder {
@@ -61,6 +78,8 @@ struct Worst {
     quads: f64,
     tris: f64,
     plain: f64,
+    /// The sum of the plain scaled Jacobians.
+    sum: f64,
 }
 
 impl Default for Worst {
@@ -70,6 +89,7 @@ impl Default for Worst {
             quads: f64::INFINITY,
             tris: f64::INFINITY,
             plain: f64::INFINITY,
+            sum: 0.0,
         }
     }
 }
@@ -79,6 +99,7 @@ impl Worst {
     fn add(&mut self, quad: bool, q: f64, sj: f64) {
         self.all = self.all.min(q);
         self.plain = self.plain.min(sj);
+        self.sum += sj;
         if quad {
             self.quads = self.quads.min(q);
         } else {
@@ -99,6 +120,19 @@ impl Worst {
             && self.tris >= o.tris
             && self.plain >= o.plain
     }
+    /// No worst value below `o`'s (of all, quads, triangles, plain).
+    fn holds(&self, o: &Worst) -> bool {
+        self.all >= o.all && self.quads >= o.quads && self.tris >= o.tris && self.plain >= o.plain
+    }
+}
+
+/// How many Gauss–Seidel passes [`slide_edge_points`] runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SlidePasses {
+    /// Passes that raise the worst quality (stop early when nothing moves).
+    pub worst: usize,
+    /// Mean-raising passes after those (module docs).
+    pub mean: usize,
 }
 
 /// What [`slide_edge_points`] did.
@@ -155,7 +189,8 @@ fn param_on(p: &Partitioned, v: &VEdge, c: &[f64], j: usize, t: f64) -> f64 {
 /// Slide the new points of free and feature edges along their polylines (see the module docs):
 /// `edges` are updated with the points' new mesh edge, parameter and position, and so are the
 /// points' UV and 3D positions in every face mesh of `faces` that holds them. `uvs` are the
-/// faces' flattenings, `doubled` the faces whose points must stay. Returns what moved.
+/// faces' flattenings, `doubled` the faces whose points must stay; `passes` says how many
+/// worst-raising and mean-raising passes run. Returns what moved.
 pub fn slide_edge_points(
     input: &PartitionInput,
     p: &Partitioned,
@@ -163,8 +198,12 @@ pub fn slide_edge_points(
     edges: &mut [EdgeDiscretization],
     doubled: &[bool],
     faces: &mut [FaceOutcome],
-    passes: usize,
+    passes: SlidePasses,
 ) -> SlideReport {
+    let SlidePasses {
+        worst: passes,
+        mean: mean_passes,
+    } = passes;
     let pos = &input.view.positions;
     let mut report = SlideReport {
         moved: vec![Vec::new(); faces.len()],
@@ -203,7 +242,7 @@ pub fn slide_edge_points(
             .all(|c| !doubled.get(c.face as usize).copied().unwrap_or(false))
     });
     report.points = at.len();
-    if at.is_empty() || passes == 0 {
+    if at.is_empty() || passes + mean_passes == 0 {
         return report;
     }
     // per face: point -> its elements (triangles, then quads, numbered on)
@@ -273,7 +312,10 @@ pub fn slide_edge_points(
         });
     }
     let normal_of = |t: u32| crate::systems::remesh::oriented_normal(p, t);
-    for _ in 0..passes {
+    // the worst-raising passes, then the mean-raising ones
+    let mut pass = 0;
+    while pass < passes + mean_passes {
+        let mean = pass >= passes;
         let mut moved = 0;
         for (&(ve, idx), copies) in &at {
             let v = &p.partition.vedges[ve as usize];
@@ -390,7 +432,7 @@ pub fn slide_edge_points(
             let Some(q0) = eval(faces, x0, &uv0) else {
                 continue;
             };
-            if q0.all >= IMPROVE_ABOVE {
+            if (!mean && q0.all >= IMPROVE_ABOVE) || (mean && q0.plain >= MEAN_ABOVE) {
                 continue;
             }
             let lo = s_prev + SLIDE_MARGIN * (s_next - s_prev);
@@ -412,9 +454,18 @@ pub fn slide_edge_points(
             let mut best_s = s0;
             let consider = |s: f64, best: &mut Option<Trial>, best_s: &mut f64| {
                 if let Some(r) = try_at(s) {
-                    let better = match best {
-                        None => r.0.better_than(&q0),
-                        Some((bq, ..)) => r.0.better_than(bq),
+                    let better = if mean {
+                        let n = copies.len() as f64;
+                        let floor = match best {
+                            None => q0.sum,
+                            Some((bq, ..)) => bq.sum,
+                        };
+                        r.0.holds(&q0) && r.0.sum > floor + 1e-6 * n
+                    } else {
+                        match best {
+                            None => r.0.better_than(&q0),
+                            Some((bq, ..)) => r.0.better_than(bq),
+                        }
                     };
                     if better {
                         *best = Some(r);
@@ -456,8 +507,13 @@ pub fn slide_edge_points(
         }
         report.moves += moved;
         if moved == 0 {
-            break;
+            if mean {
+                break;
+            }
+            pass = passes;
+            continue;
         }
+        pass += 1;
     }
     for m in report.moved.iter_mut() {
         m.sort_unstable();

@@ -402,19 +402,11 @@ fn edge_points_slide_along_their_polylines_and_mend_narrow_faces() {
         let o = RemeshOptions {
             size: 6.0,
             slide_passes,
+            slide_mean_passes: 0,
             ..Default::default()
         };
         let r = remesh_faces(&input, &mut p, &o);
-        let pm = assemble(&p, &r.discretized.edges, &r.faces, |_| true);
-        let sj: Vec<f64> = pm
-            .elems
-            .iter()
-            .map(|e| {
-                tri_scaled_jacobian([0, 1, 2].map(|k| pm.position(e[k] as usize, &view.positions)))
-            })
-            .collect();
-        let min = sj.iter().copied().fold(f64::INFINITY, f64::min);
-        let mean = sj.iter().sum::<f64>() / sj.len() as f64;
+        let (min, mean) = tri_min_mean(&p, &r, &view.positions);
         (p, r, min, mean)
     };
     let (_, off, min0, mean0) = run(0);
@@ -458,6 +450,51 @@ fn edge_points_slide_along_their_polylines_and_mend_narrow_faces() {
     eprintln!("sliding: SJ min {min0:.3} -> {min1:.3}, mean {mean0:.3} -> {mean1:.3}");
 }
 
+/// The scaled Jacobian min and mean of a triangle remesh's assembled patch.
+fn tri_min_mean(
+    p: &orphan_remesh::systems::partition::Partitioned,
+    r: &orphan_remesh::systems::remesh::PatchRemesh,
+    positions: &[glam::DVec3],
+) -> (f64, f64) {
+    let pm = assemble(p, &r.discretized.edges, &r.faces, |_| true);
+    let sj: Vec<f64> = pm
+        .elems
+        .iter()
+        .map(|e| tri_scaled_jacobian([0, 1, 2].map(|k| pm.position(e[k] as usize, positions))))
+        .collect();
+    let min = sj.iter().copied().fold(f64::INFINITY, f64::min);
+    (min, sj.iter().sum::<f64>() / sj.len() as f64)
+}
+
+/// The mean-raising passes of the boundary sliding raise the triangles' mean scaled Jacobian
+/// of W1000 at twice its size (narrow faces whose sides were sampled apart: 0.880 -> 0.890)
+/// and keep its worst; they move points the worst-first passes left.
+#[test]
+fn the_mean_raising_slide_passes_raise_the_mean_and_keep_the_worst() {
+    let deck = orphan_remesh::io::read(&common::fixture("real/W1000BOstat.dat")).unwrap();
+    let view = SurfaceView::of_deck(&deck);
+    let input = PartitionInput::whole(&view);
+    let run = |slide_mean_passes: usize| {
+        let mut p = partition(&input, &PartitionOptions::default());
+        let o = RemeshOptions {
+            size: 20.0,
+            slide_mean_passes,
+            ..Default::default()
+        };
+        let r = remesh_faces(&input, &mut p, &o);
+        let (min, mean) = tri_min_mean(&p, &r, &view.positions);
+        (r.slide.moves, min, mean)
+    };
+    let (moves0, min0, mean0) = run(0);
+    let (moves1, min1, mean1) = run(orphan_remesh::systems::slide::SLIDE_MEAN_PASSES);
+    assert!(moves1 > moves0 + 100, "moves {moves0} -> {moves1}");
+    assert!(
+        mean1 >= mean0 + 0.003 && min1 >= min0,
+        "mean passes: SJ min {min0:.3} -> {min1:.3}, mean {mean0:.3} -> {mean1:.3}"
+    );
+    eprintln!("mean passes: SJ min {min0:.3} -> {min1:.3}, mean {mean0:.3} -> {mean1:.3}");
+}
+
 #[test]
 fn the_mean_raising_moves_raise_every_faces_quality_sum_and_keep_its_worst() {
     use orphan_remesh::quality::quad_scaled_jacobian;
@@ -475,6 +512,7 @@ fn the_mean_raising_moves_raise_every_faces_quality_sum_and_keep_its_worst() {
         let o = RemeshOptions {
             size: 10.0,
             slide_passes: 0,
+            slide_mean_passes: 0,
             raise_mean,
             quad: quads.then(|| QuadOptions {
                 raise_mean,
