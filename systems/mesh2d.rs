@@ -102,8 +102,15 @@ type Cdt = ConstrainedDelaunayTriangulation<Point2<f64>>;
 
 /// Default [`Mesh2dOptions::accept_ratio`] (dimensionless).
 pub const DEFAULT_ACCEPT_RATIO: f64 = 1.3;
-/// Default [`Mesh2dOptions::angle_limit_deg`] (degrees).
-pub const DEFAULT_ANGLE_LIMIT_DEG: f64 = 30.0;
+/// Default [`Mesh2dOptions::angle_limit_deg`] (degrees). 35, not 30: a triangle of 30–35° is
+/// a scaled Jacobian of 0.58–0.66, and at 30 a strip a little wider than the boundary spacing
+/// kept its rows of right-angled pairs at 0.61 (hinge at twice its size: 32°, 3.1 × 5). Measured
+/// on the shared decks at 2×: hinge mean 0.875 → 0.884, W1000 0.883 → 0.886, car6 min 0.543 →
+/// 0.577, at 1–8 % more triangles; at 0.5× wingbox by part min 0.524 → 0.597 (fandisk 2× mean
+/// −0.002, car6 0.5× min 0.625 → 0.617). On the generated fixtures the minima move both ways
+/// (plate with holes 0.78 → 0.72, tube lifted 0.68 → 0.77) and the means stay within ±0.003.
+/// The quad faces keep 30 ([`crate::systems::quad::QUAD_ANGLE_LIMIT_DEG`]).
+pub const DEFAULT_ANGLE_LIMIT_DEG: f64 = 35.0;
 /// Default [`Mesh2dOptions::min_distance`] (fraction of the local size).
 pub const DEFAULT_MIN_DISTANCE: f64 = 0.6;
 /// Default [`Mesh2dOptions::max_new_points`] (points).

@@ -260,7 +260,17 @@ pub struct QuadOptions {
     /// gradient of their stars' sum of quality) on the final elements, after the valence
     /// clean-up, and again after the boundary sliding. Default `true`.
     pub raise_mean: bool,
+    /// The frontal placement's angle limit for the right-angled triangles that pair into quads
+    /// (degrees; [`crate::systems::mesh2d::Mesh2dOptions::angle_limit_deg`] of the quad
+    /// faces' 2D mesh). Default [`QUAD_ANGLE_LIMIT_DEG`].
+    pub angle_limit_deg: f64,
 }
+
+/// Default [`QuadOptions::angle_limit_deg`] (degrees): 30, not the triangle mesher's 35
+/// ([`crate::systems::mesh2d::DEFAULT_ANGLE_LIMIT_DEG`]). With 35 the quad faces took 5–15 %
+/// more points and their means fell (quad-dominant car6 at 1× 0.921 → 0.908, wheel 0.953 →
+/// 0.942; wingbox's minimum 0.568 → 0.408).
+pub const QUAD_ANGLE_LIMIT_DEG: f64 = 30.0;
 
 /// How the worst-first moves (`optimise_worst`) run.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -308,6 +318,7 @@ impl Default for QuadOptions {
             chord_quality: DEFAULT_CHORD_QUALITY,
             clean_valence: true,
             raise_mean: true,
+            angle_limit_deg: QUAD_ANGLE_LIMIT_DEG,
         }
     }
 }
