@@ -1354,6 +1354,17 @@ fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> u
         })
     };
     let joined = |x: u32, y: u32| star_of(x).iter().any(|&t| orig[t as usize].contains(&y));
+    // the points of a triangle below the threshold: a side whose two ends are not both such
+    // points has no such triangle on either side, and is passed without looking up its other
+    // triangle (most sides of a large face)
+    let mut poor_point = vec![false; fm.pos.len()];
+    for (t, &x) in orig.iter().zip(&tq) {
+        if x < IMPROVE_ABOVE {
+            for &v in t {
+                poor_point[v as usize] = true;
+            }
+        }
+    }
     // every locked side joins two boundary points, which come first
     let lock_max = locked.iter().map(|&(_, b)| b).max();
     let mut dirty = vec![false; fm.tris.len()];
@@ -1369,6 +1380,9 @@ fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> u
                 fm.tris[t1][(k + 2) % 3],
             ];
             if lock_max.is_some_and(|m| a.max(b) <= m) && locked.contains(&(a.min(b), a.max(b))) {
+                continue;
+            }
+            if tq[t1] >= IMPROVE_ABOVE && !(poor_point[a as usize] && poor_point[b as usize]) {
                 continue;
             }
             let Some(t2) = on_side(b, a) else { continue };
