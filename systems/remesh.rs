@@ -162,7 +162,6 @@ use crate::systems::mesh2d::{
 use crate::systems::partition::{collapse_slivers, PartitionInput, PartitionOptions, Partitioned};
 use crate::systems::quad::{
     mapped, point_stars, quad_min_mean, recombine, FaceMap, QuadOptions, QuadReport,
-    QUAD_ANGLE_LIMIT_DEG,
 };
 use crate::systems::slide::{slide_edge_points, SlidePasses, SlideReport};
 use crate::systems::slivers::SliverReport;
@@ -713,7 +712,7 @@ pub fn mesh_face(
     };
     let m = match &o.quad {
         None => triangulate(&d, &uv_size, &o.mesh2d),
-        Some(_) => {
+        Some(q) => {
             // for quads: the cross field of the nearest loop side (its direction modulo a right
             // angle), and no smoothing towards equilateral triangles
             let cross = cross_field(&b.points, &b.loops);
@@ -721,10 +720,7 @@ pub fn mesh_face(
             let mo = Mesh2dOptions {
                 smoothing_passes: 0,
                 improve_rounds: 0,
-                angle_limit_deg: o
-                    .quad
-                    .as_ref()
-                    .map_or(QUAD_ANGLE_LIMIT_DEG, |q| q.angle_limit_deg),
+                angle_limit_deg: q.angle_limit_deg,
                 ..o.mesh2d.clone()
             };
             triangulate_for_quads(&d, &uv_size, &at, &mo)

@@ -115,10 +115,7 @@ impl Worst {
     /// quads: W1000 quad-dominant by part at 2× min 0.260 → 0.129, where this gives 0.316;
     /// but it met car6 by part at 0.5×, quad min 0.400, where this gives 0.367.)
     fn better_than(&self, o: &Worst) -> bool {
-        self.all > o.all + 1e-9
-            && self.quads >= o.quads
-            && self.tris >= o.tris
-            && self.plain >= o.plain
+        self.all > o.all + 1e-9 && self.holds(o)
     }
     /// No worst value below `o`'s (of all, quads, triangles, plain).
     fn holds(&self, o: &Worst) -> bool {
@@ -312,208 +309,205 @@ pub fn slide_edge_points(
         });
     }
     let normal_of = |t: u32| crate::systems::remesh::oriented_normal(p, t);
-    // the worst-raising passes, then the mean-raising ones
-    let mut pass = 0;
-    while pass < passes + mean_passes {
-        let mean = pass >= passes;
-        let mut moved = 0;
-        for (&(ve, idx), copies) in &at {
-            let v = &p.partition.vedges[ve as usize];
-            let c = &cum[&ve];
-            let total = *c.last().unwrap_or(&0.0);
-            let npts = edges[ve as usize].points.len();
-            let closes = v.nodes.first() == v.nodes.last() && v.nodes.len() > 1;
-            let idx = idx as usize;
-            if idx == 0 {
-                continue;
-            }
-            let sv = &along[&ve];
-            let (s_prev, s0) = (sv[idx - 1], sv[idx]);
-            let s_next = if idx + 1 < npts {
-                sv[idx + 1]
-            } else if closes {
-                total
-            } else {
-                continue;
-            };
-            // (false for a NaN)
-            if !(s_prev < s0 && s0 < s_next) {
-                continue;
-            }
-            // the point at parameter s: (mesh edge, t, 3D position)
-            let at_param = |s: f64| -> Option<(u32, f64, DVec3)> {
-                let j = c.partition_point(|&x| x <= s).saturating_sub(1);
-                let j = j.min(v.edges.len().checked_sub(1)?);
-                let len = c[j + 1] - c[j];
-                let along = if len > 0.0 {
-                    ((s - c[j]) / len).clamp(0.0, 1.0)
+    // the worst-raising passes, then the mean-raising ones; each phase ends early when a pass
+    // moves nothing
+    for (mean, n) in [(false, passes), (true, mean_passes)] {
+        for _ in 0..n {
+            let mut moved = 0;
+            for (&(ve, idx), copies) in &at {
+                let v = &p.partition.vedges[ve as usize];
+                let c = &cum[&ve];
+                let total = *c.last().unwrap_or(&0.0);
+                let npts = edges[ve as usize].points.len();
+                let closes = v.nodes.first() == v.nodes.last() && v.nodes.len() > 1;
+                let idx = idx as usize;
+                if idx == 0 {
+                    continue;
+                }
+                let sv = &along[&ve];
+                let (s_prev, s0) = (sv[idx - 1], sv[idx]);
+                let s_next = if idx + 1 < npts {
+                    sv[idx + 1]
+                } else if closes {
+                    total
                 } else {
-                    0.5
+                    continue;
                 };
-                let e = v.edges[j];
-                let [e0, e1] = p.mesh.edges[e as usize];
-                let t = if e0 == v.nodes[j] { along } else { 1.0 - along };
-                Some((e, t, pos[e0.idx()].lerp(pos[e1.idx()], t)))
-            };
-            // the worst quality of the point's elements at (x, UV per copy), or None where one
-            // is invalid
-            let eval = |faces: &[FaceOutcome], x: DVec3, uvq: &[DVec2]| -> Option<Worst> {
-                let mut q = Worst::default();
-                for (ci, cp) in copies.iter().enumerate() {
-                    let m = faces[cp.face as usize].mesh()?;
-                    let nt = m.tris.len();
-                    for &e in stars[cp.face as usize].get(&cp.point)? {
-                        let e = e as usize;
-                        let nodes: &[u32] = if e < nt { &m.tris[e] } else { &m.quads[e - nt] };
-                        let x3: SmallVec<[DVec3; 4]> = nodes
-                            .iter()
-                            .map(|&k| if k == cp.point { x } else { m.pos[k as usize] })
-                            .collect();
-                        let u2: SmallVec<[DVec2; 4]> = nodes
-                            .iter()
-                            .map(|&k| {
-                                if k == cp.point {
-                                    uvq[ci]
-                                } else {
-                                    m.uv[k as usize]
-                                }
-                            })
-                            .collect();
-                        let n = nodes.len();
-                        // counter-clockwise (a triangle) or strictly convex (a quad) in UV
-                        let convex = (0..n).all(|k| {
-                            crate::systems::remesh::orient(
-                                u2[(k + n - 1) % n],
-                                u2[k],
-                                u2[(k + 1) % n],
-                            ) > 0.0
-                        });
-                        if !convex {
-                            return None;
-                        }
-                        let (normal, tmpl, quality, sj) = if e < nt {
-                            let c = [x3[0], x3[1], x3[2]];
-                            let sj = tri_scaled_jacobian(c);
-                            (
-                                (c[1] - c[0]).cross(c[2] - c[0]),
-                                m.facet.get(e).copied().unwrap_or(0),
-                                sj,
-                                sj,
-                            )
-                        } else {
-                            let c = [x3[0], x3[1], x3[2], x3[3]];
-                            (
-                                (c[2] - c[0]).cross(c[3] - c[1]),
-                                m.quad_facet.get(e - nt).copied().unwrap_or(0),
-                                crate::systems::quad::quad_quality(c),
-                                crate::quality::quad_scaled_jacobian(c),
-                            )
-                        };
-                        if normal.dot(normal_of(tmpl)) <= 0.0 {
-                            return None;
-                        }
-                        q.add(e >= nt, quality, sj);
-                    }
+                // (false for a NaN)
+                if !(s_prev < s0 && s0 < s_next) {
+                    continue;
                 }
-                Some(q)
-            };
-            let Some(m0) = faces[copies[0].face as usize].mesh() else {
-                continue;
-            };
-            let x0 = m0.pos[copies[0].point as usize];
-            let uv0: SmallVec<[DVec2; 2]> = copies
-                .iter()
-                .map(|cp| {
-                    faces[cp.face as usize]
-                        .mesh()
-                        .map_or(DVec2::NAN, |m| m.uv[cp.point as usize])
-                })
-                .collect();
-            let Some(q0) = eval(faces, x0, &uv0) else {
-                continue;
-            };
-            if (!mean && q0.all >= IMPROVE_ABOVE) || (mean && q0.plain >= MEAN_ABOVE) {
-                continue;
-            }
-            let lo = s_prev + SLIDE_MARGIN * (s_next - s_prev);
-            let hi = s_next - SLIDE_MARGIN * (s_next - s_prev);
-            if hi <= lo {
-                continue;
-            }
-            let try_at = |s: f64| -> Option<Trial> {
-                let (e, t, x) = at_param(s)?;
-                let mut uvq: SmallVec<[DVec2; 2]> = SmallVec::new();
-                for cp in copies {
-                    uvq.push(uv_on_edge(p, uvs.get(cp.face as usize)?, cp.face, e, t)?);
-                }
-                let q = eval(faces, x, &uvq)?;
-                Some((q, e, t, x, uvq))
-            };
-            let step = (hi - lo) / (SLIDE_SAMPLES - 1) as f64;
-            let mut best: Option<Trial> = None;
-            let mut best_s = s0;
-            let consider = |s: f64, best: &mut Option<Trial>, best_s: &mut f64| {
-                if let Some(r) = try_at(s) {
-                    let better = if mean {
-                        let n = copies.len() as f64;
-                        let floor = match best {
-                            None => q0.sum,
-                            Some((bq, ..)) => bq.sum,
-                        };
-                        r.0.holds(&q0) && r.0.sum > floor + 1e-6 * n
+                // the point at parameter s: (mesh edge, t, 3D position)
+                let at_param = |s: f64| -> Option<(u32, f64, DVec3)> {
+                    let j = c.partition_point(|&x| x <= s).saturating_sub(1);
+                    let j = j.min(v.edges.len().checked_sub(1)?);
+                    let len = c[j + 1] - c[j];
+                    let along = if len > 0.0 {
+                        ((s - c[j]) / len).clamp(0.0, 1.0)
                     } else {
-                        match best {
-                            None => r.0.better_than(&q0),
-                            Some((bq, ..)) => r.0.better_than(bq),
-                        }
+                        0.5
                     };
-                    if better {
-                        *best = Some(r);
-                        *best_s = s;
+                    let e = v.edges[j];
+                    let [e0, e1] = p.mesh.edges[e as usize];
+                    let t = if e0 == v.nodes[j] { along } else { 1.0 - along };
+                    Some((e, t, pos[e0.idx()].lerp(pos[e1.idx()], t)))
+                };
+                // the worst quality of the point's elements at (x, UV per copy), or None where one
+                // is invalid
+                let eval = |faces: &[FaceOutcome], x: DVec3, uvq: &[DVec2]| -> Option<Worst> {
+                    let mut q = Worst::default();
+                    for (ci, cp) in copies.iter().enumerate() {
+                        let m = faces[cp.face as usize].mesh()?;
+                        let nt = m.tris.len();
+                        for &e in stars[cp.face as usize].get(&cp.point)? {
+                            let e = e as usize;
+                            let nodes: &[u32] = if e < nt { &m.tris[e] } else { &m.quads[e - nt] };
+                            let x3: SmallVec<[DVec3; 4]> = nodes
+                                .iter()
+                                .map(|&k| if k == cp.point { x } else { m.pos[k as usize] })
+                                .collect();
+                            let u2: SmallVec<[DVec2; 4]> = nodes
+                                .iter()
+                                .map(|&k| {
+                                    if k == cp.point {
+                                        uvq[ci]
+                                    } else {
+                                        m.uv[k as usize]
+                                    }
+                                })
+                                .collect();
+                            let n = nodes.len();
+                            // counter-clockwise (a triangle) or strictly convex (a quad) in UV
+                            let convex = (0..n).all(|k| {
+                                crate::systems::remesh::orient(
+                                    u2[(k + n - 1) % n],
+                                    u2[k],
+                                    u2[(k + 1) % n],
+                                ) > 0.0
+                            });
+                            if !convex {
+                                return None;
+                            }
+                            let (normal, tmpl, quality, sj) = if e < nt {
+                                let c = [x3[0], x3[1], x3[2]];
+                                let sj = tri_scaled_jacobian(c);
+                                (
+                                    (c[1] - c[0]).cross(c[2] - c[0]),
+                                    m.facet.get(e).copied().unwrap_or(0),
+                                    sj,
+                                    sj,
+                                )
+                            } else {
+                                let c = [x3[0], x3[1], x3[2], x3[3]];
+                                (
+                                    (c[2] - c[0]).cross(c[3] - c[1]),
+                                    m.quad_facet.get(e - nt).copied().unwrap_or(0),
+                                    crate::systems::quad::quad_quality(c),
+                                    crate::quality::quad_scaled_jacobian(c),
+                                )
+                            };
+                            if normal.dot(normal_of(tmpl)) <= 0.0 {
+                                return None;
+                            }
+                            q.add(e >= nt, quality, sj);
+                        }
+                    }
+                    Some(q)
+                };
+                let Some(m0) = faces[copies[0].face as usize].mesh() else {
+                    continue;
+                };
+                let x0 = m0.pos[copies[0].point as usize];
+                let uv0: SmallVec<[DVec2; 2]> = copies
+                    .iter()
+                    .map(|cp| {
+                        faces[cp.face as usize]
+                            .mesh()
+                            .map_or(DVec2::NAN, |m| m.uv[cp.point as usize])
+                    })
+                    .collect();
+                let Some(q0) = eval(faces, x0, &uv0) else {
+                    continue;
+                };
+                if (!mean && q0.all >= IMPROVE_ABOVE) || (mean && q0.plain >= MEAN_ABOVE) {
+                    continue;
+                }
+                let lo = s_prev + SLIDE_MARGIN * (s_next - s_prev);
+                let hi = s_next - SLIDE_MARGIN * (s_next - s_prev);
+                if hi <= lo {
+                    continue;
+                }
+                let try_at = |s: f64| -> Option<Trial> {
+                    let (e, t, x) = at_param(s)?;
+                    let mut uvq: SmallVec<[DVec2; 2]> = SmallVec::new();
+                    for cp in copies {
+                        uvq.push(uv_on_edge(p, uvs.get(cp.face as usize)?, cp.face, e, t)?);
+                    }
+                    let q = eval(faces, x, &uvq)?;
+                    Some((q, e, t, x, uvq))
+                };
+                let step = (hi - lo) / (SLIDE_SAMPLES - 1) as f64;
+                let mut best: Option<Trial> = None;
+                let mut best_s = s0;
+                let consider = |s: f64, best: &mut Option<Trial>, best_s: &mut f64| {
+                    if let Some(r) = try_at(s) {
+                        let better = if mean {
+                            let n = copies.len() as f64;
+                            let floor = match best {
+                                None => q0.sum,
+                                Some((bq, ..)) => bq.sum,
+                            };
+                            r.0.holds(&q0) && r.0.sum > floor + 1e-6 * n
+                        } else {
+                            match best {
+                                None => r.0.better_than(&q0),
+                                Some((bq, ..)) => r.0.better_than(bq),
+                            }
+                        };
+                        if better {
+                            *best = Some(r);
+                            *best_s = s;
+                        }
+                    }
+                };
+                for k in 0..SLIDE_SAMPLES {
+                    consider(lo + step * k as f64, &mut best, &mut best_s);
+                }
+                let centre = if best.is_some() { best_s } else { s0 };
+                let fine = step / 4.0;
+                for k in 0..SLIDE_SAMPLES {
+                    let s = centre + fine * (k as f64 - (SLIDE_SAMPLES as f64 - 1.0) / 2.0);
+                    if s > lo && s < hi {
+                        consider(s, &mut best, &mut best_s);
                     }
                 }
-            };
-            for k in 0..SLIDE_SAMPLES {
-                consider(lo + step * k as f64, &mut best, &mut best_s);
-            }
-            let centre = if best.is_some() { best_s } else { s0 };
-            let fine = step / 4.0;
-            for k in 0..SLIDE_SAMPLES {
-                let s = centre + fine * (k as f64 - (SLIDE_SAMPLES as f64 - 1.0) / 2.0);
-                if s > lo && s < hi {
-                    consider(s, &mut best, &mut best_s);
+                let Some((_, e, t, x, uvq)) = best else {
+                    continue;
+                };
+                // (from the edge and parameter, as the sweep above: the same value whichever way
+                // the point got there)
+                if let (Some(sv), Some(j)) =
+                    (along.get_mut(&ve), v.edges.iter().position(|&x| x == e))
+                {
+                    sv[idx] = param_on(p, v, c, j, t);
                 }
-            }
-            let Some((_, e, t, x, uvq)) = best else {
-                continue;
-            };
-            // (from the edge and parameter, as the sweep above: the same value whichever way
-            // the point got there)
-            if let (Some(sv), Some(j)) = (along.get_mut(&ve), v.edges.iter().position(|&x| x == e))
-            {
-                sv[idx] = param_on(p, v, c, j, t);
-            }
-            for (ci, cp) in copies.iter().enumerate() {
-                if let FaceOutcome::Meshed(m) = &mut faces[cp.face as usize] {
-                    m.pos[cp.point as usize] = x;
-                    m.uv[cp.point as usize] = uvq[ci];
+                for (ci, cp) in copies.iter().enumerate() {
+                    if let FaceOutcome::Meshed(m) = &mut faces[cp.face as usize] {
+                        m.pos[cp.point as usize] = x;
+                        m.uv[cp.point as usize] = uvq[ci];
+                    }
+                    report.moved[cp.face as usize].push(cp.point);
                 }
-                report.moved[cp.face as usize].push(cp.point);
+                let d = &mut edges[ve as usize];
+                d.points[idx] = EdgePoint::OnEdge { edge: e, t };
+                d.pos[idx] = x;
+                moved += 1;
             }
-            let d = &mut edges[ve as usize];
-            d.points[idx] = EdgePoint::OnEdge { edge: e, t };
-            d.pos[idx] = x;
-            moved += 1;
-        }
-        report.moves += moved;
-        if moved == 0 {
-            if mean {
+            report.moves += moved;
+            if moved == 0 {
                 break;
             }
-            pass = passes;
-            continue;
         }
-        pass += 1;
     }
     for m in report.moved.iter_mut() {
         m.sort_unstable();
