@@ -53,6 +53,13 @@
 //!    each pass is followed by Lawson flips (exact `incircle`) of the sides around the moved
 //!    points until every non-segment side is locally Delaunay: the same constrained Delaunay
 //!    triangulation a CDT rebuild gives (up to cocircular ties), at a fraction of the cost.
+//!    Then **valence flips** ([`Mesh2dOptions::valence_rounds`]): a side is flipped when that
+//!    brings its four points' triangle counts closer to the ideal (6 inside, the corner angle /
+//!    60° at an input point) and neither new triangle is a sliver, each round followed by
+//!    smoothing of the flipped points and their neighbours, without Lawson flips (they would undo
+//!    it). Frontal insertion under a graded size field leaves many valence-5/7 pairs (a square
+//!    graded at the default transition: 625 of 1616 new points irregular, 437 after; mean
+//!    0.902 → 0.908; gmsh's Frontal-Delaunay gives 0.896 on it).
 //!    Then **worst-first improvement** of the triangles whose scaled Jacobian is below
 //!    [`Mesh2dOptions::improve_below`], [`Mesh2dOptions::improve_rounds`] rounds: flip a side of
 //!    such a triangle when that raises the worse of the two triangles on it without lowering
@@ -117,6 +124,15 @@ pub const DEFAULT_MIN_DISTANCE: f64 = 0.6;
 pub const DEFAULT_MAX_NEW_POINTS: usize = 10_000_000;
 /// Default [`Mesh2dOptions::smoothing_passes`] (passes).
 pub const DEFAULT_SMOOTHING_PASSES: usize = 6;
+/// Default [`Mesh2dOptions::valence_rounds`] (rounds).
+pub const DEFAULT_VALENCE_ROUNDS: usize = 3;
+/// A valence flip is refused when a new triangle would have a scaled Jacobian below this and
+/// below the worse of the two old ones (the smoothing after the flips repairs shape, not
+/// slivers). Measured on the shared decks: 0.3 lowered car6 2x's minimum 0.603 -> 0.522, 0.6
+/// gained less on the means (hinge 2x 0.880, not 0.887).
+pub const VALENCE_FLIP_MIN_SJ: f64 = 0.5;
+/// Smoothing passes over the points of the flipped sides after each valence round.
+pub const VALENCE_SMOOTHING_PASSES: usize = 4;
 /// Default [`Mesh2dOptions::improve_below`] (scaled Jacobian).
 pub const DEFAULT_IMPROVE_BELOW: f64 = 0.7;
 /// Default [`Mesh2dOptions::improve_rounds`] (rounds).
@@ -147,6 +163,12 @@ pub struct Mesh2dOptions {
     /// Smoothing + re-Delaunay passes over the new points. Passes; default
     /// [`DEFAULT_SMOOTHING_PASSES`]; 0 turns improvement off.
     pub smoothing_passes: usize,
+    /// Rounds of valence flips after the smoothing: a side is flipped when that brings the
+    /// triangle counts of its four points closer to their ideal (6 inside, the corner angle /
+    /// 60 degrees on the boundary), each round followed by smoothing of the points it touched
+    /// (no re-Delaunay: Lawson flips would undo them). Rounds; default
+    /// [`DEFAULT_VALENCE_ROUNDS`]; 0 turns it off, and so does `smoothing_passes = 0`.
+    pub valence_rounds: usize,
     /// Triangles whose scaled Jacobian is below this get worst-first improvement after the
     /// smoothing (quality edge flips, then moves of their new corners that raise their star's
     /// worst value). Scaled Jacobian, in [0, 1]; default [`DEFAULT_IMPROVE_BELOW`]; 0 turns it off.
@@ -164,6 +186,7 @@ impl Default for Mesh2dOptions {
             min_distance: DEFAULT_MIN_DISTANCE,
             max_new_points: DEFAULT_MAX_NEW_POINTS,
             smoothing_passes: DEFAULT_SMOOTHING_PASSES,
+            valence_rounds: DEFAULT_VALENCE_ROUNDS,
             improve_below: DEFAULT_IMPROVE_BELOW,
             improve_rounds: DEFAULT_IMPROVE_ROUNDS,
         }
@@ -1623,8 +1646,17 @@ fn spatial_order(pts: &mut [DVec2], n0: usize, m: &mut TriMesh) {
 /// step, then halved twice) is taken only when the star stays strictly counter-clockwise and its
 /// worst scaled Jacobian does not decrease. Returns the moved points.
 fn laplace_pass(m: &TriMesh, pts: &mut [DVec2], n0: usize) -> Vec<u32> {
+    laplace_points(m, pts, n0..pts.len())
+}
+
+/// [`laplace_pass`] over the given new points only, in the given order.
+fn laplace_points(
+    m: &TriMesh,
+    pts: &mut [DVec2],
+    points: impl IntoIterator<Item = usize>,
+) -> Vec<u32> {
     let mut moved = Vec::new();
-    for i in n0..pts.len() {
+    for i in points {
         let iu = i as u32;
         let p = pts[i];
         let st = m.star_of(i);
@@ -1751,6 +1783,129 @@ fn optimise_point(m: &TriMesh, pts: &mut [DVec2], i: u32, iters: usize) -> bool 
         }
     }
     moved
+}
+
+/// The ideal triangle count of every point: 6 for a new point (always inside), the corner
+/// angle sum / 60 degrees (rounded, at least 1) for an input point (boundary points and hard
+/// points; fixed points, so this does not change while sides flip and new points move).
+fn ideal_valence(m: &TriMesh, pts: &[DVec2], n0: usize) -> Vec<f64> {
+    let mut angle = vec![0.0f64; n0];
+    for t in &m.tris {
+        for k in 0..3 {
+            let i = t[k] as usize;
+            if i < n0 {
+                let (u, v) = (
+                    pts[t[(k + 1) % 3] as usize] - pts[i],
+                    pts[t[(k + 2) % 3] as usize] - pts[i],
+                );
+                angle[i] += u.perp_dot(v).atan2(u.dot(v));
+            }
+        }
+    }
+    let mut ideal: Vec<f64> = angle
+        .iter()
+        .map(|a| (a / (std::f64::consts::PI / 3.0)).round().max(1.0))
+        .collect();
+    ideal.resize(pts.len(), 6.0);
+    ideal
+}
+
+/// One round of valence flips (see [`Mesh2dOptions::valence_rounds`]): in triangle order, flip
+/// a side (once per pair, from its lower triangle) when that lowers the sum of squared
+/// deviations of its four points' triangle counts from `ideal` and keeps both new triangles at
+/// least [`VALENCE_FLIP_MIN_SJ`] or the worse old one. `count` holds the triangle counts and
+/// is kept up to date. Appends the new points of every flipped side to `touched`; the stars are
+/// stale afterwards. Returns the number of flips.
+fn valence_flips(
+    m: &mut TriMesh,
+    pts: &[DVec2],
+    n0: usize,
+    ideal: &[f64],
+    count: &mut [i32],
+    touched: &mut Vec<u32>,
+) -> usize {
+    let dev = |i: u32, c: i32| {
+        let d = f64::from(c) - ideal[i as usize];
+        d * d
+    };
+    let mut flips = 0;
+    for t in 0..m.tris.len() as u32 {
+        for k in 0..3 {
+            let Some((a, b, c, d, u, _)) = m.quad(t, k) else {
+                continue;
+            };
+            if u < t {
+                continue;
+            }
+            let [ca, cb, cc, cd] = [a, b, c, d].map(|i| count[i as usize]);
+            let before = dev(a, ca) + dev(b, cb) + dev(c, cc) + dev(d, cd);
+            let after = dev(a, ca - 1) + dev(b, cb - 1) + dev(c, cc + 1) + dev(d, cd + 1);
+            // counts are integers and ideals whole numbers: a real gain is at least 2
+            if after >= before - 0.5 {
+                continue;
+            }
+            let p = |i: u32| pts[i as usize];
+            let old = sj([p(a), p(b), p(c)]).min(sj([p(b), p(a), p(d)]));
+            let new = sj([p(c), p(a), p(d)]).min(sj([p(d), p(b), p(c)]));
+            if new < VALENCE_FLIP_MIN_SJ.min(old) || !m.flip(pts, t, k) {
+                continue;
+            }
+            count[a as usize] -= 1;
+            count[b as usize] -= 1;
+            count[c as usize] += 1;
+            count[d as usize] += 1;
+            touched.extend([a, b, c, d].into_iter().filter(|&i| i as usize >= n0));
+            flips += 1;
+            // the triangle is a new one now: go on with the next
+            break;
+        }
+    }
+    flips
+}
+
+/// [`Mesh2dOptions::valence_rounds`] rounds of [`valence_flips`], each followed by
+/// [`VALENCE_SMOOTHING_PASSES`] smoothing passes over the new points it touched (in index
+/// order); stops early when a round flips nothing. Leaves the stars up to date. Returns the
+/// flips and the smoothing moves.
+fn improve_valence(m: &mut TriMesh, pts: &mut [DVec2], n0: usize, rounds: usize) -> (usize, usize) {
+    let ideal = ideal_valence(m, pts, n0);
+    let mut count = vec![0i32; pts.len()];
+    for t in &m.tris {
+        for &i in t {
+            count[i as usize] += 1;
+        }
+    }
+    let (mut flips, mut moves) = (0, 0);
+    let mut touched = Vec::new();
+    for _ in 0..rounds {
+        touched.clear();
+        let f = valence_flips(m, pts, n0, &ideal, &mut count, &mut touched);
+        m.stars(pts.len());
+        if f == 0 {
+            break;
+        }
+        flips += f;
+        touched.sort_unstable();
+        touched.dedup();
+        // and their neighbours: the points whose stars the moves change
+        let mut ring = touched.clone();
+        for &i in &touched {
+            for &t in m.star_of(i as usize) {
+                ring.extend(m.tris[t.ix()].into_iter().filter(|&j| j as usize >= n0));
+            }
+        }
+        ring.sort_unstable();
+        ring.dedup();
+        touched = ring;
+        for _ in 0..VALENCE_SMOOTHING_PASSES {
+            let moved = laplace_points(m, pts, touched.iter().map(|&i| i as usize));
+            moves += moved.len();
+            if moved.is_empty() {
+                break;
+            }
+        }
+    }
+    (flips, moves)
 }
 
 /// Flip side `k` of `t` when that raises the worse scaled Jacobian of the two triangles on it.
@@ -1990,6 +2145,10 @@ fn mesh_impl(
             break;
         }
     }
+    if o.smoothing_passes > 0 && o.valence_rounds > 0 && pts.len() > n0 {
+        let (_, m) = improve_valence(&mut tm, &mut pts, n0, o.valence_rounds);
+        moves += m;
+    }
     moves += improve_worst(&mut tm, &mut pts, n0, o.improve_below, o.improve_rounds);
     prof.smooth += lap(&mut clock);
     if tm.tris.len() >= SPATIAL_ORDER_FROM {
@@ -2160,6 +2319,57 @@ mod tests {
         let mut t: Vec<[u32; 3]> = tris.iter().map(|&t| canon(t)).collect();
         t.sort_unstable();
         t
+    }
+
+    /// Irregular new points (triangle count not 6) and the triangle scaled Jacobian (min, mean)
+    /// of a 60 x 60 square meshed at a size growing by 0.25 per unit away from its sides
+    /// (the default transition 1.25), from 1 to 6.
+    fn graded_square(o: &Mesh2dOptions) -> (usize, f64, f64) {
+        let n = 100;
+        let mut d = Domain2d::default();
+        for side in 0..4 {
+            for i in 0..n {
+                let t = i as f64;
+                d.points.push(match side {
+                    0 => v(t, 0.0),
+                    1 => v(100.0, t),
+                    2 => v(100.0 - t, 100.0),
+                    _ => v(0.0, 100.0 - t),
+                });
+            }
+        }
+        d.loops.push((0..4 * n as u32).collect());
+        let size = |p: DVec2| {
+            let w = p.x.min(p.y).min(100.0 - p.x).min(100.0 - p.y);
+            (1.0 + 0.25 * w).min(8.0)
+        };
+        let m = triangulate(&d, &size, o).expect("mesh");
+        for t in &m.tris {
+            let [a, b, c] = t.map(|i| m.points[i as usize]);
+            assert!(orient(a, b, c) > 0.0, "{t:?} is not counter-clockwise");
+        }
+        let mut count = vec![0usize; m.points.len()];
+        for t in &m.tris {
+            for &i in t {
+                count[i as usize] += 1;
+            }
+        }
+        let irregular = count[d.points.len()..].iter().filter(|&&c| c != 6).count();
+        let q = m.report.scaled_jacobian;
+        (irregular, q.min, q.mean)
+    }
+
+    #[test]
+    fn valence_flips_make_fewer_irregular_points_and_a_better_mean_in_a_graded_mesh() {
+        let off = Mesh2dOptions {
+            valence_rounds: 0,
+            ..Default::default()
+        };
+        let (irr0, min0, mean0) = graded_square(&off);
+        let (irr1, min1, mean1) = graded_square(&Mesh2dOptions::default());
+        assert!(irr1 * 10 < irr0 * 8, "irregular points {irr0} -> {irr1}");
+        assert!(mean1 > mean0 + 0.003, "mean {mean0} -> {mean1}");
+        assert!(min1 >= min0 - 0.02, "min {min0} -> {min1}");
     }
 
     #[test]

@@ -719,6 +719,7 @@ pub fn mesh_face(
             let at = |q: DVec2| cross_at(&cross, q);
             let mo = Mesh2dOptions {
                 smoothing_passes: 0,
+                valence_rounds: 0,
                 improve_rounds: 0,
                 angle_limit_deg: q.angle_limit_deg,
                 ..o.mesh2d.clone()
