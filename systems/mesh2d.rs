@@ -1834,7 +1834,9 @@ fn valence_flips(
             let Some((a, b, c, d, u, _)) = m.quad(t, k) else {
                 continue;
             };
-            if u < t {
+            // a new side between two input points could be a side of another face's mesh
+            // too (two points of a shared boundary), which the stitch would refuse
+            if u < t || (c as usize) < n0 && (d as usize) < n0 {
                 continue;
             }
             let [ca, cb, cc, cd] = [a, b, c, d].map(|i| count[i as usize]);
