@@ -83,8 +83,9 @@
 //!    [`UvIndex`] (barycentric on the original facet), so every node is on the input surface.
 //! 3. **Improve, measured in 3D** ([`RemeshOptions::smoothing_passes`] rounds, on triangles and
 //!    stars whose scaled Jacobian is below [`IMPROVE_ABOVE`]): edge flips where
-//!    the two triangles' smaller 3D scaled Jacobian grows (never a loop side or a constraint, and
-//!    only where the flip is valid in UV, exact `orient2d`), then a smoothing pass that moves each
+//!    the two triangles' smaller 3D scaled Jacobian grows (never a loop side or a constraint,
+//!    never to a side between two boundary points that another face also has, see
+//!    [`BoundaryFaces`], and only where the flip is valid in UV, exact `orient2d`), then a smoothing pass that moves each
 //!    new point in UV towards the 3D centroid of its neighbours (the 3D step pulled back through the
 //!    facet's Jacobian), taken only when every triangle of its star stays counter-clockwise in UV
 //!    (exact), the point lifts without clamping, and the star's worst 3D scaled Jacobian does not
@@ -627,6 +628,54 @@ pub struct FaceJob<'a> {
     pub uv: &'a FaceUv,
     /// Its boundary in that flattening.
     pub boundary: &'a FaceBoundary2d,
+    /// The faces of the patch's boundary points (built once per patch).
+    pub boundary_faces: &'a BoundaryFaces,
+}
+
+/// The faces of every virtual edge and of every node on one (corners, frozen and hard nodes on
+/// edges, and the edges' other nodes): the faces that a boundary point of a face's mesh is a
+/// boundary point of, so that the 3D quality flips leave a side that another face's mesh may
+/// have too. Built once per patch.
+#[derive(Debug, Default)]
+pub struct BoundaryFaces {
+    vedges: Vec<SmallVec<[u32; 2]>>,
+    nodes: FxHashMap<u32, SmallVec<[u32; 4]>>,
+}
+
+impl BoundaryFaces {
+    /// From the partition's virtual edges.
+    pub fn build(p: &Partitioned) -> Self {
+        let mut nodes: FxHashMap<u32, SmallVec<[u32; 4]>> = FxHashMap::default();
+        for v in &p.partition.vedges {
+            for n in &v.nodes {
+                let e = nodes.entry(n.0).or_default();
+                for &f in &v.faces {
+                    if !e.contains(&f) {
+                        e.push(f);
+                    }
+                }
+            }
+        }
+        BoundaryFaces {
+            vedges: p.partition.vedges.iter().map(|v| v.faces.clone()).collect(),
+            nodes,
+        }
+    }
+
+    /// The faces of a face mesh's point (none for an interior point, or a hard node on no
+    /// virtual edge).
+    fn of(&self, pt: Option<&FacePoint>) -> &[u32] {
+        match pt {
+            Some(FacePoint::Boundary(PointRef::Node(n))) => {
+                self.nodes.get(&n.0).map_or(&[], |f| f.as_slice())
+            }
+            Some(FacePoint::Boundary(PointRef::EdgePoint { vedge, .. })) => self
+                .vedges
+                .get(*vedge as usize)
+                .map_or(&[], |f| f.as_slice()),
+            _ => &[],
+        }
+    }
 }
 
 /// Mesh one face (see the module docs). `edges` are the patch's discretized virtual edges,
@@ -643,6 +692,7 @@ pub fn mesh_face(
         face,
         uv,
         boundary: b,
+        boundary_faces,
     } = job;
     let vf = p
         .partition
@@ -794,7 +844,9 @@ pub fn mesh_face(
         o.smoothing_passes
     };
     for _ in 0..passes {
-        let f = flip_pass(&mut fm, &locked);
+        let f = flip_pass(&mut fm, &locked, |m, c, d| {
+            shared_side(boundary_faces, face, m, c, d)
+        });
         let mv = smooth_pass(&mut fm, n_in, &ix, &uv.uv, &uv.tris, lift3, &mut hit_tri);
         fm.report.flips += f;
         fm.report.moves += mv;
@@ -860,6 +912,7 @@ fn set_templates(p: &Partitioned, facets: &[u32], ix: &UvIndex, fm: &mut FaceMes
 fn resmooth_face(
     input: &PartitionInput,
     p: &Partitioned,
+    boundary_faces: &BoundaryFaces,
     face: usize,
     uv: &FaceUv,
     b: &FaceBoundary2d,
@@ -881,7 +934,9 @@ fn resmooth_face(
         .collect();
     let locked = locked_sides(b);
     for _ in 0..o.smoothing_passes {
-        let f = flip_pass(fm, &locked);
+        let f = flip_pass(fm, &locked, |m, c, d| {
+            shared_side(boundary_faces, face, m, c, d)
+        });
         let mv = smooth_pass(fm, n_in, &ix, &uv.uv, &uv.tris, lift3, &mut hit_tri);
         fm.report.flips += f;
         fm.report.moves += mv;
@@ -1324,7 +1379,21 @@ fn collapse_coincident(fm: &mut FaceMesh, n_in: usize, tol: f64) -> usize {
 }
 
 /// One pass of 3D-measured edge flips; returns the flips made.
-fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> usize {
+/// Whether the mesh of a face other than `face` may join the points `c` and `d` of `fm` by a
+/// side too, so that a flip making the side `c`–`d` here could make a non-manifold edge (the
+/// stitch would refuse the patch): both are boundary points of some other face.
+fn shared_side(bf: &BoundaryFaces, face: usize, fm: &FaceMesh, c: u32, d: u32) -> bool {
+    let fd = bf.of(fm.points.get(d as usize));
+    bf.of(fm.points.get(c as usize))
+        .iter()
+        .any(|&g| g as usize != face && fd.contains(&g))
+}
+
+fn flip_pass(
+    fm: &mut FaceMesh,
+    locked: &rustc_hash::FxHashSet<(u32, u32)>,
+    shared: impl Fn(&FaceMesh, u32, u32) -> bool,
+) -> usize {
     let q = |pos: &[DVec3], a: u32, b: u32, c: u32| {
         tri_scaled_jacobian([pos[a as usize], pos[b as usize], pos[c as usize]])
     };
@@ -1402,8 +1471,8 @@ fn flip_pass(fm: &mut FaceMesh, locked: &rustc_hash::FxHashSet<(u32, u32)>) -> u
             {
                 continue;
             }
-            // the new edge must not exist already
-            if joined(c, d) {
+            // the new edge must not exist already, here nor in another face's mesh
+            if joined(c, d) || shared(fm, c, d) {
                 continue;
             }
             let old = tq[t1].min(tq[t2]);
@@ -1648,6 +1717,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
     let t = Instant::now();
     let pr: &Partitioned = p;
     let twins = layer_twins(pr);
+    let boundary_faces = BoundaryFaces::build(pr);
     let mut is_copy = vec![false; pr.partition.faces.len()];
     let mut is_source = vec![false; pr.partition.faces.len()];
     for &(c, g) in &twins {
@@ -1665,6 +1735,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
                     face: f,
                     uv,
                     boundary: b,
+                    boundary_faces: &boundary_faces,
                 };
                 match mesh_face(input, pr, job, &discretized.edges, &size, o) {
                     Ok(m) => FaceOutcome::Meshed(Box::new(m)),
@@ -1779,7 +1850,7 @@ pub fn remesh_faces(input: &PartitionInput, p: &mut Partitioned, o: &RemeshOptio
                 return;
             };
             match &o.quad {
-                None => resmooth_face(input, pr, f, uv, b, m, o, moved),
+                None => resmooth_face(input, pr, &boundary_faces, f, uv, b, m, o, moved),
                 Some(qo) => resmooth_recombined(input, pr, f, uv, m, moved, qo),
             }
         });
@@ -2626,6 +2697,93 @@ mod tests {
     use super::*;
     use crate::systems::discretize::PointRef;
     use crate::view::NodeIdx;
+
+    /// A face mesh of the given points and triangles (z = 0, each triangle on a facet of its
+    /// own index).
+    fn face_mesh(points: Vec<FacePoint>, uv: &[DVec2], tris: Vec<[u32; 3]>) -> FaceMesh {
+        FaceMesh {
+            points,
+            pos: uv.iter().map(|q| q.extend(0.0)).collect(),
+            uv: uv.to_vec(),
+            facet: (0..tris.len() as u32).collect(),
+            tris,
+            quads: Vec::new(),
+            quad_facet: Vec::new(),
+            copy_of: None,
+            report: Default::default(),
+        }
+    }
+
+    fn edge_point(vedge: u32, index: u32) -> FacePoint {
+        FacePoint::Boundary(PointRef::EdgePoint { vedge, index })
+    }
+
+    #[test]
+    fn a_side_is_shared_when_another_face_has_both_its_points() {
+        // face 0 meets face 1 along edge 0 and face 2 along edge 1; edge 2 is free; node 7 is a
+        // corner of faces 0, 1 and 2
+        let bf = BoundaryFaces {
+            vedges: vec![
+                SmallVec::from_slice(&[0, 1]),
+                SmallVec::from_slice(&[0, 2]),
+                SmallVec::from_slice(&[0]),
+            ],
+            nodes: [(7, SmallVec::from_slice(&[0, 1, 2]))]
+                .into_iter()
+                .collect(),
+        };
+        let fm = face_mesh(
+            vec![
+                edge_point(0, 1),
+                edge_point(1, 1),
+                edge_point(0, 3),
+                FacePoint::Boundary(PointRef::Node(NodeIdx(7))),
+                FacePoint::Interior,
+                edge_point(2, 1),
+            ],
+            &[DVec2::ZERO; 6],
+            Vec::new(),
+        );
+        let shared = |c, d| shared_side(&bf, 0, &fm, c, d);
+        assert!(shared(0, 2), "two points of edge 0: face 1 has both");
+        assert!(!shared(0, 1), "edges 0 and 1 have no face but 0 in common");
+        assert!(
+            shared(3, 0) && shared(1, 3),
+            "the corner is on faces 1 and 2"
+        );
+        assert!(!shared(5, 3) && !shared(5, 0), "edge 2 is free");
+        assert!(!shared(4, 0), "an interior point is on no other face");
+        // seen from face 1, points of edges 0 and 1 share face 0
+        assert!(shared_side(&bf, 1, &fm, 0, 1));
+    }
+
+    #[test]
+    fn the_quality_flips_leave_a_side_another_face_may_have() {
+        // a flat triangle (1, 0, 3) under a good one: flipping to the side 2-3 raises the worst
+        let uv = vec![
+            DVec2::new(0.0, 0.0),
+            DVec2::new(2.0, 0.0),
+            DVec2::new(1.0, 1.7),
+            DVec2::new(1.0, -0.2),
+        ];
+        let mesh = |uv: &[DVec2]| {
+            let points = (0..4)
+                .map(|i| FacePoint::Boundary(PointRef::Node(NodeIdx(i))))
+                .collect();
+            face_mesh(points, uv, vec![[0, 1, 2], [1, 0, 3]])
+        };
+        let locked: rustc_hash::FxHashSet<(u32, u32)> =
+            [(0, 2), (1, 2), (1, 3), (0, 3)].into_iter().collect();
+        let mut fm = mesh(&uv);
+        assert_eq!(flip_pass(&mut fm, &locked, |_, _, _| false), 1);
+        assert_eq!(fm.tris, vec![[0, 3, 2], [3, 1, 2]]);
+        let mut fm = mesh(&uv);
+        assert_eq!(
+            flip_pass(&mut fm, &locked, |_, c, d| c.min(d) == 2 && c.max(d) == 3),
+            0
+        );
+        assert_eq!(fm.tris, vec![[0, 1, 2], [1, 0, 3]]);
+    }
 
     #[test]
     fn a_new_point_on_a_boundary_point_is_merged_into_it() {
