@@ -2324,8 +2324,8 @@ mod tests {
     }
 
     /// Irregular new points (triangle count not 6) and the triangle scaled Jacobian (min, mean)
-    /// of a 60 x 60 square meshed at a size growing by 0.25 per unit away from its sides
-    /// (the default transition 1.25), from 1 to 6.
+    /// of a 100 x 100 square meshed at a size growing by 0.25 per unit away from its sides
+    /// (the default transition 1.25), from 1 to 8.
     fn graded_square(o: &Mesh2dOptions) -> (usize, f64, f64) {
         let n = 100;
         let mut d = Domain2d::default();

@@ -85,9 +85,9 @@
 //!    stars whose scaled Jacobian is below [`IMPROVE_ABOVE`]): edge flips where
 //!    the two triangles' smaller 3D scaled Jacobian grows (never a loop side or a constraint,
 //!    never to a side between two boundary points that another face also has, see
-//!    [`BoundaryFaces`], and only where the flip is valid in UV, exact `orient2d`), then a smoothing pass that moves each
-//!    new point in UV towards the 3D centroid of its neighbours (the 3D step pulled back through the
-//!    facet's Jacobian), taken only when every triangle of its star stays counter-clockwise in UV
+//!    [`BoundaryFaces`], and only where the flip is valid in UV, exact `orient2d`), then a
+//!    smoothing pass that moves each new point in UV towards the 3D centroid of its neighbours
+//!    (the 3D step pulled back through the facet's Jacobian), taken only when every triangle of its star stays counter-clockwise in UV
 //!    (exact), the point lifts without clamping, and the star's worst 3D scaled Jacobian does not
 //!    drop (full step, then halved twice). Then the **mean-raising moves**
 //!    ([`RemeshOptions::raise_mean`], the quads' step 10 in [`crate::systems::quad`]): each new
