@@ -59,7 +59,7 @@
 //!    smoothing of the flipped points and their neighbours, without Lawson flips (they would undo
 //!    it). Frontal insertion under a graded size field leaves many valence-5/7 pairs (a square
 //!    graded at the default transition: 625 of 1616 new points irregular, 437 after; mean
-//!    0.902 → 0.908; gmsh's Frontal-Delaunay gives 0.896 on it).
+//!    0.902 → 0.908; gmsh 4.15's Frontal-Delaunay, algorithm 6, gives 0.896 on it).
 //!    Then **worst-first improvement** of the triangles whose scaled Jacobian is below
 //!    [`Mesh2dOptions::improve_below`], [`Mesh2dOptions::improve_rounds`] rounds: flip a side of
 //!    such a triangle when that raises the worse of the two triangles on it without lowering
@@ -129,7 +129,7 @@ pub const DEFAULT_VALENCE_ROUNDS: usize = 3;
 /// A valence flip is refused when a new triangle would have a scaled Jacobian below this and
 /// below the worse of the two old ones (the smoothing after the flips repairs shape, not
 /// slivers). Measured on the shared decks: 0.3 lowered car6 2x's minimum 0.603 -> 0.522, 0.6
-/// gained less on the means (hinge 2x 0.880, not 0.887).
+/// gained less on the means (hinge 2x 0.880, where 0.5 gives 0.886).
 pub const VALENCE_FLIP_MIN_SJ: f64 = 0.5;
 /// Smoothing passes over the points of the flipped sides after each valence round.
 pub const VALENCE_SMOOTHING_PASSES: usize = 4;
@@ -1866,10 +1866,10 @@ fn valence_flips(
 }
 
 /// [`Mesh2dOptions::valence_rounds`] rounds of [`valence_flips`], each followed by
-/// [`VALENCE_SMOOTHING_PASSES`] smoothing passes over the new points it touched (in index
-/// order); stops early when a round flips nothing. Leaves the stars up to date. Returns the
-/// flips and the smoothing moves.
-fn improve_valence(m: &mut TriMesh, pts: &mut [DVec2], n0: usize, rounds: usize) -> (usize, usize) {
+/// [`VALENCE_SMOOTHING_PASSES`] smoothing passes over the new points it touched and their
+/// neighbours (in index order); stops early when a round flips nothing. Leaves the stars up to
+/// date. Returns the smoothing moves.
+fn improve_valence(m: &mut TriMesh, pts: &mut [DVec2], n0: usize, rounds: usize) -> usize {
     let ideal = ideal_valence(m, pts, n0);
     let mut count = vec![0i32; pts.len()];
     for t in &m.tris {
@@ -1877,16 +1877,15 @@ fn improve_valence(m: &mut TriMesh, pts: &mut [DVec2], n0: usize, rounds: usize)
             count[i as usize] += 1;
         }
     }
-    let (mut flips, mut moves) = (0, 0);
+    let mut moves = 0;
     let mut touched = Vec::new();
     for _ in 0..rounds {
         touched.clear();
-        let f = valence_flips(m, pts, n0, &ideal, &mut count, &mut touched);
+        let flips = valence_flips(m, pts, n0, &ideal, &mut count, &mut touched);
         m.stars(pts.len());
-        if f == 0 {
+        if flips == 0 {
             break;
         }
-        flips += f;
         touched.sort_unstable();
         touched.dedup();
         // and their neighbours: the points whose stars the moves change
@@ -1907,7 +1906,7 @@ fn improve_valence(m: &mut TriMesh, pts: &mut [DVec2], n0: usize, rounds: usize)
             }
         }
     }
-    (flips, moves)
+    moves
 }
 
 /// Flip side `k` of `t` when that raises the worse scaled Jacobian of the two triangles on it.
@@ -2148,8 +2147,7 @@ fn mesh_impl(
         }
     }
     if o.smoothing_passes > 0 && o.valence_rounds > 0 && pts.len() > n0 {
-        let (_, m) = improve_valence(&mut tm, &mut pts, n0, o.valence_rounds);
-        moves += m;
+        moves += improve_valence(&mut tm, &mut pts, n0, o.valence_rounds);
     }
     moves += improve_worst(&mut tm, &mut pts, n0, o.improve_below, o.improve_rounds);
     prof.smooth += lap(&mut clock);

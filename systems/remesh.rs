@@ -87,10 +87,11 @@
 //!    never to a side between two boundary points that another face also has, see
 //!    [`BoundaryFaces`], and only where the flip is valid in UV, exact `orient2d`), then a
 //!    smoothing pass that moves each new point in UV towards the 3D centroid of its neighbours
-//!    (the 3D step pulled back through the facet's Jacobian), taken only when every triangle of its star stays counter-clockwise in UV
-//!    (exact), the point lifts without clamping, and the star's worst 3D scaled Jacobian does not
-//!    drop (full step, then halved twice). Then the **mean-raising moves**
-//!    ([`RemeshOptions::raise_mean`], the quads' step 10 in [`crate::systems::quad`]): each new
+//!    (the 3D step pulled back through the facet's Jacobian), taken only when every triangle of
+//!    its star stays counter-clockwise in UV (exact), the point lifts without clamping, and the
+//!    star's worst 3D scaled Jacobian does not drop (full step, then halved twice). Then the
+//!    **mean-raising moves** ([`RemeshOptions::raise_mean`], the quads' step 10 in
+//!    [`crate::systems::quad`]): each new
 //!    point steps along the gradient of its star's sum of 3D scaled Jacobians, its star's worst
 //!    kept at least [`crate::systems::quad::MEAN_FLOOR`] or what it was; a face keeps them
 //!    only when its worst holds (the smoothing aims at centroids, not at the mean: triangle
@@ -1378,7 +1379,6 @@ fn collapse_coincident(fm: &mut FaceMesh, n_in: usize, tol: f64) -> usize {
     merged
 }
 
-/// One pass of 3D-measured edge flips; returns the flips made.
 /// Whether the mesh of a face other than `face` may join the points `c` and `d` of `fm` by a
 /// side too, so that a flip making the side `c`–`d` here could make a non-manifold edge (the
 /// stitch would refuse the patch): both are boundary points of some other face.
@@ -1389,6 +1389,8 @@ fn shared_side(bf: &BoundaryFaces, face: usize, fm: &FaceMesh, c: u32, d: u32) -
         .any(|&g| g as usize != face && fd.contains(&g))
 }
 
+/// One pass of 3D-measured edge flips; returns the flips made. `shared(fm, c, d)` tells a new
+/// side `c`–`d` that another face's mesh may have too (see [`shared_side`]): such a flip is left.
 fn flip_pass(
     fm: &mut FaceMesh,
     locked: &rustc_hash::FxHashSet<(u32, u32)>,
