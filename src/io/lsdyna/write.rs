@@ -22,6 +22,11 @@ use crate::io::patch::{self, Edit};
 use crate::io::WriteReport;
 use crate::model::*;
 use crate::view::SurfaceView;
+use rayon::prelude::*;
+
+/// New cards per parallel formatting chunk (the chunks are joined in order, so the bytes do
+/// not depend on the thread count).
+const WRITE_CHUNK: usize = 4096;
 
 /// Write the deck back, patching the original text.
 pub fn write_deck(deck: &Deck, out: &Path) -> Result<WriteReport, WriteError> {
@@ -350,39 +355,64 @@ fn edits(deck: &Deck) -> Result<Vec<Edit>, WriteError> {
             format!("*NODE{}", if comma { "" } else { suffix(cols, global) }).as_bytes(),
         );
         text.extend_from_slice(eol);
-        for (l, p) in &new_nodes {
-            finite(*l, *p)?;
-            node_line(*l, *p, comma, cols, &[], &mut text);
-            text.extend_from_slice(eol);
+        // formatted in parallel chunks, joined in label order (the first error in that order)
+        let parts: Vec<Result<Vec<u8>, WriteError>> = new_nodes
+            .par_chunks(WRITE_CHUNK)
+            .map(|chunk| {
+                let mut t = Vec::with_capacity(chunk.len() * 64);
+                for &(l, p) in chunk {
+                    finite(l, p)?;
+                    node_line(l, p, comma, cols, &[], &mut t);
+                    t.extend_from_slice(eol);
+                }
+                Ok(t)
+            })
+            .collect();
+        for part in parts {
+            text.extend_from_slice(&part?);
         }
     }
 
-    let mut new_shells: Vec<NewShell> = Vec::new();
-    for (e, (l, sh)) in deck
+    // (entity, label) in query order; the cards are read in parallel and the first error in
+    // that order is returned
+    let ents: Vec<(Entity, u64)> = deck
         .world
-        .query::<hecs::Without<(Entity, (&ElemLabel, &Shell)), &Source>>()
+        .query::<hecs::Without<(Entity, &ElemLabel), &Source>>()
+        .with::<&Shell>()
         .iter()
-    {
-        let pid =
-            deck.world
-                .get::<&PartId>(e)
-                .map(|p| p.0)
-                .map_err(|_| WriteError::Unsupported {
-                    format: "LS-DYNA".into(),
-                    message: format!("new element {} has no part id; give it a PartId", l.0),
+        .map(|(e, l)| (e, l.0))
+        .collect();
+    let read: Vec<Result<NewShell, WriteError>> =
+        ents.par_iter()
+            .map(|&(e, l)| {
+                let sh = deck
+                    .world
+                    .get::<&Shell>(e)
+                    .map_err(|_| WriteError::Unsupported {
+                        format: "LS-DYNA".into(),
+                        message: format!("new element {l} has no shell connectivity"),
+                    })?;
+                let pid = deck.world.get::<&PartId>(e).map(|p| p.0).map_err(|_| {
+                    WriteError::Unsupported {
+                        format: "LS-DYNA".into(),
+                        message: format!("new element {l} has no part id; give it a PartId"),
+                    }
                 })?;
-        if pid == 0 {
-            return Err(WriteError::Unsupported {
-                format: "LS-DYNA".into(),
-                message: format!(
-                    "new element {} has part id 0; LS-DYNA part ids are positive",
-                    l.0
-                ),
-            });
-        }
-        let t = deck.world.get::<&Thickness>(e).ok().map(|t| t.0.to_vec());
-        new_shells.push((l.0, pid, shell_nodes(deck, sh, l.0)?, t));
-    }
+                if pid == 0 {
+                    return Err(WriteError::Unsupported {
+                        format: "LS-DYNA".into(),
+                        message: format!(
+                            "new element {l} has part id 0; LS-DYNA part ids are positive"
+                        ),
+                    });
+                }
+                let t = deck.world.get::<&Thickness>(e).ok().map(|t| t.0.to_vec());
+                Ok((l, pid, shell_nodes(deck, &sh, l)?, t))
+            })
+            .collect();
+    let mut new_shells = read
+        .into_iter()
+        .collect::<Result<Vec<NewShell>, WriteError>>()?;
     new_shells.sort_unstable_by_key(|s| s.0);
     if !new_shells.is_empty() {
         let (comma, want) = field_cols(estyle);
@@ -409,32 +439,42 @@ fn edits(deck: &Deck) -> Result<Vec<Edit>, WriteError> {
                 format!("{kw}{}", if comma { "" } else { suffix(cols, global) }).as_bytes(),
             );
             text.extend_from_slice(eol);
-            for (eid, pid, nodes, t) in rows {
-                shell_line(*eid, *pid, nodes, comma, cols, &mut text);
-                text.extend_from_slice(eol);
-                if let Some(t) = t {
-                    let lines_needed = if nodes.len() > 4 { 2 } else { 1 };
-                    for li in 0..lines_needed {
-                        let vals: Vec<f64> = (0..4)
-                            .map(|k| t.get(li * 4 + k).copied().unwrap_or(0.0))
-                            .collect();
-                        for (k, v) in vals.iter().enumerate() {
-                            if comma {
-                                if k > 0 {
-                                    text.push(b',');
+            let parts: Vec<Vec<u8>> = rows
+                .par_chunks(WRITE_CHUNK)
+                .map(|chunk| {
+                    let mut text = Vec::with_capacity(chunk.len() * 64);
+                    for &(eid, pid, nodes, t) in chunk {
+                        shell_line(*eid, *pid, nodes, comma, cols, &mut text);
+                        text.extend_from_slice(eol);
+                        if let Some(t) = t {
+                            let lines_needed = if nodes.len() > 4 { 2 } else { 1 };
+                            for li in 0..lines_needed {
+                                let vals: Vec<f64> = (0..4)
+                                    .map(|k| t.get(li * 4 + k).copied().unwrap_or(0.0))
+                                    .collect();
+                                for (k, v) in vals.iter().enumerate() {
+                                    if comma {
+                                        if k > 0 {
+                                            text.push(b',');
+                                        }
+                                        text.extend_from_slice(shortest_real(*v).as_bytes());
+                                    } else {
+                                        fmt_real_fixed(
+                                            *v,
+                                            if cols == Cols::Long { 20 } else { 16 },
+                                            &mut text,
+                                        );
+                                    }
                                 }
-                                text.extend_from_slice(shortest_real(*v).as_bytes());
-                            } else {
-                                fmt_real_fixed(
-                                    *v,
-                                    if cols == Cols::Long { 20 } else { 16 },
-                                    &mut text,
-                                );
+                                text.extend_from_slice(eol);
                             }
                         }
-                        text.extend_from_slice(eol);
                     }
-                }
+                    text
+                })
+                .collect();
+            for part in parts {
+                text.extend_from_slice(&part);
             }
         }
     }

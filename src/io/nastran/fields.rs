@@ -270,6 +270,31 @@ pub fn parse_real(s: &[u8]) -> Option<f64> {
     std::str::from_utf8(&b[..n]).ok()?.parse::<f64>().ok()
 }
 
+/// Whether [`format_real`]`(v, width)` reads back as exactly `v`. The quick refusal: a text
+/// that reads back as `v` has at least the significant digits of `v`'s shortest round-trip
+/// text, and `format_real` also writes a decimal point (and a sign for a negative value), so
+/// more digits than `width - 1` (`width - 2` when negative) cannot fit; else the text is made
+/// and read back.
+pub fn fits_exactly(v: f64, width: usize) -> bool {
+    if v != 0.0 && v.is_finite() {
+        use std::io::Write;
+        let mut buf = [0u8; 40];
+        let mut cur = std::io::Cursor::new(&mut buf[..]);
+        if write!(cur, "{:e}", v.abs()).is_ok() {
+            let n = cur.position() as usize;
+            let digits = buf[..n]
+                .iter()
+                .take_while(|&&b| b != b'e')
+                .filter(|b| b.is_ascii_digit())
+                .count();
+            if digits + 1 + usize::from(v < 0.0) > width {
+                return false;
+            }
+        }
+    }
+    parse_real(format_real(v, width).as_bytes()) == Some(v)
+}
+
 /// The most precise text of `v` that fits in `width` characters (8 or 16): fixed point
 /// (`.123456`, `-1234.56`) or exponent without `E` (`-1.2345+3`), whichever loses less.
 pub fn format_real(v: f64, width: usize) -> String {
@@ -519,5 +544,35 @@ mod tests {
         for v in [0.1, -1.0 / 3.0, 1e-300, 6.02214076e23] {
             assert_eq!(parse_real(format_free(v).as_bytes()), Some(v));
         }
+    }
+
+    #[test]
+    fn fits_exactly_agrees_with_reading_the_text_back() {
+        // short values that fit, long ones that do not, signs, tiny and huge exponents
+        let mut vals = vec![
+            0.0, 1.0, -1.0, 0.5, -0.125, 1234.5, -1234.5, 1.5e-10, -2.5e20,
+        ];
+        vals.extend([1234567.0, -123456.0, 0.1234567, 1.0 / 3.0, 1e-300, f64::MAX]);
+        // a deterministic spread of coordinates as a remesh makes them, and rounded ones
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        for _ in 0..20_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let v = (x >> 11) as f64 / (1u64 << 53) as f64 * 4000.0 - 2000.0;
+            vals.push(v);
+            vals.push((v * 100.0).round() / 100.0);
+            vals.push((v * 1e4).round() / 1e4);
+        }
+        let mut fits = [0usize; 2];
+        for &v in &vals {
+            for width in [8, 16] {
+                let slow = parse_real(format_real(v, width).as_bytes()) == Some(v);
+                assert_eq!(fits_exactly(v, width), slow, "{v} in {width} characters");
+                fits[usize::from(slow)] += 1;
+            }
+        }
+        // both answers occur often
+        assert!(fits[0] > 10_000 && fits[1] > 10_000, "{fits:?}");
     }
 }
