@@ -85,10 +85,13 @@
 //!
 //! ## Cost
 //!
-//! One pass over the deck's shells (a hash lookup per corner) finds the shells outside the patch
-//! that touch it; everything else is linear in the patch and new mesh sizes (FxHash maps for
-//! lookups; every decision and every error is taken in `NewMesh` / old-patch order, so the result
-//! does not depend on hash order or on the thread count).
+//! One pass over the deck's shells (a table lookup per corner) finds the shells outside the patch
+//! that touch it; everything else is linear in the patch and new mesh sizes: entities are found
+//! through dense tables over their ids, old and new edges through compressed row tables over
+//! their smaller end (no hashing of millions of edges: it was half the stitch time on a 1M-shell
+//! deck), and only the duplicate-node grid is hashed. Every decision and every error is taken in
+//! `NewMesh` / old-patch order, so the result does not depend on hash order or on the thread
+//! count.
 
 use glam::DVec3;
 use hecs::Entity;
@@ -598,6 +601,8 @@ struct OldShell {
     label: u64,
     /// Corner nodes as local patch node ids.
     ids: SmallVec<[u32; 4]>,
+    /// The old-edge slot of side `c` (corners `c`, `c + 1`), `u32::MAX` where they repeat.
+    sides: SmallVec<[u32; 4]>,
     card: CardName,
     pid: u64,
     /// Mean of its per-corner thicknesses, if it has them.
@@ -605,7 +610,7 @@ struct OldShell {
 }
 
 /// Per old patch edge (local node ids, `a < b`).
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Default)]
 struct OldEdge {
     /// Old patch elements using it.
     patch: u32,
@@ -615,12 +620,6 @@ struct OldEdge {
     outside_label: u64,
     /// Direction in the first old patch element using it: true when it runs a → b.
     forward: bool,
-}
-
-/// Per new edge (vertex ids, `a < b`).
-#[derive(Clone, Copy)]
-struct NewEdge {
-    count: u32,
 }
 
 #[inline]
@@ -644,6 +643,96 @@ fn normal(p: &[DVec3]) -> DVec3 {
 
 fn fmt_pos(p: DVec3) -> String {
     format!("({}, {}, {})", p.x, p.y, p.z)
+}
+
+/// Entity → index into a list of entities: a dense table over hecs entity ids (the world
+/// reuses freed ids, so they stay about as many as the live entities), each hit checked
+/// against the list so that a stale entity of a reused id is not found.
+#[derive(Default)]
+struct EntityIndex {
+    slot: Vec<u32>,
+}
+
+impl EntityIndex {
+    fn get(&self, e: Entity, ents: &[Entity]) -> Option<u32> {
+        let i = *self.slot.get(e.id() as usize)?;
+        (ents.get(i as usize) == Some(&e)).then_some(i)
+    }
+
+    fn insert(&mut self, e: Entity, i: u32) {
+        let k = e.id() as usize;
+        if k >= self.slot.len() {
+            self.slot.resize((k + 1).max(2 * self.slot.len()), u32::MAX);
+        }
+        self.slot[k] = i;
+    }
+}
+
+/// Undirected edges between vertex ids `0..n`, each with a slot `0..len()`: a compressed row
+/// table over the smaller end, each row sorted (slots in (smaller, larger) end order, so
+/// anything kept per slot does not depend on the insertion order). Linear to build, a short
+/// row scan to look up: no hashing over millions of edges.
+struct EdgeTable {
+    /// Row `a` is `other[start[a]..start[a + 1]]`: the larger ends of the edges at `a`.
+    start: Vec<u32>,
+    other: Vec<u32>,
+}
+
+impl EdgeTable {
+    /// The table of the edges `(a, b)`, `a != b`, given in any order and with repeats.
+    fn build(n: usize, edges: impl Iterator<Item = (u32, u32)> + Clone) -> EdgeTable {
+        let mut start = vec![0u32; n + 2];
+        for (a, b) in edges.clone() {
+            start[a.min(b) as usize + 2] += 1;
+        }
+        for i in 2..start.len() {
+            start[i] += start[i - 1];
+        }
+        let mut other = vec![0u32; start[n + 1] as usize];
+        for (a, b) in edges {
+            let (lo, hi) = key(a, b);
+            let at = &mut start[lo as usize + 1];
+            other[*at as usize] = hi;
+            *at += 1;
+        }
+        // start[a + 1] is now the end of row a; sort and dedup each row in place, compacting
+        let mut w = 0usize;
+        let mut r = 0usize;
+        for a in 0..n {
+            let end = start[a + 1] as usize;
+            let row = &mut other[r..end];
+            row.sort_unstable();
+            let from = w;
+            for i in r..end {
+                if w == from || other[w - 1] != other[i] {
+                    other[w] = other[i];
+                    w += 1;
+                }
+            }
+            start[a] = from as u32;
+            r = end;
+        }
+        start[n] = w as u32;
+        start.truncate(n + 1);
+        other.truncate(w);
+        EdgeTable { start, other }
+    }
+
+    fn slot(&self, a: u32, b: u32) -> Option<u32> {
+        let (lo, hi) = key(a, b);
+        let (s, e) = (
+            *self.start.get(lo as usize)? as usize,
+            *self.start.get(lo as usize + 1)? as usize,
+        );
+        self.other[s..e]
+            .iter()
+            .position(|&x| x == hi)
+            .map(|i| (s + i) as u32)
+    }
+
+    fn len(&self) -> usize {
+        self.other.len()
+    }
 }
 
 /// A uniform grid over 3D points: integer cell coordinates relative to an origin.
@@ -715,17 +804,12 @@ fn validate(
     }
 
     // --- The old patch: shells, their nodes (local ids), their edges. ---
-    let mut shell_index: FxHashMap<Entity, u32> = FxHashMap::default();
-    shell_index.reserve(old_patch.len());
+    let mut shell_index = EntityIndex::default();
     let mut olds: Vec<OldShell> = Vec::with_capacity(old_patch.len());
-    let mut local: FxHashMap<Entity, u32> = FxHashMap::default();
+    let mut local = EntityIndex::default();
     let mut pents: Vec<Entity> = Vec::new();
     let mut ppos: Vec<DVec3> = Vec::new();
     let mut plabel: Vec<u64> = Vec::new();
-    // (a shell mesh has about as many nodes as elements and twice as many edges)
-    let mut old_edges: FxHashMap<(u32, u32), OldEdge> = FxHashMap::default();
-    old_edges.reserve(2 * old_patch.len());
-    local.reserve(old_patch.len());
     for (i, &e) in old_patch.iter().enumerate() {
         let (Ok(shell), Ok(label)) = (w.get::<&Shell>(e), w.get::<&ElemLabel>(e)) else {
             return Err(StitchError::BadPatch {
@@ -736,7 +820,7 @@ fn validate(
             });
         };
         let label = label.0;
-        if let Some(&j) = shell_index.get(&e) {
+        if let Some(j) = shell_index.get(e, old_patch) {
             return Err(StitchError::BadPatch {
                 index: i,
                 problem: format!(
@@ -763,8 +847,8 @@ fn validate(
         shell_index.insert(e, i as u32);
         let mut ids: SmallVec<[u32; 4]> = SmallVec::new();
         for &n in &shell.nodes {
-            let id = match local.get(&n) {
-                Some(&id) => id,
+            let id = match local.get(n, &pents) {
+                Some(id) => id,
                 None => {
                     let (Ok(p), Ok(l)) = (w.get::<&Position>(n), w.get::<&NodeLabel>(n)) else {
                         return Err(StitchError::BadPatch {
@@ -784,22 +868,6 @@ fn validate(
             };
             ids.push(id);
         }
-        let k = ids.len();
-        for c in 0..k {
-            let (a, b) = (ids[c], ids[(c + 1) % k]);
-            if a == b {
-                continue;
-            }
-            old_edges
-                .entry(key(a, b))
-                .and_modify(|x| x.patch += 1)
-                .or_insert(OldEdge {
-                    patch: 1,
-                    outside: 0,
-                    outside_label: u64::MAX,
-                    forward: a < b,
-                });
-        }
         let thickness = w
             .get::<&Thickness>(e)
             .ok()
@@ -808,24 +876,62 @@ fn validate(
         olds.push(OldShell {
             label,
             ids,
+            sides: SmallVec::new(),
             card: shell.card.clone(),
             pid: w.get::<&PartId>(e).map(|p| p.0).unwrap_or(0),
             thickness,
         });
     }
     let np = pents.len();
+    // Old patch edges: a slot each, its use counted in old patch order (the first use gives
+    // the direction).
+    let sides_of = |ids: &SmallVec<[u32; 4]>| {
+        let k = ids.len();
+        (0..k)
+            .map(move |c| (ids[c], ids[(c + 1) % k]))
+            .filter(|(a, b)| a != b)
+            .collect::<SmallVec<[(u32, u32); 4]>>()
+    };
+    let old_table = EdgeTable::build(np, olds.iter().flat_map(|o| sides_of(&o.ids)));
+    let mut old_edges = vec![
+        OldEdge {
+            outside_label: u64::MAX,
+            ..OldEdge::default()
+        };
+        old_table.len()
+    ];
+    for old in &mut olds {
+        let k = old.ids.len();
+        for c in 0..k {
+            let (a, b) = (old.ids[c], old.ids[(c + 1) % k]);
+            let slot = if a == b {
+                u32::MAX
+            } else {
+                // every side was put in the table
+                let slot = old_table.slot(a, b).unwrap_or(u32::MAX);
+                if let Some(x) = old_edges.get_mut(slot as usize) {
+                    if x.patch == 0 {
+                        x.forward = a < b;
+                    }
+                    x.patch += 1;
+                }
+                slot
+            };
+            old.sides.push(slot);
+        }
+    }
 
     // --- One pass over the deck's other shells: which patch nodes and edges they use. ---
     // `outside_label[n]`: smallest label of an outside shell using patch node n (u64::MAX: none).
     let mut outside_label = vec![u64::MAX; np];
     for (e, shell, label) in w.query::<(Entity, &Shell, &ElemLabel)>().iter() {
-        if shell_index.contains_key(&e) {
+        if shell_index.get(e, old_patch).is_some() {
             continue;
         }
         let mut ids: SmallVec<[u32; 4]> = SmallVec::new();
         let mut any = false;
         for (k, n) in shell.nodes.iter().chain(&shell.mid).enumerate() {
-            let id = local.get(n).copied();
+            let id = local.get(*n, &pents);
             if let Some(id) = id {
                 any = true;
                 let s = &mut outside_label[id as usize];
@@ -844,7 +950,10 @@ fn validate(
             if a == u32::MAX || b == u32::MAX || a == b {
                 continue;
             }
-            if let Some(x) = old_edges.get_mut(&key(a, b)) {
+            if let Some(x) = old_table
+                .slot(a, b)
+                .and_then(|slot| old_edges.get_mut(slot as usize))
+            {
                 x.outside += 1;
                 x.outside_label = x.outside_label.min(label.0);
             }
@@ -858,8 +967,8 @@ fn validate(
     // --- New nodes: vertex ids (kept = local patch id, new = np + k). ---
     let describe = |i: usize| -> String {
         match new.nodes.get(i) {
-            Some(NewNode::Keep(e)) => match local.get(e) {
-                Some(&id) => format!("NewMesh node {i} (kept node {})", plabel[id as usize]),
+            Some(NewNode::Keep(e)) => match local.get(*e, &pents) {
+                Some(id) => format!("NewMesh node {i} (kept node {})", plabel[id as usize]),
                 None => format!("NewMesh node {i} (kept entity {e:?})"),
             },
             Some(NewNode::New(p)) => format!("NewMesh node {i} (new at {})", fmt_pos(*p)),
@@ -872,7 +981,7 @@ fn validate(
     for (i, n) in new.nodes.iter().enumerate() {
         match *n {
             NewNode::Keep(e) => {
-                let Some(&id) = local.get(&e) else {
+                let Some(id) = local.get(e, &pents) else {
                     let what = match w.get::<&NodeLabel>(e) {
                         Ok(l) => format!("node {} is not a node of an old patch shell", l.0),
                         Err(_) => "the entity is not a node of the deck".to_string(),
@@ -1053,7 +1162,7 @@ fn validate(
                 }
             }
         }
-        let Some(&ti) = shell_index.get(&el.template) else {
+        let Some(ti) = shell_index.get(el.template, old_patch) else {
             return Err(bad(format!(
                 "its template {:?} is not a shell of the old patch; name the old patch shell the element lies on",
                 el.template
@@ -1119,16 +1228,28 @@ fn validate(
     }
 
     // --- New edges. ---
-    let mut new_edges: FxHashMap<(u32, u32), NewEdge> = FxHashMap::default();
-    new_edges.reserve(new.elems.len() * 2);
+    // (corners are distinct, so every side is an edge)
+    let new_table = EdgeTable::build(
+        np + new_positions.len(),
+        evids.iter().flat_map(|vs| {
+            let k = vs.len();
+            (0..k).map(move |c| (vs[c], vs[(c + 1) % k]))
+        }),
+    );
+    // per element side (in element order) its new-edge slot, and per slot its use count
+    let mut eslots: Vec<SmallVec<[u32; 4]>> = Vec::with_capacity(evids.len());
+    let mut new_count = vec![0u32; new_table.len()];
     for vs in &evids {
         let k = vs.len();
-        for c in 0..k {
-            new_edges
-                .entry(key(vs[c], vs[(c + 1) % k]))
-                .and_modify(|x| x.count += 1)
-                .or_insert(NewEdge { count: 1 });
+        let slots: SmallVec<[u32; 4]> = (0..k)
+            .map(|c| new_table.slot(vs[c], vs[(c + 1) % k]).unwrap_or(u32::MAX))
+            .collect();
+        for &sl in &slots {
+            if let Some(x) = new_count.get_mut(sl as usize) {
+                *x += 1;
+            }
         }
+        eslots.push(slots);
     }
 
     // --- 3. Frozen edges and nodes, in old patch order. ---
@@ -1141,15 +1262,14 @@ fn validate(
             let k = ids.len();
             for c in 0..k {
                 let (a, b) = (ids[c], ids[(c + 1) % k]);
-                if a == b {
-                    continue;
-                }
-                let oe = old_edges[&key(a, b)];
+                let Some(&oe) = old_edges.get(old.sides[c] as usize) else {
+                    continue; // a repeated corner
+                };
                 // Each edge once: at its first direction's owner.
                 if oe.outside == 0 || (a < b) != oe.forward {
                     continue;
                 }
-                let found = new_edges.get(&key(a, b)).map_or(0, |x| x.count);
+                let found = new_table.slot(a, b).map_or(0, |sl| new_count[sl as usize]);
                 if found != oe.patch {
                     return Err(StitchError::FrozenEdgeMissing {
                         a: plabel[a as usize],
@@ -1162,7 +1282,7 @@ fn validate(
             }
         }
         // Count each frozen edge once, and reversed runs (in NewMesh order).
-        for oe in old_edges.values() {
+        for oe in &old_edges {
             if oe.outside > 0 {
                 frozen_edges += 1;
             }
@@ -1174,7 +1294,7 @@ fn validate(
                 if (a as usize) >= np || (b as usize) >= np {
                     continue;
                 }
-                if let Some(oe) = old_edges.get(&key(a, b)) {
+                if let Some(oe) = old_table.slot(a, b).map(|sl| old_edges[sl as usize]) {
                     if oe.outside > 0 && oe.patch == 1 && (a < b) != oe.forward {
                         reversed += 1;
                         if first_rev.is_none() {
@@ -1224,10 +1344,9 @@ fn validate(
             let k = ids.len();
             for c in 0..k {
                 let (a, b) = (ids[c], ids[(c + 1) % k]);
-                if a == b {
-                    continue;
-                }
-                let oe = old_edges[&key(a, b)];
+                let Some(&oe) = old_edges.get(old.sides[c] as usize) else {
+                    continue; // a repeated corner
+                };
                 if oe.patch == 1 && oe.outside == 0 {
                     segs.push((ppos[a as usize], ppos[b as usize], a));
                     let (ra, rb) = (find(&mut comp, a), find(&mut comp, b));
@@ -1279,15 +1398,16 @@ fn validate(
     };
     let mut non_manifold = 0usize;
     let mut new_free = 0usize;
-    let mut seen: FxHashSet<(u32, u32)> = FxHashSet::default();
+    let mut seen = vec![false; new_table.len()];
     for (j, vs) in evids.iter().enumerate() {
         let k = vs.len();
         for c in 0..k {
             let (a, b) = (vs[c], vs[(c + 1) % k]);
             let kk = key(a, b);
-            let count = new_edges[&kk].count;
+            let slot = eslots[j][c] as usize;
+            let count = new_count[slot];
             let old = if (a as usize) < np && (b as usize) < np {
-                old_edges.get(&kk).copied()
+                old_table.slot(a, b).map(|sl| old_edges[sl as usize])
             } else {
                 None
             };
@@ -1308,7 +1428,8 @@ fn validate(
                     || (nm(a) && nm(b))
                     || (doubled(a) && doubled(b))
                 {
-                    if seen.insert(kk) {
+                    if !seen[slot] {
+                        seen[slot] = true;
                         non_manifold += 1;
                     }
                     continue;
@@ -1444,7 +1565,7 @@ fn validate(
     // --- Cards naming patch elements. ---
     let mut new_of: Vec<SmallVec<[u64; 2]>> = vec![SmallVec::new(); olds.len()];
     for (j, el) in new.elems.iter().enumerate() {
-        if let Some(&t) = shell_index.get(&el.template) {
+        if let Some(t) = shell_index.get(el.template, old_patch) {
             new_of[t as usize].push(elem_start + j as u64);
         }
     }
@@ -1463,7 +1584,7 @@ fn validate(
             frozen_edges,
             frozen_nodes,
             old_free_edges: free_segments.len(),
-            new_edges: new_edges.len(),
+            new_edges: new_table.len(),
             new_free_edges: new_free,
             non_manifold_edges: non_manifold,
             flipped_elements: flipped,
@@ -1713,5 +1834,53 @@ mod tests {
         assert_eq!(dist_point_segment(DVec3::new(0.5, 1.0, 0.0), a, b), 1.0);
         assert_eq!(dist_point_segment(DVec3::new(2.0, 0.0, 0.0), a, b), 1.0);
         assert_eq!(dist_point_segment(DVec3::new(-3.0, 0.0, 4.0), a, a), 5.0);
+    }
+
+    #[test]
+    fn edge_table_gives_each_undirected_edge_one_slot_in_end_order() {
+        // repeats and both directions; vertex 3 has no edge; 5 is only a larger end
+        let edges = [
+            (1, 0),
+            (0, 1),
+            (2, 1),
+            (0, 2),
+            (1, 2),
+            (4, 5),
+            (2, 0),
+            (1, 4),
+        ];
+        let t = EdgeTable::build(6, edges.iter().copied());
+        assert_eq!(t.len(), 5);
+        let slots: Vec<_> = [(0, 1), (0, 2), (1, 2), (1, 4), (4, 5)]
+            .iter()
+            .map(|&(a, b)| (t.slot(a, b), t.slot(b, a)))
+            .collect();
+        for (i, s) in slots.iter().enumerate() {
+            assert_eq!(*s, (Some(i as u32), Some(i as u32)));
+        }
+        for (a, b) in [(0, 3), (3, 4), (2, 4), (0, 5), (5, 9), (9, 10)] {
+            assert_eq!(t.slot(a, b), None, "{a}-{b}");
+        }
+        let empty = EdgeTable::build(0, std::iter::empty());
+        assert_eq!((empty.len(), empty.slot(0, 1)), (0, None));
+    }
+
+    #[test]
+    fn entity_index_finds_listed_entities_only() {
+        let mut w = hecs::World::new();
+        let a = w.spawn((1u8,));
+        let b = w.spawn((2u8,));
+        let ents = vec![b, a];
+        let mut ix = EntityIndex::default();
+        ix.insert(b, 0);
+        ix.insert(a, 1);
+        assert_eq!((ix.get(a, &ents), ix.get(b, &ents)), (Some(1), Some(0)));
+        // a new entity that reuses a's id is not a
+        w.despawn(a).unwrap();
+        let c = w.spawn((3u8,));
+        assert_eq!(c.id(), a.id());
+        assert_eq!(ix.get(c, &ents), None);
+        let d = w.spawn((4u8,));
+        assert_eq!(ix.get(d, &ents), None);
     }
 }
