@@ -17,6 +17,7 @@
 //! - [`quality`]: Verdict metrics; [`info`]: deck inspection;
 //! - [`defs`]: mesh definitions (the run's settings file, TOML);
 //! - [`shapes`]: ground-truth parts with known CAD faces (partitioner tests);
+//! - [`nearby`]: pairs of points closer than a tolerance (seam and overlap rules);
 //! - [`uvmap`]: the inverse map of a flattened face (UV point → facet, barycentric, 3D point);
 //! - [`systems`]: the pipeline stages (compiled from `systems/`);
 //! - [`pipeline`]: the remesh of a deck end to end (the schedule of the stages, the per-patch
@@ -79,6 +80,7 @@ pub mod generate;
 pub mod info;
 pub mod io;
 pub mod model;
+pub mod nearby;
 pub mod pipeline;
 pub mod quality;
 pub mod shapes;

@@ -263,25 +263,12 @@ fn overlapping_interior_points(pm: &PatchMesh, may_coincide: &mut [bool]) {
     if !(tol > 0.0 && tol.is_finite()) {
         return;
     }
-    // a hash grid of cells `tol` wide: a point's partners are in its cell or the 26 around it
-    let cell = |x: DVec3| ((x - lo) / tol).floor().as_i64vec3().to_array();
-    let mut grid: rustc_hash::FxHashMap<[i64; 3], smallvec::SmallVec<[u32; 2]>> =
-        Default::default();
-    for (k, (_, x)) in pts.iter().enumerate() {
-        grid.entry(cell(*x)).or_default().push(k as u32);
-    }
-    for (i, x) in &pts {
-        let c = cell(*x);
-        for d in 0..27i64 {
-            let key = [c[0] + d % 3 - 1, c[1] + (d / 3) % 3 - 1, c[2] + d / 9 - 1];
-            for &k in grid.get(&key).map(|v| v.as_slice()).unwrap_or(&[]) {
-                let (j, y) = pts[k as usize];
-                let (a, b) = (*i as usize, j as usize);
-                if pm.interior_of[a] != pm.interior_of[b] && x.distance(y) <= tol {
-                    may_coincide[a] = true;
-                    may_coincide[b] = true;
-                }
-            }
+    let xs: Vec<DVec3> = pts.iter().map(|p| p.1).collect();
+    for (k, l) in crate::nearby::pairs_within(&xs, tol) {
+        let (a, b) = (pts[k as usize].0 as usize, pts[l as usize].0 as usize);
+        if pm.interior_of[a] != pm.interior_of[b] {
+            may_coincide[a] = true;
+            may_coincide[b] = true;
         }
     }
 }
@@ -540,16 +527,26 @@ pub fn remesh(
 
     // quality after: the new elements and the patches left as they were
     let t = Instant::now();
-    let kept_old: rustc_hash::FxHashSet<hecs::Entity> = (0..view.elems.len())
+    // by entity id: the view is built from live entities, and no two live ones share an id
+    let mut keep: Vec<bool> = Vec::new();
+    let mut mark = |e: hecs::Entity| {
+        let i = e.id() as usize;
+        if i >= keep.len() {
+            keep.resize((i + 1).max(2 * keep.len()), false);
+        }
+        keep[i] = true;
+    };
+    (0..view.elems.len())
         .filter(|&e| !done(&group(view.parts[e])))
         .filter_map(|e| view.elem_entities.get(e).copied())
-        .collect();
-    let new_set: rustc_hash::FxHashSet<hecs::Entity> = stitched
+        .filter(|&e| deck.world.contains(e))
+        .for_each(&mut mark);
+    stitched
         .iter()
         .filter_map(|s| s.report.elem_labels.as_ref())
         .flat_map(|r| (r.first..=r.last).filter_map(|l| deck.model.elements.get(&l).copied()))
-        .collect();
-    let after_view = SurfaceView::build(deck, |e| new_set.contains(&e) || kept_old.contains(&e));
+        .for_each(&mut mark);
+    let after_view = SurfaceView::build(deck, |e| keep.get(e.id() as usize) == Some(&true));
     let after = quality::evaluate(&after_view, Some(o.size));
     stages.push(StageTime {
         name: "quality after".into(),

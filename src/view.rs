@@ -4,6 +4,7 @@
 
 use glam::DVec3;
 use hecs::Entity;
+use rayon::prelude::*;
 
 use crate::deck::Deck;
 use crate::model::*;
@@ -105,7 +106,7 @@ impl SurfaceView {
             .iter()
             .map(|(e, l, p)| (l.0, e, p.0))
             .collect();
-        nodes.sort_unstable_by_key(|r| r.0);
+        nodes.par_sort_unstable_by_key(|r| r.0);
         let max_id = nodes
             .iter()
             .map(|r| r.1.id())
@@ -139,7 +140,7 @@ impl SurfaceView {
                 Some((l.0, e, n, p.map_or(0, |p| p.0), s.kind))
             })
             .collect();
-        rows.sort_unstable_by_key(|r| r.0);
+        rows.par_sort_unstable_by_key(|r| r.0);
         // Used nodes only, renumbered in label order.
         let mut remap = vec![u32::MAX; nodes.len()];
         for r in &rows {

@@ -44,40 +44,26 @@ use crate::view::{NodeIdx, SurfaceView};
 pub const SEAM_TOLERANCE: f64 = 1e-9;
 
 /// Per node of `v`: does another node used by a shell coincide with it (within
-/// [`SEAM_TOLERANCE`] of the diagonal of the used nodes' bounding box)? A sweep over x-sorted
-/// nodes; exact ties included.
+/// [`SEAM_TOLERANCE`] of the diagonal of the used nodes' bounding box)? Exact ties included;
+/// the pairs come from [`crate::nearby::pairs_within`] (parallel, linear).
 pub fn coincident_nodes(v: &SurfaceView, used: &[bool]) -> Vec<bool> {
-    let mut idx: Vec<u32> = (0..v.positions.len() as u32)
-        .filter(|&i| used[i as usize] && v.positions[i as usize].is_finite())
+    let pos = &v.positions;
+    let mut twin = vec![false; pos.len()];
+    let idx: Vec<u32> = (0..pos.len() as u32)
+        .filter(|&i| used[i as usize] && pos[i as usize].is_finite())
         .collect();
-    let mut twin = vec![false; v.positions.len()];
     if idx.len() < 2 {
         return twin;
     }
-    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
-    for &i in &idx {
-        lo = lo.min(v.positions[i as usize]);
-        hi = hi.max(v.positions[i as usize]);
-    }
+    let pts: Vec<DVec3> = idx.iter().map(|&i| pos[i as usize]).collect();
+    let (lo, hi) = pts.iter().fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(a, b), p| (a.min(*p), b.max(*p)),
+    );
     let tol = SEAM_TOLERANCE * (hi - lo).length();
-    idx.sort_unstable_by(|&a, &b| {
-        v.positions[a as usize]
-            .x
-            .total_cmp(&v.positions[b as usize].x)
-            .then(a.cmp(&b))
-    });
-    for k in 0..idx.len() {
-        let p = v.positions[idx[k] as usize];
-        for &j in &idx[k + 1..] {
-            let q = v.positions[j as usize];
-            if q.x - p.x > tol {
-                break;
-            }
-            if (q - p).length() <= tol {
-                twin[idx[k] as usize] = true;
-                twin[j as usize] = true;
-            }
-        }
+    for (i, j) in crate::nearby::pairs_within(&pts, tol) {
+        twin[idx[i as usize] as usize] = true;
+        twin[idx[j as usize] as usize] = true;
     }
     twin
 }
