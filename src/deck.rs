@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use hecs::{Entity, World};
 use serde::Serialize;
+use smallvec::SmallVec;
 
 use crate::error::{Diagnostic, Location, ReadError, Severity};
 use crate::model::*;
@@ -228,6 +229,55 @@ impl Deck {
         ));
         self.model.elements.insert(label, e);
         e
+    }
+    /// [`Deck::add_node_labelled`] for many: new nodes labelled `start`, `start + 1`, ... at
+    /// `pos`, in order (one batch spawn); returns their entities.
+    pub fn add_nodes_labelled(&mut self, start: u64, pos: &[glam::DVec3]) -> Vec<Entity> {
+        let ents: Vec<Entity> = self
+            .world
+            .spawn_batch(
+                pos.iter()
+                    .enumerate()
+                    .map(|(k, &p)| (NodeLabel(start + k as u64), Position(p))),
+            )
+            .collect();
+        self.model.nodes.reserve(ents.len());
+        for (k, &e) in ents.iter().enumerate() {
+            let label = start + k as u64;
+            self.model.max_node_label = self.model.max_node_label.max(label);
+            self.model.nodes.insert(label, e);
+        }
+        ents
+    }
+    /// [`Deck::add_shell_labelled`] for many: new shells labelled `start`, `start + 1`, ...
+    /// (kind, card, part id, corner nodes), in order (one batch spawn); returns their entities.
+    pub fn add_shells_labelled(
+        &mut self,
+        start: u64,
+        shells: impl ExactSizeIterator<Item = (ShellKind, CardName, u64, SmallVec<[Entity; 4]>)>,
+    ) -> Vec<Entity> {
+        let ents: Vec<Entity> = self
+            .world
+            .spawn_batch(shells.enumerate().map(|(k, (kind, card, pid, nodes))| {
+                (
+                    ElemLabel(start + k as u64),
+                    Shell {
+                        kind,
+                        card,
+                        nodes,
+                        mid: Default::default(),
+                    },
+                    PartId(pid),
+                )
+            }))
+            .collect();
+        self.model.elements.reserve(ents.len());
+        for (k, &e) in ents.iter().enumerate() {
+            let label = start + k as u64;
+            self.model.max_elem_label = self.model.max_elem_label.max(label);
+            self.model.elements.insert(label, e);
+        }
+        ents
     }
     /// Move a node: it is marked modified and its card re-emitted on write.
     pub fn move_node(&mut self, e: Entity, pos: glam::DVec3) {
