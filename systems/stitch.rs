@@ -95,6 +95,7 @@
 
 use glam::DVec3;
 use hecs::Entity;
+use rayon::prelude::*;
 use rustc_hash::{FxHashMap, FxHashSet};
 use serde::Serialize;
 use smallvec::SmallVec;
@@ -516,13 +517,20 @@ struct PlannedElem {
     kind: ShellKind,
     card: CardName,
     pid: u64,
-    thickness: Option<SmallVec<[f64; 4]>>,
-    /// Corners: `Ok(entity)` = kept node, `Err(k)` = k-th new node.
-    corners: SmallVec<[Result<Entity, usize>; 4]>,
+    /// The thickness at every corner (its template's mean), if the template has them.
+    thickness: Option<f64>,
+    /// Corner vertex ids: below [`Plan::kept`]'s length a kept node, else a new node.
+    vs: SmallVec<[u32; 4]>,
+    /// Normal against its template's: `Some(true)` flipped, `None` the template has none.
+    flipped: Option<bool>,
+    /// Its template, as an old patch index.
+    template: u32,
 }
 
 /// Everything the mutation needs, computed by the validation.
 struct Plan {
+    /// The old patch nodes (vertex ids `0..np`).
+    kept: Vec<Entity>,
     new_positions: Vec<DVec3>,
     node_start: u64,
     elems: Vec<PlannedElem>,
@@ -559,26 +567,35 @@ pub fn dry_run(
 
 /// The mutation: spawns and deletions only, none of which can fail.
 fn commit(deck: &mut Deck, plan: Plan) -> StitchReport {
-    let new_ents: Vec<Entity> = plan
-        .new_positions
+    let new_ents = deck.add_nodes_labelled(plan.node_start, &plan.new_positions);
+    let np = plan.kept.len();
+    let thickness: Vec<Option<(f64, usize)>> = plan
+        .elems
         .iter()
-        .enumerate()
-        .map(|(k, &p)| deck.add_node_labelled(plan.node_start + k as u64, p))
+        .map(|el| el.thickness.map(|t| (t, el.vs.len())))
         .collect();
-    for (j, el) in plan.elems.into_iter().enumerate() {
+    let shells = plan.elems.into_iter().map(|el| {
         let nodes: SmallVec<[Entity; 4]> = el
-            .corners
+            .vs
             .iter()
-            .map(|c| match *c {
-                Ok(e) => e,
-                Err(k) => new_ents[k],
+            .map(|&v| {
+                let v = v as usize;
+                if v < np {
+                    plan.kept[v]
+                } else {
+                    new_ents[v - np]
+                }
             })
             .collect();
-        let e =
-            deck.add_shell_labelled(plan.elem_start + j as u64, el.kind, el.card, el.pid, &nodes);
-        if let Some(t) = el.thickness {
+        (el.kind, el.card, el.pid, nodes)
+    });
+    let shell_ents = deck.add_shells_labelled(plan.elem_start, shells);
+    for (e, t) in shell_ents.into_iter().zip(thickness) {
+        if let Some((t, k)) = t {
             // The entity was just spawned, so the insertion cannot fail.
-            let _ = deck.world.insert_one(e, Thickness(t));
+            let _ = deck
+                .world
+                .insert_one(e, Thickness(SmallVec::from_elem(t, k)));
         }
     }
     for (e, list) in plan.elem_refs {
@@ -1128,106 +1145,112 @@ fn validate(
         }
     }
 
-    // --- 2. Elements. ---
-    let mut elems: Vec<PlannedElem> = Vec::with_capacity(new.elems.len());
+    // --- 2. Elements (checked in parallel; the first error in NewMesh order is returned). ---
+    let mut checked: Vec<Result<PlannedElem, StitchError>> = new
+        .elems
+        .par_iter()
+        .enumerate()
+        .map(|(j, el)| {
+            let bad = |problem: String| StitchError::BadElement { index: j, problem };
+            let k = el.corners.len();
+            if !(3..=4).contains(&k) {
+                return Err(bad(format!(
+                    "has {k} corners; give 3 (triangle) or 4 (quad)"
+                )));
+            }
+            for (c, &n) in el.corners.iter().enumerate() {
+                if n as usize >= new.nodes.len() {
+                    return Err(bad(format!(
+                        "corner {c} is node index {n}, but the new mesh has {} nodes (0..{}); fix the index",
+                        new.nodes.len(),
+                        new.nodes.len().saturating_sub(1)
+                    )));
+                }
+            }
+            for c in 0..k {
+                for d in c + 1..k {
+                    if el.corners[c] == el.corners[d] {
+                        return Err(bad(format!(
+                            "corners {c} and {d} are the same node ({}); an element needs {k} distinct nodes",
+                            describe(el.corners[c] as usize)
+                        )));
+                    }
+                }
+            }
+            let Some(ti) = shell_index.get(el.template, old_patch) else {
+                return Err(bad(format!(
+                    "its template {:?} is not a shell of the old patch; name the old patch shell the element lies on",
+                    el.template
+                )));
+            };
+            let vs: SmallVec<[u32; 4]> = el.corners.iter().map(|&n| vid[n as usize]).collect();
+            let ps: SmallVec<[DVec3; 4]> = vs.iter().map(|&v| pos_of(v)).collect();
+            let nrm = normal(&ps);
+            let longest2 = (0..k)
+                .map(|c| (ps[(c + 1) % k] - ps[c]).length_squared())
+                .fold(0.0f64, f64::max);
+            // NaN compares false: a non-finite area is degenerate too.
+            let has_area = nrm.length() > o.degenerate_ratio * longest2;
+            if !has_area {
+                return Err(bad(format!(
+                    "is degenerate (zero area relative to its edges: {}); remove it or move its nodes apart",
+                    ps.iter().map(|p| fmt_pos(*p)).collect::<Vec<_>>().join(", ")
+                )));
+            }
+            let old = &olds[ti as usize];
+            let tp: SmallVec<[DVec3; 4]> = old.ids.iter().map(|&n| ppos[n as usize]).collect();
+            let tnrm = normal(&tp);
+            let flipped = (tnrm.length_squared() > 0.0 && tnrm.is_finite())
+                .then(|| nrm.dot(tnrm) <= 0.0);
+            Ok(PlannedElem {
+                kind: if k == 3 {
+                    ShellKind::Tria3
+                } else {
+                    ShellKind::Quad4
+                },
+                card: card_for(deck.format, &old.card, k),
+                pid: old.pid,
+                thickness: old.thickness,
+                vs,
+                flipped,
+                template: ti,
+            })
+        })
+        .collect();
+    if let Some(i) = checked.iter().position(|c| c.is_err()) {
+        checked.swap_remove(i)?;
+    }
+    // (no error: the allocation is reused)
+    let elems: Vec<PlannedElem> = checked.into_iter().flatten().collect();
     let mut counts = ElemCounts::default();
     let mut flipped = 0usize;
     let mut unknown = 0usize;
     let mut first_flip: Option<(usize, String)> = None;
-    let mut evids: Vec<SmallVec<[u32; 4]>> = Vec::with_capacity(new.elems.len());
-    for (j, el) in new.elems.iter().enumerate() {
-        let bad = |problem: String| StitchError::BadElement { index: j, problem };
-        let k = el.corners.len();
-        if !(3..=4).contains(&k) {
-            return Err(bad(format!(
-                "has {k} corners; give 3 (triangle) or 4 (quad)"
-            )));
-        }
-        for (c, &n) in el.corners.iter().enumerate() {
-            if n as usize >= new.nodes.len() {
-                return Err(bad(format!(
-                    "corner {c} is node index {n}, but the new mesh has {} nodes (0..{}); fix the index",
-                    new.nodes.len(),
-                    new.nodes.len().saturating_sub(1)
-                )));
-            }
-        }
-        for c in 0..k {
-            for d in c + 1..k {
-                if el.corners[c] == el.corners[d] {
-                    return Err(bad(format!(
-                        "corners {c} and {d} are the same node ({}); an element needs {k} distinct nodes",
-                        describe(el.corners[c] as usize)
-                    )));
-                }
-            }
-        }
-        let Some(ti) = shell_index.get(el.template, old_patch) else {
-            return Err(bad(format!(
-                "its template {:?} is not a shell of the old patch; name the old patch shell the element lies on",
-                el.template
-            )));
-        };
-        let vs: SmallVec<[u32; 4]> = el.corners.iter().map(|&n| vid[n as usize]).collect();
-        let ps: SmallVec<[DVec3; 4]> = vs.iter().map(|&v| pos_of(v)).collect();
-        let nrm = normal(&ps);
-        let longest2 = (0..k)
-            .map(|c| (ps[(c + 1) % k] - ps[c]).length_squared())
-            .fold(0.0f64, f64::max);
-        // NaN compares false: a non-finite area is degenerate too.
-        let has_area = nrm.length() > o.degenerate_ratio * longest2;
-        if !has_area {
-            return Err(bad(format!(
-                "is degenerate (zero area relative to its edges: {}); remove it or move its nodes apart",
-                ps.iter().map(|p| fmt_pos(*p)).collect::<Vec<_>>().join(", ")
-            )));
-        }
-        let old = &olds[ti as usize];
-        let tp: SmallVec<[DVec3; 4]> = old.ids.iter().map(|&n| ppos[n as usize]).collect();
-        let tnrm = normal(&tp);
-        if tnrm.length_squared() > 0.0 && tnrm.is_finite() {
-            if nrm.dot(tnrm) <= 0.0 {
+    for (j, el) in elems.iter().enumerate() {
+        match el.flipped {
+            Some(true) => {
                 flipped += 1;
                 if first_flip.is_none() {
                     first_flip = Some((
                         j,
                         format!(
                             "its normal points against that of template element {}",
-                            old.label
+                            olds[el.template as usize].label
                         ),
                     ));
                 }
             }
-        } else {
-            unknown += 1;
+            Some(false) => {}
+            None => unknown += 1,
         }
-        let kind = if k == 3 {
+        if el.vs.len() == 3 {
             counts.tria += 1;
-            ShellKind::Tria3
         } else {
             counts.quad += 1;
-            ShellKind::Quad4
-        };
-        elems.push(PlannedElem {
-            kind,
-            card: card_for(deck.format, &old.card, k),
-            pid: old.pid,
-            thickness: old.thickness.map(|m| SmallVec::from_elem(m, k)),
-            corners: vs
-                .iter()
-                .map(|&v| {
-                    if (v as usize) < np {
-                        Ok(pents[v as usize])
-                    } else {
-                        Err(v as usize - np)
-                    }
-                })
-                .collect(),
-        });
-        evids.push(vs);
+        }
     }
+    let evids: Vec<&SmallVec<[u32; 4]>> = elems.iter().map(|el| &el.vs).collect();
 
-    // --- New edges. ---
     // (corners are distinct, so every side is an edge)
     let new_table = EdgeTable::build(
         np + new_positions.len(),
@@ -1595,6 +1618,7 @@ fn validate(
         element_refs: ref_counts,
     };
     Ok(Plan {
+        kept: pents,
         new_positions,
         node_start,
         elems,
