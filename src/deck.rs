@@ -241,12 +241,12 @@ impl Deck {
                     .map(|(k, &p)| (NodeLabel(start + k as u64), Position(p))),
             )
             .collect();
-        self.model.nodes.reserve(ents.len());
-        for (k, &e) in ents.iter().enumerate() {
-            let label = start + k as u64;
-            self.model.max_node_label = self.model.max_node_label.max(label);
-            self.model.nodes.insert(label, e);
-        }
+        index_labels(
+            &mut self.model.nodes,
+            &mut self.model.max_node_label,
+            start,
+            &ents,
+        );
         ents
     }
     /// [`Deck::add_shell_labelled`] for many: new shells labelled `start`, `start + 1`, ...
@@ -271,12 +271,12 @@ impl Deck {
                 )
             }))
             .collect();
-        self.model.elements.reserve(ents.len());
-        for (k, &e) in ents.iter().enumerate() {
-            let label = start + k as u64;
-            self.model.max_elem_label = self.model.max_elem_label.max(label);
-            self.model.elements.insert(label, e);
-        }
+        index_labels(
+            &mut self.model.elements,
+            &mut self.model.max_elem_label,
+            start,
+            &ents,
+        );
         ents
     }
     /// Move a node: it is marked modified and its card re-emitted on write.
@@ -623,5 +623,16 @@ impl DeckBuilder {
             card_counts,
             deleted: Vec::new(),
         })
+    }
+}
+
+/// Enter `ents`, labelled `start`, `start + 1`, ..., in a label map, raising `max` to the last.
+fn index_labels(map: &mut LabelMap, max: &mut u64, start: u64, ents: &[Entity]) {
+    map.reserve(ents.len());
+    for (k, &e) in ents.iter().enumerate() {
+        map.insert(start + k as u64, e);
+    }
+    if !ents.is_empty() {
+        *max = (*max).max(start + ents.len() as u64 - 1);
     }
 }

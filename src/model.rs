@@ -174,6 +174,47 @@ pub struct ElemRefs {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 pub struct Connector;
 
+/// A list of entities and the position of each in it, found through a dense table over hecs
+/// entity ids (the world reuses freed ids, so they stay about as many as the live entities;
+/// no hashing). A hit is checked against the list, so a later entity that reuses the id of a
+/// listed one is not found.
+#[derive(Clone, Debug, Default)]
+pub struct EntityIndex {
+    slot: Vec<u32>,
+    ents: Vec<Entity>,
+}
+
+impl EntityIndex {
+    /// Append `e` to the list (the caller lists each entity once); returns its position.
+    pub fn push(&mut self, e: Entity) -> u32 {
+        let i = self.ents.len() as u32;
+        let k = e.id() as usize;
+        if k >= self.slot.len() {
+            self.slot.resize((k + 1).max(2 * self.slot.len()), u32::MAX);
+        }
+        self.slot[k] = i;
+        self.ents.push(e);
+        i
+    }
+
+    /// The position of `e` in the list.
+    #[inline]
+    pub fn get(&self, e: Entity) -> Option<u32> {
+        let i = *self.slot.get(e.id() as usize)?;
+        (self.ents.get(i as usize) == Some(&e)).then_some(i)
+    }
+
+    /// The listed entities, in order.
+    pub fn entities(&self) -> &[Entity] {
+        &self.ents
+    }
+
+    /// The list, given up.
+    pub fn into_entities(self) -> Vec<Entity> {
+        self.ents
+    }
+}
+
 /// Label → entity map (FxHash: labels are integers; no DoS concern in a mesh reader).
 pub type LabelMap = rustc_hash::FxHashMap<u64, Entity>;
 
@@ -235,4 +276,27 @@ pub struct RawRef {
     pub element_like: bool,
     /// Element labels the card names, if it names any.
     pub elems: Option<ElemRefs>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn entity_index_finds_listed_entities_only() {
+        let mut w = hecs::World::new();
+        let a = w.spawn((1u8,));
+        let b = w.spawn((2u8,));
+        let mut ix = EntityIndex::default();
+        assert_eq!((ix.push(b), ix.push(a)), (0, 1));
+        assert_eq!((ix.get(a), ix.get(b)), (Some(1), Some(0)));
+        assert_eq!(ix.entities(), &[b, a]);
+        // a new entity that reuses a's id is not a
+        w.despawn(a).unwrap();
+        let c = w.spawn((3u8,));
+        assert_eq!(c.id(), a.id());
+        assert_eq!(ix.get(c), None);
+        let d = w.spawn((4u8,));
+        assert_eq!(ix.get(d), None);
+    }
 }

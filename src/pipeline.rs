@@ -29,7 +29,7 @@ use serde::Serialize;
 
 use crate::deck::Deck;
 use crate::defs::{ElementKind, MeshDefinitions};
-use crate::model::{NodeLabel, Position};
+use crate::model::{EntityIndex, NodeLabel, Position};
 use crate::quality::{self, QualityReport};
 use crate::systems::partition::{self, PartitionRun};
 use crate::systems::patch::{NodeFlags, PatchReport};
@@ -527,26 +527,22 @@ pub fn remesh(
 
     // quality after: the new elements and the patches left as they were
     let t = Instant::now();
-    // by entity id: the view is built from live entities, and no two live ones share an id
-    let mut keep: Vec<bool> = Vec::new();
-    let mut mark = |e: hecs::Entity| {
-        let i = e.id() as usize;
-        if i >= keep.len() {
-            keep.resize((i + 1).max(2 * keep.len()), false);
-        }
-        keep[i] = true;
-    };
+    let mut keep = EntityIndex::default();
     (0..view.elems.len())
         .filter(|&e| !done(&group(view.parts[e])))
         .filter_map(|e| view.elem_entities.get(e).copied())
-        .filter(|&e| deck.world.contains(e))
-        .for_each(&mut mark);
-    stitched
-        .iter()
-        .filter_map(|s| s.report.elem_labels.as_ref())
-        .flat_map(|r| (r.first..=r.last).filter_map(|l| deck.model.elements.get(&l).copied()))
-        .for_each(&mut mark);
-    let after_view = SurfaceView::build(deck, |e| keep.get(e.id() as usize) == Some(&true));
+        .chain(
+            stitched
+                .iter()
+                .filter_map(|s| s.report.elem_labels.as_ref())
+                .flat_map(|r| {
+                    (r.first..=r.last).filter_map(|l| deck.model.elements.get(&l).copied())
+                }),
+        )
+        .for_each(|e| {
+            keep.push(e);
+        });
+    let after_view = SurfaceView::build(deck, |e| keep.get(e).is_some());
     let after = quality::evaluate(&after_view, Some(o.size));
     stages.push(StageTime {
         name: "quality after".into(),

@@ -107,15 +107,10 @@ impl SurfaceView {
             .map(|(e, l, p)| (l.0, e, p.0))
             .collect();
         nodes.par_sort_unstable_by_key(|r| r.0);
-        let max_id = nodes
-            .iter()
-            .map(|r| r.1.id())
-            .max()
-            .map_or(0, |m| m as usize + 1);
-        // Entity id → position in `nodes`.
-        let mut slot = vec![u32::MAX; max_id];
-        for (i, r) in nodes.iter().enumerate() {
-            slot[r.1.id() as usize] = i as u32;
+        // Entity → position in `nodes`.
+        let mut slot = EntityIndex::default();
+        for r in &nodes {
+            slot.push(r.1);
         }
         // Shells, sorted by label.
         let mut rows: Vec<(u64, Entity, [u32; 4], u64, ShellKind)> = world
@@ -125,16 +120,14 @@ impl SurfaceView {
             .filter_map(|(e, l, s, p)| {
                 let mut n = [u32::MAX; 4];
                 for (k, ne) in s.nodes.iter().take(4).enumerate() {
-                    // The slot must hold this very entity (same id and generation).
-                    let i = slot.get(ne.id() as usize).copied().unwrap_or(u32::MAX);
-                    if i == u32::MAX || nodes[i as usize].1 != *ne {
+                    let Some(i) = slot.get(*ne) else {
                         debug_assert!(
                             false,
                             "shell {} names a node entity that is not in the world",
                             l.0
                         );
                         return None;
-                    }
+                    };
                     n[k] = i;
                 }
                 Some((l.0, e, n, p.map_or(0, |p| p.0), s.kind))

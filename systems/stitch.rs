@@ -87,11 +87,11 @@
 //!
 //! One pass over the deck's shells (a table lookup per corner) finds the shells outside the patch
 //! that touch it; everything else is linear in the patch and new mesh sizes: entities are found
-//! through dense tables over their ids, old and new edges through compressed row tables over
-//! their smaller end (no hashing of millions of edges: it was half the stitch time on a 1M-shell
-//! deck), and only the duplicate-node grid is hashed. Every decision and every error is taken in
-//! `NewMesh` / old-patch order, so the result does not depend on hash order or on the thread
-//! count.
+//! through dense tables over their ids ([`crate::model::EntityIndex`]), old and new edges through
+//! compressed row tables over their smaller end (no hashing of millions of edges: it was half the
+//! stitch time on a 1M-shell deck), and only the duplicate-node grid is hashed. Every decision and
+//! every error is taken in `NewMesh` / old-patch order, so the result does not depend on hash
+//! order or on the thread count.
 
 use glam::DVec3;
 use hecs::Entity;
@@ -662,42 +662,21 @@ fn fmt_pos(p: DVec3) -> String {
     format!("({}, {}, {})", p.x, p.y, p.z)
 }
 
-/// Entity → index into a list of entities: a dense table over hecs entity ids (the world
-/// reuses freed ids, so they stay about as many as the live entities), each hit checked
-/// against the list so that a stale entity of a reused id is not found.
-#[derive(Default)]
-struct EntityIndex {
-    slot: Vec<u32>,
-}
-
-impl EntityIndex {
-    fn get(&self, e: Entity, ents: &[Entity]) -> Option<u32> {
-        let i = *self.slot.get(e.id() as usize)?;
-        (ents.get(i as usize) == Some(&e)).then_some(i)
-    }
-
-    fn insert(&mut self, e: Entity, i: u32) {
-        let k = e.id() as usize;
-        if k >= self.slot.len() {
-            self.slot.resize((k + 1).max(2 * self.slot.len()), u32::MAX);
-        }
-        self.slot[k] = i;
-    }
-}
-
 /// Undirected edges between vertex ids `0..n`, each with a slot `0..len()`: a compressed row
 /// table over the smaller end, each row sorted (slots in (smaller, larger) end order, so
 /// anything kept per slot does not depend on the insertion order). Linear to build, a short
-/// row scan to look up: no hashing over millions of edges.
-struct EdgeTable {
+/// row scan to look up: no hashing over millions of edges. (Not
+/// [`crate::systems::topology::EdgeTable`]: that one is of a [`crate::view::SurfaceView`]'s
+/// elements; these edges are of old patch ids and new-mesh vertex ids.)
+struct EdgeSlots {
     /// Row `a` is `other[start[a]..start[a + 1]]`: the larger ends of the edges at `a`.
     start: Vec<u32>,
     other: Vec<u32>,
 }
 
-impl EdgeTable {
+impl EdgeSlots {
     /// The table of the edges `(a, b)`, `a != b`, given in any order and with repeats.
-    fn build(n: usize, edges: impl Iterator<Item = (u32, u32)> + Clone) -> EdgeTable {
+    fn build(n: usize, edges: impl Iterator<Item = (u32, u32)> + Clone) -> EdgeSlots {
         let mut start = vec![0u32; n + 2];
         for (a, b) in edges.clone() {
             start[a.min(b) as usize + 2] += 1;
@@ -732,7 +711,7 @@ impl EdgeTable {
         start[n] = w as u32;
         start.truncate(n + 1);
         other.truncate(w);
-        EdgeTable { start, other }
+        EdgeSlots { start, other }
     }
 
     fn slot(&self, a: u32, b: u32) -> Option<u32> {
@@ -823,8 +802,8 @@ fn validate(
     // --- The old patch: shells, their nodes (local ids), their edges. ---
     let mut shell_index = EntityIndex::default();
     let mut olds: Vec<OldShell> = Vec::with_capacity(old_patch.len());
+    // the old patch nodes, local ids in order of first use
     let mut local = EntityIndex::default();
-    let mut pents: Vec<Entity> = Vec::new();
     let mut ppos: Vec<DVec3> = Vec::new();
     let mut plabel: Vec<u64> = Vec::new();
     for (i, &e) in old_patch.iter().enumerate() {
@@ -837,7 +816,7 @@ fn validate(
             });
         };
         let label = label.0;
-        if let Some(j) = shell_index.get(e, old_patch) {
+        if let Some(j) = shell_index.get(e) {
             return Err(StitchError::BadPatch {
                 index: i,
                 problem: format!(
@@ -861,10 +840,10 @@ fn validate(
                 ),
             });
         }
-        shell_index.insert(e, i as u32);
+        shell_index.push(e);
         let mut ids: SmallVec<[u32; 4]> = SmallVec::new();
         for &n in &shell.nodes {
-            let id = match local.get(n, &pents) {
+            let id = match local.get(n) {
                 Some(id) => id,
                 None => {
                     let (Ok(p), Ok(l)) = (w.get::<&Position>(n), w.get::<&NodeLabel>(n)) else {
@@ -875,9 +854,7 @@ fn validate(
                             ),
                         });
                     };
-                    let id = pents.len() as u32;
-                    local.insert(n, id);
-                    pents.push(n);
+                    let id = local.push(n);
                     ppos.push(p.0);
                     plabel.push(l.0);
                     id
@@ -899,17 +876,18 @@ fn validate(
             thickness,
         });
     }
-    let np = pents.len();
+    let np = local.entities().len();
     // Old patch edges: a slot each, its use counted in old patch order (the first use gives
     // the direction).
-    let sides_of = |ids: &SmallVec<[u32; 4]>| {
-        let k = ids.len();
-        (0..k)
-            .map(move |c| (ids[c], ids[(c + 1) % k]))
-            .filter(|(a, b)| a != b)
-            .collect::<SmallVec<[(u32, u32); 4]>>()
-    };
-    let old_table = EdgeTable::build(np, olds.iter().flat_map(|o| sides_of(&o.ids)));
+    let old_table = EdgeSlots::build(
+        np,
+        olds.iter()
+            .flat_map(|o| {
+                let k = o.ids.len();
+                (0..k).map(move |c| (o.ids[c], o.ids[(c + 1) % k]))
+            })
+            .filter(|(a, b)| a != b),
+    );
     let mut old_edges = vec![
         OldEdge {
             outside_label: u64::MAX,
@@ -942,13 +920,13 @@ fn validate(
     // `outside_label[n]`: smallest label of an outside shell using patch node n (u64::MAX: none).
     let mut outside_label = vec![u64::MAX; np];
     for (e, shell, label) in w.query::<(Entity, &Shell, &ElemLabel)>().iter() {
-        if shell_index.get(e, old_patch).is_some() {
+        if shell_index.get(e).is_some() {
             continue;
         }
         let mut ids: SmallVec<[u32; 4]> = SmallVec::new();
         let mut any = false;
         for (k, n) in shell.nodes.iter().chain(&shell.mid).enumerate() {
-            let id = local.get(*n, &pents);
+            let id = local.get(*n);
             if let Some(id) = id {
                 any = true;
                 let s = &mut outside_label[id as usize];
@@ -984,7 +962,7 @@ fn validate(
     // --- New nodes: vertex ids (kept = local patch id, new = np + k). ---
     let describe = |i: usize| -> String {
         match new.nodes.get(i) {
-            Some(NewNode::Keep(e)) => match local.get(*e, &pents) {
+            Some(NewNode::Keep(e)) => match local.get(*e) {
                 Some(id) => format!("NewMesh node {i} (kept node {})", plabel[id as usize]),
                 None => format!("NewMesh node {i} (kept entity {e:?})"),
             },
@@ -998,7 +976,7 @@ fn validate(
     for (i, n) in new.nodes.iter().enumerate() {
         match *n {
             NewNode::Keep(e) => {
-                let Some(id) = local.get(e, &pents) else {
+                let Some(id) = local.get(e) else {
                     let what = match w.get::<&NodeLabel>(e) {
                         Ok(l) => format!("node {} is not a node of an old patch shell", l.0),
                         Err(_) => "the entity is not a node of the deck".to_string(),
@@ -1177,7 +1155,7 @@ fn validate(
                     }
                 }
             }
-            let Some(ti) = shell_index.get(el.template, old_patch) else {
+            let Some(ti) = shell_index.get(el.template) else {
                 return Err(bad(format!(
                     "its template {:?} is not a shell of the old patch; name the old patch shell the element lies on",
                     el.template
@@ -1252,7 +1230,7 @@ fn validate(
     let evids: Vec<&SmallVec<[u32; 4]>> = elems.iter().map(|el| &el.vs).collect();
 
     // (corners are distinct, so every side is an edge)
-    let new_table = EdgeTable::build(
+    let new_table = EdgeSlots::build(
         np + new_positions.len(),
         evids.iter().flat_map(|vs| {
             let k = vs.len();
@@ -1579,7 +1557,7 @@ fn validate(
         if referenced[id] {
             kept_referenced.push(plabel[id]);
         } else {
-            delete_nodes.push((plabel[id], pents[id]));
+            delete_nodes.push((plabel[id], local.entities()[id]));
         }
     }
     delete_nodes.sort_unstable_by_key(|x| x.0);
@@ -1588,7 +1566,7 @@ fn validate(
     // --- Cards naming patch elements. ---
     let mut new_of: Vec<SmallVec<[u64; 2]>> = vec![SmallVec::new(); olds.len()];
     for (j, el) in new.elems.iter().enumerate() {
-        if let Some(t) = shell_index.get(el.template, old_patch) {
+        if let Some(t) = shell_index.get(el.template) {
             new_of[t as usize].push(elem_start + j as u64);
         }
     }
@@ -1618,7 +1596,7 @@ fn validate(
         element_refs: ref_counts,
     };
     Ok(Plan {
-        kept: pents,
+        kept: local.into_entities(),
         new_positions,
         node_start,
         elems,
@@ -1873,7 +1851,7 @@ mod tests {
             (2, 0),
             (1, 4),
         ];
-        let t = EdgeTable::build(6, edges.iter().copied());
+        let t = EdgeSlots::build(6, edges.iter().copied());
         assert_eq!(t.len(), 5);
         let slots: Vec<_> = [(0, 1), (0, 2), (1, 2), (1, 4), (4, 5)]
             .iter()
@@ -1885,26 +1863,7 @@ mod tests {
         for (a, b) in [(0, 3), (3, 4), (2, 4), (0, 5), (5, 9), (9, 10)] {
             assert_eq!(t.slot(a, b), None, "{a}-{b}");
         }
-        let empty = EdgeTable::build(0, std::iter::empty());
+        let empty = EdgeSlots::build(0, std::iter::empty());
         assert_eq!((empty.len(), empty.slot(0, 1)), (0, None));
-    }
-
-    #[test]
-    fn entity_index_finds_listed_entities_only() {
-        let mut w = hecs::World::new();
-        let a = w.spawn((1u8,));
-        let b = w.spawn((2u8,));
-        let ents = vec![b, a];
-        let mut ix = EntityIndex::default();
-        ix.insert(b, 0);
-        ix.insert(a, 1);
-        assert_eq!((ix.get(a, &ents), ix.get(b, &ents)), (Some(1), Some(0)));
-        // a new entity that reuses a's id is not a
-        w.despawn(a).unwrap();
-        let c = w.spawn((3u8,));
-        assert_eq!(c.id(), a.id());
-        assert_eq!(ix.get(c, &ents), None);
-        let d = w.spawn((4u8,));
-        assert_eq!(ix.get(d, &ents), None);
     }
 }

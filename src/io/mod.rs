@@ -24,6 +24,34 @@ use crate::deck::{Deck, Format};
 use crate::error::{ReadError, WriteError};
 use crate::view::SurfaceView;
 
+/// New cards per parallel formatting chunk of [`append_formatted`].
+pub const WRITE_CHUNK: usize = 4096;
+
+/// Append the text of `items` to `out`, each item's by `one`, formatted in parallel chunks of
+/// [`WRITE_CHUNK`] and joined in item order: the same bytes, and the first error in item
+/// order, whatever the thread count. The writers use it for the new cards of a remesh.
+pub fn append_formatted<T: Sync>(
+    out: &mut Vec<u8>,
+    items: &[T],
+    one: impl Fn(&T, &mut Vec<u8>) -> Result<(), WriteError> + Sync,
+) -> Result<(), WriteError> {
+    use rayon::prelude::*;
+    let parts: Vec<Result<Vec<u8>, WriteError>> = items
+        .par_chunks(WRITE_CHUNK)
+        .map(|chunk| {
+            let mut text = Vec::with_capacity(chunk.len() * 64);
+            for item in chunk {
+                one(item, &mut text)?;
+            }
+            Ok(text)
+        })
+        .collect();
+    for part in parts {
+        out.extend_from_slice(&part?);
+    }
+    Ok(())
+}
+
 /// What a write produced.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct WriteReport {

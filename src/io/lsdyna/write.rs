@@ -19,14 +19,10 @@ use crate::deck::{Deck, DeckStyle, DynaField, Format, SourceSet};
 use crate::error::WriteError;
 use crate::io::lines::lines;
 use crate::io::patch::{self, Edit};
-use crate::io::WriteReport;
+use crate::io::{append_formatted, WriteReport};
 use crate::model::*;
 use crate::view::SurfaceView;
 use rayon::prelude::*;
-
-/// New cards per parallel formatting chunk (the chunks are joined in order, so the bytes do
-/// not depend on the thread count).
-const WRITE_CHUNK: usize = 4096;
 
 /// Write the deck back, patching the original text.
 pub fn write_deck(deck: &Deck, out: &Path) -> Result<WriteReport, WriteError> {
@@ -355,22 +351,12 @@ fn edits(deck: &Deck) -> Result<Vec<Edit>, WriteError> {
             format!("*NODE{}", if comma { "" } else { suffix(cols, global) }).as_bytes(),
         );
         text.extend_from_slice(eol);
-        // formatted in parallel chunks, joined in label order (the first error in that order)
-        let parts: Vec<Result<Vec<u8>, WriteError>> = new_nodes
-            .par_chunks(WRITE_CHUNK)
-            .map(|chunk| {
-                let mut t = Vec::with_capacity(chunk.len() * 64);
-                for &(l, p) in chunk {
-                    finite(l, p)?;
-                    node_line(l, p, comma, cols, &[], &mut t);
-                    t.extend_from_slice(eol);
-                }
-                Ok(t)
-            })
-            .collect();
-        for part in parts {
-            text.extend_from_slice(&part?);
-        }
+        append_formatted(&mut text, &new_nodes, |&(l, p), t| {
+            finite(l, p)?;
+            node_line(l, p, comma, cols, &[], t);
+            t.extend_from_slice(eol);
+            Ok(())
+        })?;
     }
 
     // (entity, label) in query order; the cards are read in parallel and the first error in
@@ -439,43 +425,29 @@ fn edits(deck: &Deck) -> Result<Vec<Edit>, WriteError> {
                 format!("{kw}{}", if comma { "" } else { suffix(cols, global) }).as_bytes(),
             );
             text.extend_from_slice(eol);
-            let parts: Vec<Vec<u8>> = rows
-                .par_chunks(WRITE_CHUNK)
-                .map(|chunk| {
-                    let mut text = Vec::with_capacity(chunk.len() * 64);
-                    for &(eid, pid, nodes, t) in chunk {
-                        shell_line(*eid, *pid, nodes, comma, cols, &mut text);
-                        text.extend_from_slice(eol);
-                        if let Some(t) = t {
-                            let lines_needed = if nodes.len() > 4 { 2 } else { 1 };
-                            for li in 0..lines_needed {
-                                let vals: Vec<f64> = (0..4)
-                                    .map(|k| t.get(li * 4 + k).copied().unwrap_or(0.0))
-                                    .collect();
-                                for (k, v) in vals.iter().enumerate() {
-                                    if comma {
-                                        if k > 0 {
-                                            text.push(b',');
-                                        }
-                                        text.extend_from_slice(shortest_real(*v).as_bytes());
-                                    } else {
-                                        fmt_real_fixed(
-                                            *v,
-                                            if cols == Cols::Long { 20 } else { 16 },
-                                            &mut text,
-                                        );
-                                    }
-                                }
-                                text.extend_from_slice(eol);
+            append_formatted(&mut text, &rows, |&(eid, pid, nodes, t), text| {
+                shell_line(*eid, *pid, nodes, comma, cols, text);
+                text.extend_from_slice(eol);
+                let Some(t) = t else {
+                    return Ok(());
+                };
+                let lines_needed = if nodes.len() > 4 { 2 } else { 1 };
+                for li in 0..lines_needed {
+                    for k in 0..4 {
+                        let v = t.get(li * 4 + k).copied().unwrap_or(0.0);
+                        if comma {
+                            if k > 0 {
+                                text.push(b',');
                             }
+                            text.extend_from_slice(shortest_real(v).as_bytes());
+                        } else {
+                            fmt_real_fixed(v, if cols == Cols::Long { 20 } else { 16 }, text);
                         }
                     }
-                    text
-                })
-                .collect();
-            for part in parts {
-                text.extend_from_slice(&part);
-            }
+                    text.extend_from_slice(eol);
+                }
+                Ok(())
+            })?;
         }
     }
     if !text.is_empty() {

@@ -21,19 +21,14 @@ use crate::deck::{Deck, DeckStyle, NastranField};
 use crate::error::WriteError;
 use crate::io::lines::lines;
 use crate::io::patch::{self, Edit};
-use crate::io::WriteReport;
+use crate::io::{append_formatted, WriteReport};
 use crate::model::*;
 use crate::view::SurfaceView;
-use rayon::prelude::*;
 
 use super::fields::{
     fits_exactly, format_free, format_real, starts_with_ci, strip_comment, trim, LineStyle,
 };
 use super::parse_card_text;
-
-/// New cards per parallel formatting chunk (the chunks are joined in order, so the bytes do
-/// not depend on the thread count).
-const WRITE_CHUNK: usize = 4096;
 
 /// A field value to write.
 #[derive(Clone, Debug, PartialEq)]
@@ -410,37 +405,26 @@ pub fn write_deck(deck: &Deck, out: &Path) -> Result<WriteReport, WriteError> {
     if !new_nodes.is_empty() {
         nodes_at = Some(after_grids);
         let mut text = lead(after_grids);
-        // formatted in parallel chunks, joined in label order (the first error in that order)
-        let parts: Vec<Result<Vec<u8>, WriteError>> = new_nodes
-            .par_chunks(WRITE_CHUNK)
-            .map(|chunk| {
-                let mut text = Vec::with_capacity(chunk.len() * 48);
-                for &(l, p) in chunk {
-                    finite(l, p)?;
-                    // a new node (a remesh puts it on the original surface) keeps its
-                    // coordinates: a small-field deck gets a large-field GRID* where 8
-                    // characters would round them
-                    let style = if nstyle == LineStyle::Small
-                        && [p.x, p.y, p.z].iter().any(|&v| !fits_exactly(v, 8))
-                    {
-                        LineStyle::Large
-                    } else {
-                        nstyle
-                    };
-                    write_card(
-                        &mut text,
-                        "GRID",
-                        &grid_vals_cp(l, p, [Val::Blank, Val::Blank, Val::Blank], cp0),
-                        style,
-                        eol,
-                    );
-                }
-                Ok(text)
-            })
-            .collect();
-        for part in parts {
-            text.extend_from_slice(&part?);
-        }
+        append_formatted(&mut text, &new_nodes, |&(l, p), text| {
+            finite(l, p)?;
+            // a new node (a remesh puts it on the original surface) keeps its coordinates: a
+            // small-field deck gets a large-field GRID* where 8 characters would round them
+            let style = if nstyle == LineStyle::Small
+                && [p.x, p.y, p.z].iter().any(|&v| !fits_exactly(v, 8))
+            {
+                LineStyle::Large
+            } else {
+                nstyle
+            };
+            write_card(
+                text,
+                "GRID",
+                &grid_vals_cp(l, p, [Val::Blank, Val::Blank, Val::Blank], cp0),
+                style,
+                eol,
+            );
+            Ok(())
+        })?;
         edits.push(Edit::insert(0, after_grids, text));
     }
 
@@ -460,50 +444,41 @@ pub fn write_deck(deck: &Deck, out: &Path) -> Result<WriteReport, WriteError> {
         } else {
             lead(after_shells)
         };
-        let parts: Vec<Result<Vec<u8>, WriteError>> = new_shells
-            .par_chunks(WRITE_CHUNK)
-            .map(|chunk| {
-                let mut text = Vec::with_capacity(chunk.len() * 48);
-                for &(l, e) in chunk {
-                    let Ok(s) = deck.world.get::<&Shell>(e) else {
-                        continue;
-                    };
-                    let pid = label_of::<PartId>(deck, e, |p| p.0).unwrap_or(0);
-                    let mut vals = vec![Val::Int(l), Val::Int(pid)];
-                    for &n in &s.nodes {
-                        let lab = label_of::<NodeLabel>(deck, n, |l| l.0).ok_or_else(|| {
-                            WriteError::Unsupported {
-                                format: "nastran".into(),
-                                message: format!("new element {l} uses a node that has no label"),
-                            }
-                        })?;
-                        vals.push(Val::Int(lab));
+        append_formatted(&mut text, &new_shells, |&(l, e), text| {
+            let Ok(s) = deck.world.get::<&Shell>(e) else {
+                return Ok(());
+            };
+            let pid = label_of::<PartId>(deck, e, |p| p.0).unwrap_or(0);
+            let mut vals = vec![Val::Int(l), Val::Int(pid)];
+            for &n in &s.nodes {
+                let lab = label_of::<NodeLabel>(deck, n, |l| l.0).ok_or_else(|| {
+                    WriteError::Unsupported {
+                        format: "nastran".into(),
+                        message: format!("new element {l} uses a node that has no label"),
                     }
-                    // the card the shell names when it is a 3/4-node Nastran shell card (a remesh takes
-                    // its template's: CTRIAR for a CQUADR part), else CTRIA3 / CQUAD4
-                    let card = std::str::from_utf8(&s.card).unwrap_or("");
-                    let name = match (s.nodes.len(), card) {
-                        (3, "CTRIA3" | "CTRIAR") | (4, "CQUAD4" | "CQUADR") => card,
-                        (3, _) => "CTRIA3",
-                        _ => "CQUAD4",
-                    };
-                    // per-corner thickness where the element carries one (T1..Tn after THETA, ZOFFS,
-                    // two blanks and TFLAG)
-                    if let Ok(t) = deck.world.get::<&Thickness>(e) {
-                        if t.0.len() == s.nodes.len() && t.0.iter().all(|x| x.is_finite()) {
-                            vals.resize(10, Val::Blank);
-                            vals.push(Val::Blank); // TFLAG
-                            vals.extend(t.0.iter().map(|&x| Val::Real(x)));
-                        }
-                    }
-                    write_card(&mut text, name, &vals, estyle, eol);
+                })?;
+                vals.push(Val::Int(lab));
+            }
+            // the card the shell names when it is a 3/4-node Nastran shell card (a remesh takes
+            // its template's: CTRIAR for a CQUADR part), else CTRIA3 / CQUAD4
+            let card = std::str::from_utf8(&s.card).unwrap_or("");
+            let name = match (s.nodes.len(), card) {
+                (3, "CTRIA3" | "CTRIAR") | (4, "CQUAD4" | "CQUADR") => card,
+                (3, _) => "CTRIA3",
+                _ => "CQUAD4",
+            };
+            // per-corner thickness where the element carries one (T1..Tn after THETA, ZOFFS,
+            // two blanks and TFLAG)
+            if let Ok(t) = deck.world.get::<&Thickness>(e) {
+                if t.0.len() == s.nodes.len() && t.0.iter().all(|x| x.is_finite()) {
+                    vals.resize(10, Val::Blank);
+                    vals.push(Val::Blank); // TFLAG
+                    vals.extend(t.0.iter().map(|&x| Val::Real(x)));
                 }
-                Ok(text)
-            })
-            .collect();
-        for part in parts {
-            text.extend_from_slice(&part?);
-        }
+            }
+            write_card(text, name, &vals, estyle, eol);
+            Ok(())
+        })?;
         edits.push(Edit::insert(0, after_shells, text));
     }
 
