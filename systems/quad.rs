@@ -725,6 +725,15 @@ pub fn recombine(
                 });
                 report.moves += optimise_worst(els, uv, pos, n_fixed, keep, map, o.optimise());
                 if !all_valid(els, uv, pos, map) {
+                    // quads the pass left folded in 3D, every element else valid: each is split
+                    // into its two better triangles, which the next pass pairs anew (wheel at
+                    // 1x: one folded corner quad, where undoing the pass left 46 triangles);
+                    // anything else undoes the pass
+                    let folded = split_folded_quads(els, uv, pos, map);
+                    if folded > 0 && all_valid(els, uv, pos, map) {
+                        report.split += folded;
+                        continue;
+                    }
                     report.chords_undone = true;
                     (*els, *uv, *pos, *keep) = saved;
                     break;
@@ -1801,6 +1810,36 @@ fn split_poor_quad(q: [u32; 4], uv: &[DVec2], pos: &[DVec3]) -> Option<[[u32; 3]
     best.map(|b| b.1)
 }
 
+/// Split every quad folded in 3D (scaled Jacobian at most 0) but otherwise valid ([`el_ok`])
+/// into its two better triangles ([`split_poor_quad`]); none when another element is invalid.
+/// Returns the quads split.
+fn split_folded_quads(els: &mut Vec<El>, uv: &[DVec2], pos: &[DVec3], map: &FaceMap) -> usize {
+    let ok = |e: &El| el_ok(e.nodes(), |k| uv[k as usize], |k| pos[k as usize], map);
+    if !els.iter().all(ok) {
+        return 0;
+    }
+    let mut split = 0;
+    let mut out = Vec::with_capacity(els.len() + 1);
+    for e in els.iter() {
+        let two = match e {
+            El::Q(q) if quad_scaled_jacobian(q.map(|k| pos[k as usize])) <= 0.0 => {
+                split_poor_quad(*q, uv, pos)
+            }
+            _ => None,
+        };
+        match two {
+            Some([a, b]) => {
+                out.push(El::T(a));
+                out.push(El::T(b));
+                split += 1;
+            }
+            None => out.push(*e),
+        }
+    }
+    *els = out;
+    split
+}
+
 /// Result of [`chord_split`].
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 struct Chords {
@@ -2454,8 +2493,6 @@ fn pair_any(
     made
 }
 
-/// Whether every element is valid: counter-clockwise (triangle) or strictly convex (quad) in UV,
-/// exact, and upright on the surface.
 /// The worst and the mean 3D scaled Jacobian of the quads of `els` (1, 1 without quads).
 fn quad_min_mean_els(els: &[El], pos: &[DVec3]) -> (f64, f64) {
     let (mut lo, mut sum, mut n) = (1.0f64, 0.0, 0usize);
@@ -2470,9 +2507,20 @@ fn quad_min_mean_els(els: &[El], pos: &[DVec3]) -> (f64, f64) {
     (lo, if n == 0 { 1.0 } else { sum / n as f64 })
 }
 
+/// Whether every element is valid as [`el_ok`] judges it and no quad is folded in 3D (its scaled
+/// Jacobian at most 0: a quad convex in UV whose corner turns against the quad's normal where
+/// the face bends under it). The guard of the steps that may be undone (a chord pass, the
+/// valence cleaning, the mapped grid); the moves and templates within a step only keep
+/// [`el_ok`], so that smoothing can still lift a quad that starts folded (wheel at 1x: a
+/// chord's corner quad on three boundary points, left at -0.22 by a pass that this refuses).
 fn all_valid(els: &[El], uv: &[DVec2], pos: &[DVec3], map: &FaceMap) -> bool {
-    els.iter()
-        .all(|e| el_ok(e.nodes(), |k| uv[k as usize], |k| pos[k as usize], map))
+    els.iter().all(|e| {
+        el_ok(e.nodes(), |k| uv[k as usize], |k| pos[k as usize], map)
+            && match e {
+                El::Q(q) => quad_scaled_jacobian(q.map(|k| pos[k as usize])) > 0.0,
+                El::T(_) => true,
+            }
+    })
 }
 
 /// Vertex → elements (CSR over `n` points).
@@ -2914,6 +2962,58 @@ mod tests {
             &QuadOptions::default(),
         );
         assert_eq!((r.quads.len(), r.tris.len()), (0, 2));
+    }
+
+    #[test]
+    fn a_quad_convex_in_uv_but_folded_in_3d_is_invalid_and_split_into_two_triangles() {
+        // the corner quad a chord left on wheel at 1x (three boundary points and the chord's
+        // point 1): convex in UV, upright, but its corner at point 1 turns against its normal
+        let uv = vec![
+            DVec2::new(633.1698036435088, 13.292867303867382),
+            DVec2::new(632.5309167960816, 10.952842708411945),
+            DVec2::new(633.4581945287987, 8.965737666992332),
+            DVec2::new(636.6707320561691, 13.550031791003153),
+        ];
+        let pos = vec![
+            DVec3::new(-1244.6228264314511, -745.7619326067313, 409.06316958068976),
+            DVec3::new(-1244.8063786118164, -744.9378893057933, 408.9308481091123),
+            DVec3::new(-1245.4862039874808, -742.8763311342924, 408.13543247263533),
+            DVec3::new(-1243.0820385126094, -745.1256844230513, 412.50021089338156),
+        ];
+        let q = [0u32, 1, 2, 3];
+        let ix = UvIndex::build(&uv, &[[0, 1, 2], [0, 2, 3]], &Default::default());
+        let n = normal_of(&pos);
+        let upq = move |_: u32| n;
+        let map = FaceMap {
+            ix: &ix,
+            lift3: &|_| DVec3::ZERO,
+            up: &upq,
+        };
+        assert!(convex(&uv, q));
+        assert!(el_ok(&q, |k| uv[k as usize], |k| pos[k as usize], &map));
+        let sj = quad_scaled_jacobian(q.map(|k| pos[k as usize]));
+        assert!((sj + 0.216).abs() < 1e-3, "{sj}");
+        let mut els = vec![El::Q(q)];
+        assert!(!all_valid(&els, &uv, &pos, &map));
+        assert_eq!(split_folded_quads(&mut els, &uv, &pos, &map), 1);
+        assert_eq!(els.len(), 2);
+        assert!(all_valid(&els, &uv, &pos, &map));
+        for e in &els {
+            let El::T(t) = e else { panic!("{e:?}") };
+            assert!(tri_scaled_jacobian(t.map(|k| pos[k as usize])) > 0.2);
+        }
+        // a quad that is not folded is left alone
+        let flat: Vec<DVec3> = uv.iter().map(|p| p.extend(0.0)).collect();
+        let mut els = vec![El::Q(q)];
+        let upz = |_: u32| DVec3::Z;
+        let map = FaceMap {
+            ix: &ix,
+            lift3: &|_| DVec3::ZERO,
+            up: &upz,
+        };
+        assert!(all_valid(&els, &uv, &flat, &map));
+        assert_eq!(split_folded_quads(&mut els, &uv, &flat, &map), 0);
+        assert_eq!(els, vec![El::Q(q)]);
     }
 
     #[test]
