@@ -15,13 +15,18 @@
 //! 2. **LSCM** (Lévy et al. 2002): `E = Σ_T |Σ_j W_j U_j|² / (4 A_T)` with `W_j` the edge opposite
 //!    corner `j` in the facet's own isometric 2D frame, two pins a component (the farthest pair of
 //!    boundary vertices, by a repeated double sweep), normal equations solved with faer's sparse
-//!    Cholesky (AMD ordering, single-threaded).
+//!    Cholesky (single-threaded), eliminated in the face's vertex order (below), each vertex's
+//!    `(u, v)` together.
 //! 3. **ARAP** (Liu et al. 2008): local step = the closest rotation per facet (closed form in 2D),
 //!    global step = the cotangent Laplacian with one pin a component, factored **once**, solved with
 //!    two right-hand sides per iteration; stop when the energy's relative change is below
-//!    [`FlattenOptions::tolerance`] or after [`FlattenOptions::arap_iterations`].
+//!    [`FlattenOptions::tolerance`], when the energy is *settled* (at most
+//!    [`FlattenOptions::settled`] of `Σ w·l²`: lengths right to about 0.01 %), or after
+//!    [`FlattenOptions::arap_iterations`]. A face whose LSCM map is injective and already settled
+//!    (a planar or nearly developable face) keeps it as its ARAP result and is not factored.
 //! 4. **Scale** so the UV area equals the 3D area, **check** (exact `orient2d` for every UV triangle;
-//!    exact segment tests between boundary edges through a uniform grid; see [`check_injective`])
+//!    exact segment tests between boundary edges through a uniform grid, and a near-touch test at
+//!    [`NEAR_TOUCH`] for a pinch the map closes up to roundoff; see [`check_injective`])
 //!    and measure the **distortion** per facet: singular values `σ1 ≥ σ2` of the facet's 3D → 2D
 //!    linear map; conformal `σ1/σ2`, area `σ1·σ2`.
 //! 5. **Fallbacks**, in order, recorded in [`FlattenReport::fallback`]: ARAP folded → keep LSCM when
@@ -40,8 +45,11 @@
 //! longest UV edge) is *excused*: it cannot fold anything ([`Injectivity::excused`]); it is left
 //! out of the distortion figures.
 //!
-//! **Cost.** Per face: a few arrays of the face's size, one symbolic + numeric factorization for
-//! LSCM and one for ARAP (reused by every iteration and by the guarded steps), no per-facet
+//! **Cost.** Per face: a few arrays of the face's size, one AMD ordering of the face's vertices
+//! (shared by every system of the face, restricted to its free vertices: ordering the LSCM
+//! system's `2n` unknowns on their own cost more than its numeric factorization on the 1M-shell
+//! generated deck), one symbolic + numeric factorization for LSCM and, unless the face is
+//! settled, one for ARAP (reused by every iteration and by the guarded steps), no per-facet
 //! allocation. Faces are flattened in parallel ([`flatten_all`]); the sparse work inside a face is
 //! sequential ([`Par::Seq`]), so the result is the same whatever the thread count.
 
@@ -51,6 +59,8 @@
 use std::time::Instant;
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
+use faer::perm::PermRef;
+use faer::sparse::linalg::amd;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, LltRef, SymbolicCholesky, SymmetricOrdering,
 };
@@ -61,6 +71,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::systems::partition::Partitioned;
+use crate::systems::stitch::dist_point_segment;
 use crate::systems::topology::UnionFind;
 use crate::view::{NodeIdx, SurfaceView};
 
@@ -72,6 +83,8 @@ pub const DEFAULT_TOLERANCE: f64 = 1e-6;
 pub const DEFAULT_FALLBACK_ITERATIONS: usize = 200;
 /// Default [`FlattenOptions::guarded_steps`].
 pub const DEFAULT_GUARDED_STEPS: usize = 30;
+/// Default [`FlattenOptions::settled`].
+pub const DEFAULT_SETTLED: f64 = 1e-8;
 /// A facet is counted in [`FlattenReport::worse_than_1_1`] when its conformal distortion or its
 /// area distortion (or its inverse) exceeds this.
 pub const DISTORTION_LIMIT: f64 = 1.1;
@@ -81,6 +94,11 @@ pub const AREA_FLOOR: f64 = 1e-6;
 pub const ZERO_AREA_REL: f64 = 1e-12;
 /// A zero-area facet is excused when `|2·A_uv| ≤ ZERO_AREA_UV_TOL · l_max²` in UV.
 pub const ZERO_AREA_UV_TOL: f64 = 1e-9;
+/// Two boundary segments (sharing no vertex) nearer than this times the mean boundary segment
+/// count as touching ([`Injectivity::boundary_overlaps`]): where a face touches itself at a node
+/// (two local vertices of it) the isometric map closes the pinch up to roundoff, which the exact
+/// test alone sees only when the two copies round to the same point.
+pub const NEAR_TOUCH: f64 = 1e-9;
 /// Most halvings of a flip-guarded ARAP step.
 pub const MAX_LINE_SEARCH: usize = 12;
 /// During the extra ARAP iterations the result is checked every this many iterations.
@@ -100,6 +118,12 @@ pub struct FlattenOptions {
     pub fallback_iterations: usize,
     /// Flip-guarded ARAP steps after a Tutte embedding. Default [`DEFAULT_GUARDED_STEPS`] (30).
     pub guarded_steps: usize,
+    /// ARAP takes no step from a map whose energy is at most this times `Σ w·l²` over the facet
+    /// edges (dimensionless; about the mean squared relative error of the UV edge lengths, so
+    /// 1e-8 is lengths right to about 0.01 %). Default [`DEFAULT_SETTLED`] (1e-8). A face whose
+    /// LSCM map is settled and injective is not factored for ARAP at all (planar and nearly
+    /// developable faces: most faces of a sheet-metal deck).
+    pub settled: f64,
 }
 
 impl Default for FlattenOptions {
@@ -109,6 +133,7 @@ impl Default for FlattenOptions {
             tolerance: DEFAULT_TOLERANCE,
             fallback_iterations: DEFAULT_FALLBACK_ITERATIONS,
             guarded_steps: DEFAULT_GUARDED_STEPS,
+            settled: DEFAULT_SETTLED,
         }
     }
 }
@@ -225,8 +250,8 @@ pub struct Injectivity {
     pub inverted: usize,
     /// UV triangles with zero orientation (exact), or with a non-finite corner.
     pub degenerate: usize,
-    /// Pairs of boundary edges sharing no vertex that cross or touch (exact), plus boundary edges
-    /// with a non-finite end.
+    /// Pairs of boundary edges sharing no vertex that cross or touch (exact) or come nearer than
+    /// [`NEAR_TOUCH`] times the mean boundary edge, plus boundary edges with a non-finite end.
     pub boundary_overlaps: usize,
     /// Zero-area facets with a degenerate UV triangle, not counted above.
     pub excused: usize,
@@ -276,7 +301,8 @@ pub fn flatten_all(view: &SurfaceView, p: &Partitioned, opts: &FlattenOptions) -
 
 /// Check a face's UV: every triangle must be strictly counter-clockwise (exact `orient2d`), and
 /// no two boundary edges (directed local edges whose reverse is no edge) sharing no vertex may
-/// cross or touch (exact predicates, through a uniform grid). Triangles listed in
+/// cross or touch (exact predicates, through a uniform grid) or come nearer than [`NEAR_TOUCH`]
+/// times the mean boundary edge. Triangles listed in
 /// [`FaceUv::zero_area`] with a degenerate UV triangle are excused.
 pub fn check_injective(f: &FaceUv) -> Injectivity {
     let boundary = boundary_edges(&f.tris);
@@ -324,6 +350,10 @@ struct Local {
     ncomp: usize,
     /// Floored area used in the weights.
     floor: f64,
+    /// A fill-reducing elimination order of the vertices (AMD on their adjacency; empty when it
+    /// could not be computed, and each factorization orders itself): one ordering a face, which
+    /// every system of the face (LSCM, ARAP, Tutte) takes restricted to its free vertices.
+    order: Vec<u32>,
 }
 
 /// Isometric 2D frame of a 3D triangle: corner 0 at the origin, corner 1 on +x, corner 2 above.
@@ -519,6 +549,7 @@ impl Local {
             }
             comp[v] = root_comp[r];
         }
+        let order = vertex_order(&tris, nodes.len());
         Ok(Local {
             nodes,
             p3,
@@ -530,6 +561,7 @@ impl Local {
             comp,
             ncomp,
             floor,
+            order,
         })
     }
 
@@ -697,6 +729,58 @@ impl Lower {
     }
 }
 
+/// AMD elimination order of the `nv` vertices of `tris` (empty if faer refuses).
+fn vertex_order(tris: &[[u32; 3]], nv: usize) -> Vec<u32> {
+    if nv == 0 {
+        return Vec::new();
+    }
+    let all: Vec<u32> = (0..nv as u32).collect();
+    let (sym, _) = Lower::new(tris, &all, nv, 1).into_parts();
+    let (mut fwd, mut inv) = (vec![0usize; nv], vec![0usize; nv]);
+    let Ok(mut buf) = MemBuffer::try_new(amd::order_scratch::<usize>(nv, sym.compute_nnz())) else {
+        return Vec::new();
+    };
+    match amd::order(
+        &mut fwd,
+        &mut inv,
+        sym.as_ref(),
+        amd::Control::default(),
+        MemStack::new(&mut buf),
+    ) {
+        Ok(_) => fwd.into_iter().map(|v| v as u32).collect(),
+        Err(_) => Vec::new(),
+    }
+}
+
+/// The elimination order of a system over the free vertices (`free[v]`, `u32::MAX` for a pinned
+/// vertex; `block` unknowns a vertex, numbered `block·free + d`) that follows the vertex order:
+/// `(forward, inverse)` as faer's permutations, or `None` without a vertex order.
+fn system_order(order: &[u32], free: &[u32], block: usize, n: usize) -> Option<Perm> {
+    if order.len() != free.len() {
+        return None;
+    }
+    let mut fwd = Vec::with_capacity(n);
+    for &v in order {
+        let f = free[v as usize];
+        if f != u32::MAX {
+            for d in 0..block {
+                fwd.push(block * f as usize + d);
+            }
+        }
+    }
+    if fwd.len() != n {
+        return None;
+    }
+    let mut inv = vec![0usize; n];
+    for (i, &o) in fwd.iter().enumerate() {
+        inv[o] = i;
+    }
+    Some((fwd, inv))
+}
+
+/// A permutation as faer takes it: `forward[new] = old` and its inverse.
+type Perm = (Vec<usize>, Vec<usize>);
+
 struct Chol {
     sym: SymbolicCholesky<usize>,
     vals: Vec<f64>,
@@ -705,18 +789,19 @@ struct Chol {
 }
 
 impl Chol {
-    /// Factor the SPD matrix whose lower triangle `a` holds.
-    fn factor(a: Lower) -> Result<Chol, String> {
+    /// Factor the SPD matrix whose lower triangle `a` holds, eliminated in the order `perm`
+    /// (see [`system_order`]; AMD on `a` itself without one).
+    fn factor(a: Lower, perm: Option<Perm>) -> Result<Chol, String> {
         let n = a.n;
         let (sym_a, val) = a.into_parts();
         let a = SparseColMatRef::new(sym_a.as_ref(), &val);
-        let sym = factorize_symbolic_cholesky(
-            a.symbolic(),
-            Side::Lower,
-            SymmetricOrdering::Amd,
-            Default::default(),
-        )
-        .map_err(|e| format!("symbolic factorization failed ({e:?})"))?;
+        let ordering = match &perm {
+            Some((f, i)) => SymmetricOrdering::Custom(PermRef::new_checked(f, i, n)),
+            None => SymmetricOrdering::Amd,
+        };
+        let sym =
+            factorize_symbolic_cholesky(a.symbolic(), Side::Lower, ordering, Default::default())
+                .map_err(|e| format!("symbolic factorization failed ({e:?})"))?;
         let req = StackReq::any_of(&[
             sym.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
             sym.solve_in_place_scratch::<f64>(2, Par::Seq),
@@ -884,7 +969,7 @@ fn lscm(l: &Local, pins: &[(u32, DVec2)], uv: &mut [DVec2]) -> Result<(), String
         }
     }
     if n > 0 {
-        let mut ch = Chol::factor(mat)?;
+        let mut ch = Chol::factor(mat, system_order(&l.order, &coded, 2, n))?;
         ch.solve(&mut rhs, 1);
     }
     for v in 0..nv {
@@ -900,7 +985,10 @@ fn lscm(l: &Local, pins: &[(u32, DVec2)], uv: &mut [DVec2]) -> Result<(), String
 // ARAP
 
 struct Arap {
-    chol: Chol,
+    /// The Laplacian's lower triangle and its elimination order until [`Arap::factor`], then its
+    /// factor.
+    mat: Option<(Lower, Option<Perm>)>,
+    chol: Option<Chol>,
     /// Free index of each vertex (`u32::MAX` for a pin).
     free: Vec<u32>,
     w: Vec<[f64; 3]>,
@@ -908,13 +996,15 @@ struct Arap {
     rot: Vec<DVec2>,
     rhs: Vec<f64>,
     m: usize,
-    /// Σ w·l² over all facet edges (energy scale).
-    scale: f64,
+    /// [`FlattenOptions::settled`] times Σ w·l² over all facet edges (the energy scale): no
+    /// global step from a map at or below this energy.
+    settled: f64,
 }
 
 impl Arap {
-    /// Cotangent Laplacian with one pin a component (its first vertex), factored.
-    fn new(l: &Local) -> Result<Arap, String> {
+    /// Cotangent Laplacian with one pin a component (its first vertex), assembled; it is factored
+    /// by [`Arap::factor`], which a map that is already settled never needs.
+    fn new(l: &Local, settled: f64) -> Arap {
         let nv = l.nv();
         let mut free = vec![u32::MAX; nv];
         let mut has_pin = vec![false; l.ncomp];
@@ -949,16 +1039,34 @@ impl Arap {
                 }
             }
         }
-        let chol = Chol::factor(mat)?;
-        Ok(Arap {
-            chol,
+        let perm = system_order(&l.order, &free, 1, m);
+        Arap {
+            mat: Some((mat, perm)),
+            chol: None,
             free,
             w,
             rot: vec![DVec2::X; l.tris.len()],
             rhs: vec![0.0; 2 * m],
             m,
-            scale,
-        })
+            settled: settled * scale,
+        }
+    }
+
+    /// Factor the Laplacian (once; later calls return the first call's result).
+    fn factor(&mut self) -> Result<(), String> {
+        if let Some((mat, perm)) = self.mat.take() {
+            self.chol = Some(Chol::factor(mat, perm)?);
+        }
+        if self.chol.is_some() {
+            Ok(())
+        } else {
+            Err("the factorization failed earlier".to_string())
+        }
+    }
+
+    /// The energy of `uv` (a local step) is at most the settled level: no ARAP step is needed.
+    fn is_settled(&mut self, l: &Local, uv: &[DVec2]) -> bool {
+        self.local(l, uv) <= self.settled
     }
 
     /// Local step on `uv`: rotations and the energy.
@@ -994,7 +1102,11 @@ impl Arap {
     }
 
     /// Global step: solve for the free vertices with the current rotations; pins keep their UV.
-    fn global(&mut self, l: &Local, uv: &mut [DVec2]) {
+    /// `false` (and `uv` unchanged) when the Laplacian could not be factored.
+    fn global(&mut self, l: &Local, uv: &mut [DVec2]) -> bool {
+        if self.factor().is_err() {
+            return false;
+        }
         let m = self.m;
         self.rhs.iter_mut().for_each(|x| *x = 0.0);
         for (t, tri) in l.tris.iter().enumerate() {
@@ -1025,7 +1137,9 @@ impl Arap {
             }
         }
         let mut rhs = std::mem::take(&mut self.rhs);
-        self.chol.solve(&mut rhs, 2);
+        if let Some(ch) = self.chol.as_mut() {
+            ch.solve(&mut rhs, 2);
+        }
         for v in 0..uv.len() {
             let f = self.free[v];
             if f != u32::MAX {
@@ -1033,6 +1147,7 @@ impl Arap {
             }
         }
         self.rhs = rhs;
+        true
     }
 
     /// Up to `max` iterations from `uv`, stopping at the tolerance. Returns iterations done.
@@ -1043,11 +1158,13 @@ impl Arap {
             if !e.is_finite() {
                 return it;
             }
-            if e <= 1e-24 * self.scale || converged(prev, e, tol) {
+            if e <= self.settled || converged(prev, e, tol) {
                 return it;
             }
             prev = e;
-            self.global(l, uv);
+            if !self.global(l, uv) {
+                return it;
+            }
         }
         max
     }
@@ -1116,7 +1233,7 @@ fn tutte(l: &Local, lp: &[u32], uv: &mut [DVec2]) -> Result<(), String> {
         }
     }
     if m > 0 {
-        let mut ch = Chol::factor(mat)?;
+        let mut ch = Chol::factor(mat, system_order(&l.order, &free, 1, m))?;
         ch.solve(&mut rhs, 2);
     }
     for v in 0..nv {
@@ -1169,7 +1286,8 @@ fn check(uv: &[DVec2], tris: &[[u32; 3]], boundary: &[[u32; 2]], zero: &[u32]) -
     r
 }
 
-/// Pairs of boundary segments sharing no vertex that cross or touch, exactly, through a grid.
+/// Pairs of boundary segments sharing no vertex that cross or touch, exactly, or come nearer
+/// than [`NEAR_TOUCH`] times the mean boundary segment, through a grid.
 fn boundary_overlaps(uv: &[DVec2], seg: &[[u32; 2]]) -> usize {
     let n = seg.len();
     if n < 2 {
@@ -1193,8 +1311,11 @@ fn boundary_overlaps(uv: &[DVec2], seg: &[[u32; 2]]) -> usize {
     if bad > 0 || !(lo.x <= hi.x && lo.y <= hi.y) {
         return bad;
     }
-    let ext = hi - lo;
     let mean = len / n as f64;
+    let near = NEAR_TOUCH * mean;
+    lo -= DVec2::splat(near);
+    hi += DVec2::splat(near);
+    let ext = hi - lo;
     let cell = mean.max((ext.x * ext.y / n as f64).sqrt()).max(1e-300);
     let max_cells = 4 * n + 16;
     let mut nx = ((ext.x / cell).floor() as usize + 1).max(1);
@@ -1218,8 +1339,8 @@ fn boundary_overlaps(uv: &[DVec2], seg: &[[u32; 2]]) -> usize {
             .iter()
             .map(|&[a, b]| {
                 let (p, q) = (get(a), get(b));
-                let (i0, j0) = cell_of(p.min(q));
-                let (i1, j1) = cell_of(p.max(q));
+                let (i0, j0) = cell_of(p.min(q) - DVec2::splat(near));
+                let (i1, j1) = cell_of(p.max(q) + DVec2::splat(near));
                 [i0, j0, i1, j1]
             })
             .collect();
@@ -1273,7 +1394,8 @@ fn boundary_overlaps(uv: &[DVec2], seg: &[[u32; 2]]) -> usize {
                     if a == p || a == q || b == p || b == q {
                         continue;
                     }
-                    if segments_meet(get(a), get(b), get(p), get(q)) {
+                    let (a, b, p, q) = (get(a), get(b), get(p), get(q));
+                    if segments_meet(a, b, p, q) || segments_near(a, b, p, q, near) {
                         count += 1;
                     }
                 }
@@ -1281,6 +1403,15 @@ fn boundary_overlaps(uv: &[DVec2], seg: &[[u32; 2]]) -> usize {
         }
     }
     count
+}
+
+/// Is an end of one of the segments `ab` and `pq` within `d` of the other segment (for segments
+/// that do not meet, the distance between them is at one end)?
+fn segments_near(a: DVec2, b: DVec2, p: DVec2, q: DVec2, d: f64) -> bool {
+    let to = |x: DVec2, u: DVec2, v: DVec2| {
+        dist_point_segment(x.extend(0.0), u.extend(0.0), v.extend(0.0))
+    };
+    to(a, p, q) <= d || to(b, p, q) <= d || to(p, a, b) <= d || to(q, a, b) <= d
 }
 
 /// Exact: do closed segments `ab` and `pq` share a point?
@@ -1400,10 +1531,22 @@ fn flatten_local(l: &Local, opts: &FlattenOptions) -> FaceUv {
             false
         }
     };
+    let lscm_c = lscm_ok.then(|| evaluate(l, uv0.clone(), Method::Lscm));
+    let settled = if opts.settled.is_finite() && opts.settled >= 0.0 {
+        opts.settled
+    } else {
+        DEFAULT_SETTLED
+    };
     let mut arap =
         if opts.arap_iterations > 0 || opts.fallback_iterations > 0 || opts.guarded_steps > 0 {
-            match Arap::new(l) {
-                Ok(a) => Some(a),
+            let mut a = Arap::new(l, settled);
+            // an injective LSCM map that is already settled is the ARAP result (no step is
+            // taken from it, no fallback is needed): the factorization is skipped
+            let skip = lscm_c
+                .as_ref()
+                .is_some_and(|c| c.check.is_injective() && a.is_settled(l, &c.uv));
+            match if skip { Ok(()) } else { a.factor() } {
+                Ok(()) => Some(a),
                 Err(e) => {
                     notes.push(format!("arap failed: {e}"));
                     None
@@ -1413,8 +1556,7 @@ fn flatten_local(l: &Local, opts: &FlattenOptions) -> FaceUv {
             None
         };
     let mut done: Option<Candidate> = None;
-    if lscm_ok {
-        let lscm_c = evaluate(l, uv0.clone(), Method::Lscm);
+    if let Some(lscm_c) = lscm_c {
         match (&mut arap, opts.arap_iterations) {
             (Some(a), k) if k > 0 => {
                 // 2. ARAP from the (scaled) LSCM map
@@ -1600,12 +1742,14 @@ fn guarded(l: &Local, a: &mut Arap, uv: &mut [DVec2], steps: usize, tol: f64) ->
     let mut trial = uv.to_vec();
     for it in 0..steps {
         let e = a.local(l, uv);
-        if !e.is_finite() || e <= 1e-24 * a.scale || converged(prev, e, tol) {
+        if !e.is_finite() || e <= a.settled || converged(prev, e, tol) {
             return (it, kept);
         }
         prev = e;
         next.copy_from_slice(uv);
-        a.global(l, &mut next);
+        if !a.global(l, &mut next) {
+            return (it, kept);
+        }
         let mut t = 1.0;
         let mut ok = false;
         for _ in 0..=MAX_LINE_SEARCH {
@@ -1890,7 +2034,7 @@ mod tests {
             scale_to_area(&l, &mut s);
             distortion(&l, &s).0.max
         };
-        let mut a = Arap::new(&l).unwrap();
+        let mut a = Arap::new(&l, 1e-24);
         let (steps, kept) = guarded(&l, &mut a, &mut uv, 20, 0.0);
         assert!(steps > 0 && kept > 0, "{steps} {kept}");
         assert!(check(&uv, &l.tris, &l.boundary, &l.zero).is_injective());
@@ -1900,6 +2044,50 @@ mod tests {
             after < before,
             "guarded ARAP lowered the conformal distortion: {before} → {after}"
         );
+    }
+
+    #[test]
+    fn the_shared_vertex_order_gives_the_same_lscm_map_as_ordering_the_system_itself() {
+        let (v, p) = cap(60.0, 10);
+        let mut l = Local::build(&v.positions, &p, 0).unwrap();
+        assert_eq!(l.order.len(), l.nv());
+        let mut seen = vec![false; l.nv()];
+        for &o in &l.order {
+            assert!(
+                !std::mem::replace(&mut seen[o as usize], true),
+                "a permutation"
+            );
+        }
+        // the LSCM system's order: both unknowns of a vertex together, pins left out
+        let pins = lscm_pins(&l);
+        let mut free = vec![0u32; l.nv()];
+        let mut m = 0;
+        for v in 0..l.nv() {
+            if pins.iter().any(|p| p.0 as usize == v) {
+                free[v] = u32::MAX;
+            } else {
+                free[v] = m;
+                m += 1;
+            }
+        }
+        let (fwd, inv) = system_order(&l.order, &free, 2, 2 * m as usize).unwrap();
+        for i in (0..fwd.len()).step_by(2) {
+            assert_eq!(fwd[i + 1], fwd[i] + 1);
+            assert_eq!(fwd[i] % 2, 0);
+        }
+        for (i, &o) in fwd.iter().enumerate() {
+            assert_eq!(inv[o], i);
+        }
+        assert!(system_order(&l.order, &free, 2, 2 * m as usize + 1).is_none());
+        let mut shared = vec![DVec2::ZERO; l.nv()];
+        lscm(&l, &pins, &mut shared).unwrap();
+        l.order.clear();
+        let mut own = vec![DVec2::ZERO; l.nv()];
+        lscm(&l, &pins, &mut own).unwrap();
+        let size = shared.iter().map(|q| q.length()).fold(0.0, f64::max);
+        for (a, b) in shared.iter().zip(&own) {
+            assert!((*a - *b).length() < 1e-9 * size, "{a} {b}");
+        }
     }
 
     #[test]
@@ -1927,7 +2115,7 @@ mod tests {
     fn arap_converges_on_a_flat_disk_in_few_iterations() {
         let (v, p) = cap(0.0, 6);
         let l = Local::build(&v.positions, &p, 0).unwrap();
-        let mut a = Arap::new(&l).unwrap();
+        let mut a = Arap::new(&l, 1e-24);
         // a start squashed to half height and twisted (turned by up to 30° with the radius):
         // ARAP restores the shape
         let mut uv: Vec<DVec2> =

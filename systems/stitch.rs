@@ -762,7 +762,8 @@ impl Grid {
     }
 }
 
-fn dist_point_segment(p: DVec3, a: DVec3, b: DVec3) -> f64 {
+/// Distance from `p` to the segment `ab`.
+pub(crate) fn dist_point_segment(p: DVec3, a: DVec3, b: DVec3) -> f64 {
     let d = b - a;
     let l2 = d.length_squared();
     let t = if l2 > 0.0 {

@@ -689,3 +689,39 @@ fn an_orientation_seam_splits_the_local_mesh_and_its_parts_are_laid_out_apart() 
     assert!(f.report.injective, "{:?}", f.report);
     assert!(f.report.conformal.max < 1.0 + 1e-6);
 }
+
+#[test]
+fn a_nearly_developable_face_keeps_its_settled_lscm_map_and_a_curved_one_runs_arap() {
+    // a shallow cylinder (radius 2000 over a 200 x 200 panel) is developable: its LSCM map is
+    // isometric up to the facets' chords, settled, and kept without an ARAP step
+    let cyl = |u: f64, w: f64| {
+        let (r, a) = (2000.0, 200.0 * u / 2000.0);
+        DVec3::new(r * a.sin(), 200.0 * w, r * (1.0 - a.cos()))
+    };
+    let v = grid(30, 30, |_, _| true, cyl);
+    let p = part(&v);
+    assert_eq!(p.partition.faces.len(), 1);
+    let f = flatten_face(&v.positions, &p, 0, &FlattenOptions::default());
+    assert_eq!(f.report.method, Method::Arap);
+    assert_eq!(f.report.iterations, 0, "{:?}", f.report);
+    assert!(f.report.injective);
+    // without the settled level ARAP iterates, and gains nothing that matters
+    let never = FlattenOptions {
+        settled: 0.0,
+        ..Default::default()
+    };
+    let g = flatten_face(&v.positions, &p, 0, &never);
+    assert!(g.report.iterations > 0, "{:?}", g.report);
+    assert!(
+        (f.report.area.max - g.report.area.max).abs() < 1e-4
+            && (f.report.conformal.max - g.report.conformal.max).abs() < 1e-4,
+        "{:?} {:?}",
+        f.report,
+        g.report
+    );
+    // the dome is doubly curved: not settled, ARAP runs and lowers the area distortion
+    let v = grid(30, 30, |_, _| true, dome);
+    let p = part(&v);
+    let a = flatten_face(&v.positions, &p, 0, &FlattenOptions::default());
+    assert!(a.report.iterations > 0, "{:?}", a.report);
+}
