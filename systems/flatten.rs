@@ -46,12 +46,13 @@
 //! out of the distortion figures.
 //!
 //! **Cost.** Per face: a few arrays of the face's size, one AMD ordering of the face's vertices
-//! (shared by every system of the face, restricted to its free vertices: ordering the LSCM
-//! system's `2n` unknowns on their own cost more than its numeric factorization on the 1M-shell
-//! generated deck), one symbolic + numeric factorization for LSCM and, unless the face is
-//! settled, one for ARAP (reused by every iteration and by the guarded steps), no per-facet
-//! allocation. Faces are flattened in parallel ([`flatten_all`]); the sparse work inside a face is
-//! sequential ([`Par::Seq`]), so the result is the same whatever the thread count.
+//! (shared by every system of the face, restricted to its free vertices: ordering each system
+//! on its own, mostly LSCM's `2n` unknowns, was about a tenth of the flattening's perf samples
+//! on the 1M-shell generated deck), one symbolic + numeric factorization for LSCM and, unless
+//! the face is settled, one for ARAP (reused by every iteration and by the guarded steps), no
+//! per-facet allocation. Faces are flattened in parallel ([`flatten_all`]); the sparse work
+//! inside a face is sequential ([`Par::Seq`]), so the result is the same whatever the thread
+//! count.
 
 // Numeric code indexes several parallel arrays by the same vertex / facet id.
 #![allow(clippy::needless_range_loop)]

@@ -728,8 +728,8 @@ pub fn recombine(
                     // quads the pass left folded in 3D, every element else valid: each is split
                     // into its two better triangles, which the next pass pairs anew (wheel at
                     // 1x: one folded corner quad, where undoing the pass left 46 triangles);
-                    // anything else undoes the pass
-                    let folded = split_folded_quads(els, uv, pos, map);
+                    // anything else (found by the check after the split) undoes the pass
+                    let folded = split_folded_quads(els, uv, pos);
                     if folded > 0 && all_valid(els, uv, pos, map) {
                         report.split += folded;
                         continue;
@@ -1810,34 +1810,12 @@ fn split_poor_quad(q: [u32; 4], uv: &[DVec2], pos: &[DVec3]) -> Option<[[u32; 3]
     best.map(|b| b.1)
 }
 
-/// Split every quad folded in 3D (scaled Jacobian at most 0) but otherwise valid ([`el_ok`])
-/// into its two better triangles ([`split_poor_quad`]); none when another element is invalid.
-/// Returns the quads split.
-fn split_folded_quads(els: &mut Vec<El>, uv: &[DVec2], pos: &[DVec3], map: &FaceMap) -> usize {
-    let ok = |e: &El| el_ok(e.nodes(), |k| uv[k as usize], |k| pos[k as usize], map);
-    if !els.iter().all(ok) {
-        return 0;
-    }
-    let mut split = 0;
-    let mut out = Vec::with_capacity(els.len() + 1);
-    for e in els.iter() {
-        let two = match e {
-            El::Q(q) if quad_scaled_jacobian(q.map(|k| pos[k as usize])) <= 0.0 => {
-                split_poor_quad(*q, uv, pos)
-            }
-            _ => None,
-        };
-        match two {
-            Some([a, b]) => {
-                out.push(El::T(a));
-                out.push(El::T(b));
-                split += 1;
-            }
-            None => out.push(*e),
-        }
-    }
-    *els = out;
-    split
+/// Split every quad folded in 3D (scaled Jacobian at most 0) into its two better triangles
+/// ([`split_poor_quad`]), in place. Returns the quads split.
+fn split_folded_quads(els: &mut Vec<El>, uv: &[DVec2], pos: &[DVec3]) -> usize {
+    split_quads(els, uv, pos, |q| {
+        quad_scaled_jacobian(q.map(|k| pos[k as usize])) <= 0.0
+    })
 }
 
 /// Result of [`chord_split`].
@@ -1878,22 +1856,33 @@ fn repeat(passes: usize, mut step: impl FnMut() -> usize) -> usize {
     all
 }
 
-/// Split every quad of `els` that [`split_poor_quad`] would, in place (its two triangles take
-/// its place in the order). Returns the quads split.
+/// Split every quad of `els` that [`split_poor_quad`] would, in place. Returns the quads split.
 fn split_poor_quads(els: &mut Vec<El>, uv: &[DVec2], pos: &[DVec3]) -> usize {
+    split_quads(els, uv, pos, |_| true)
+}
+
+/// Split the quads of `els` that `pick` takes and [`split_poor_quad`] splits, in place (the two
+/// triangles take the quad's place in the order). Returns the quads split.
+fn split_quads(
+    els: &mut Vec<El>,
+    uv: &[DVec2],
+    pos: &[DVec3],
+    pick: impl Fn([u32; 4]) -> bool,
+) -> usize {
     let mut split = 0;
     let mut out = Vec::with_capacity(els.len());
     for e in els.iter() {
-        match e {
-            El::Q(q) => match split_poor_quad(*q, uv, pos) {
-                Some([a, b]) => {
-                    out.push(El::T(a));
-                    out.push(El::T(b));
-                    split += 1;
-                }
-                None => out.push(*e),
-            },
-            El::T(_) => out.push(*e),
+        let two = match e {
+            El::Q(q) if pick(*q) => split_poor_quad(*q, uv, pos),
+            _ => None,
+        };
+        match two {
+            Some([a, b]) => {
+                out.push(El::T(a));
+                out.push(El::T(b));
+                split += 1;
+            }
+            None => out.push(*e),
         }
     }
     *els = out;
@@ -2995,7 +2984,7 @@ mod tests {
         assert!((sj + 0.216).abs() < 1e-3, "{sj}");
         let mut els = vec![El::Q(q)];
         assert!(!all_valid(&els, &uv, &pos, &map));
-        assert_eq!(split_folded_quads(&mut els, &uv, &pos, &map), 1);
+        assert_eq!(split_folded_quads(&mut els, &uv, &pos), 1);
         assert_eq!(els.len(), 2);
         assert!(all_valid(&els, &uv, &pos, &map));
         for e in &els {
@@ -3012,7 +3001,7 @@ mod tests {
             up: &upz,
         };
         assert!(all_valid(&els, &uv, &flat, &map));
-        assert_eq!(split_folded_quads(&mut els, &uv, &flat, &map), 0);
+        assert_eq!(split_folded_quads(&mut els, &uv, &flat), 0);
         assert_eq!(els, vec![El::Q(q)]);
     }
 
