@@ -71,8 +71,12 @@
 //!    triangles left when their quad is valid and no worse than they are ([`LAST_PAIR_FLOOR`])
 //!    and, where it did, runs the chords once more under the same guard (such a pair can leave
 //!    two triangles a quad apart), splits no quad, and runs the worst-first moves once more,
-//!    up to [`POLISH_PASSES`], on the final elements;
-//!    quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 11). A face with an
+//!    up to [`POLISH_PASSES`], on the final elements. Two triangles still left in the star of
+//!    one new point (at most [`STAR_POINT_ELEMENTS`] elements, the rest quads) go with it: the
+//!    star is filled anew with quads only, the ring split by diagonals or a fan round the point
+//!    at its best place (`remove_star_points`, under the same guard; wheel at 1×: the two
+//!    halves of a quad folded at an acute boundary corner, 2 triangles to none, worst 0.311 to
+//!    0.326); quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 11). A face with an
 //!    odd number of boundary segments keeps one triangle: no all-quad mesh has an odd boundary,
 //!    and frozen segments never change (for quad-only the discretization evens doubled skins
 //!    too). This is the chord (dual-cycle) insertion of quad-mesh cleanup, local to the
@@ -154,6 +158,14 @@ pub const ACUTE_CORNER_DEG: f64 = 23.6;
 
 /// Smallest 3D scaled Jacobian of a quad made of two triangles the chords left.
 pub const LAST_PAIR_FLOOR: f64 = 0.1;
+/// All-quad mode: the largest star (elements) of a point whose removal joins two triangles
+/// (`remove_star_points`): its polygon has at most 10 corners.
+pub const STAR_POINT_ELEMENTS: usize = 6;
+/// All-quad mode: the grid (points per side, less one) over which `remove_star_points` looks
+/// for a fan's centre, and how many finer grids round the best follow.
+pub const FAN_GRID: usize = 40;
+/// See [`FAN_GRID`].
+pub const FAN_REFINE: usize = 2;
 
 /// Default [`QuadOptions::min_quality`].
 pub const DEFAULT_MIN_QUALITY: f64 = 0.25;
@@ -360,6 +372,9 @@ pub struct QuadReport {
     /// Triangles moved a step away from a neighbouring triangle they could not pair with
     /// (`separate_pairs`), so a chord could join them.
     pub separated: usize,
+    /// All-quad mode: new points removed whose star held two of the triangles left, the star
+    /// split anew into quads (`remove_star_points`).
+    pub star_points: usize,
     /// The face's mapped grid ([`mapped`]: segments along its first and second side), when it
     /// is a four-sided face whose grid is valid.
     pub mapped_grid: Option<(usize, usize)>,
@@ -797,6 +812,25 @@ pub fn recombine(
                 // the pairs stay whatever the chords give: the guard measures from them
                 let before = before_step(&els, uv, pos, &keep, &report);
                 chords_after_step(&mut els, uv, pos, &mut keep, &mut report, before);
+            }
+        }
+        // two triangles left that share a new point of quads else: the point goes, and its
+        // star is split anew into quads (wheel at 1x: the two halves of a folded quad on a
+        // point of two triangles and two quads, which no chord can join)
+        if o.all_quad && has_tris(&els) {
+            let (saved, worst) = before_step(&els, uv, pos, &keep, &report);
+            report.star_points =
+                remove_star_points(&mut els, uv, pos, n_fixed, &mut keep, locked, map);
+            if report.star_points > 0 {
+                report.moves += repeat(o.smoothing_passes, || {
+                    smooth(&els, uv, pos, n_fixed, &keep, map)
+                });
+                report.moves += optimise_worst(&els, uv, pos, n_fixed, &keep, map, o.optimise());
+                if !all_valid(&els, uv, pos, map)
+                    || worst_quad(&els, pos) < worst.min(SEPARATE_FLOOR)
+                {
+                    (els, *uv, *pos, keep, report) = saved;
+                }
             }
         }
         report.unpaired = els.iter().filter(|e| matches!(e, El::T(_))).count();
@@ -2598,6 +2632,187 @@ fn remove_doublets(
     removed
 }
 
+/// All quads: a new point `v` (at least `n_fixed`, kept) with exactly two triangles in its
+/// star, the rest quads, no locked side at `v` and at most [`STAR_POINT_ELEMENTS`] elements:
+/// its star's outline is an even ring of `2k` corners (two sides of each quad, one of each
+/// triangle) closed around `v`, which is filled anew with quads only, the best worst 3D scaled
+/// Jacobian of: the ring split by diagonals ([`quadrangulate`], `v` removed), or `k` quads
+/// round `v` (spokes to every other ring corner, either parity), `v` placed by [`fan_centre`].
+/// Every quad must be convex in UV and upright ([`el_ok`]) and the worst at least
+/// [`SEPARATE_FLOOR`]. Two triangles less per star; returns the stars filled anew.
+///
+/// The fan is what a corner needs where two triangles meet at a boundary point on a nearly
+/// straight boundary: that point must keep two elements, which no quad of the ring's corners
+/// alone gives it (wheel at 1x: the halves of a quad folded over such a point).
+fn remove_star_points(
+    els: &mut Vec<El>,
+    uv: &mut [DVec2],
+    pos: &mut [DVec3],
+    n_fixed: usize,
+    keep: &mut [bool],
+    locked: &FxHashSet<(u32, u32)>,
+    map: &FaceMap,
+) -> usize {
+    /// How a star is filled anew: the quads, and where `v` goes (`None`: removed).
+    type Fill = (Quads, Option<(DVec2, DVec3)>);
+    let n = uv.len();
+    let (off, star) = stars(els, n);
+    let mut gone = vec![false; els.len()];
+    let mut add = Vec::new();
+    let mut filled = 0;
+    for t in 0..els.len() {
+        let El::T(tri) = els[t] else { continue };
+        if gone[t] {
+            continue;
+        }
+        let mut best: Option<(f64, usize, Fill)> = None;
+        for &v in &tri {
+            let v = v as usize;
+            if v < n_fixed || !keep[v] {
+                continue;
+            }
+            let st = &star[off[v] as usize..off[v + 1] as usize];
+            if st.len() > STAR_POINT_ELEMENTS
+                || st.iter().any(|&e| gone[e as usize])
+                || st
+                    .iter()
+                    .filter(|&&e| matches!(els[e as usize], El::T(_)))
+                    .count()
+                    != 2
+            {
+                continue;
+            }
+            let Some(ring) = star_ring(els, st, v, locked) else {
+                continue;
+            };
+            let m = ring.len();
+            let mut consider = |q: f64, fill: Fill| {
+                if q >= SEPARATE_FLOOR && best.as_ref().is_none_or(|b| q > b.0) {
+                    best = Some((q, v, fill));
+                }
+            };
+            let mut memo: Memo = FxHashMap::default();
+            if let Some((q, quads)) = quadrangulate(&ring, 0, m - 1, uv, pos, map, &mut memo) {
+                consider(q, (quads, None));
+            }
+            for s in 0..2 {
+                let quads: Quads = (0..m / 2)
+                    .map(|i| {
+                        let r = |j: usize| ring[(s + 2 * i + j) % m];
+                        [r(0), r(1), r(2), v as u32]
+                    })
+                    .collect();
+                if let Some((q, pv, xv)) = fan_centre(&quads, &ring, v, uv, pos, map) {
+                    consider(q, (quads, Some((pv, xv))));
+                }
+            }
+        }
+        if let Some((_, v, (quads, place))) = best {
+            for &e in &star[off[v] as usize..off[v + 1] as usize] {
+                gone[e as usize] = true;
+            }
+            add.extend(quads.into_iter().map(El::Q));
+            match place {
+                Some((pv, xv)) => (uv[v], pos[v]) = (pv, xv),
+                None => keep[v] = false,
+            }
+            filled += 1;
+        }
+    }
+    if filled > 0 {
+        drop_gone(els, &gone, add);
+    }
+    filled
+}
+
+/// Where the shared corner `v` of the fan `quads` (filling `ring`) is best, by a search over
+/// the ring's UV box: a grid of [`FAN_GRID`]² points, then [`FAN_REFINE`] finer grids round
+/// the best so far, each point lifted onto the face without clamping and every quad valid
+/// ([`el_ok`]); `v`'s own place is a candidate too. Returns the worst 3D scaled Jacobian and
+/// `v`'s UV and 3D position.
+fn fan_centre(
+    quads: &[[u32; 4]],
+    ring: &[u32],
+    v: usize,
+    uv: &[DVec2],
+    pos: &[DVec3],
+    map: &FaceMap,
+) -> Option<(f64, DVec2, DVec3)> {
+    let judge = |c: DVec2, x: DVec3| {
+        let p2 = |k: u32| if k as usize == v { c } else { uv[k as usize] };
+        let p3 = |k: u32| if k as usize == v { x } else { pos[k as usize] };
+        quads.iter().all(|q| el_ok(q, p2, p3, map)).then(|| {
+            quads
+                .iter()
+                .map(|q| quad_scaled_jacobian(q.map(p3)))
+                .fold(f64::INFINITY, f64::min)
+        })
+    };
+    let mut best = judge(uv[v], pos[v]).map(|q| (q, uv[v], pos[v]));
+    let (mut lo, mut hi) = ring.iter().fold(
+        (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY)),
+        |(l, h), &k| (l.min(uv[k as usize]), h.max(uv[k as usize])),
+    );
+    for _ in 0..=FAN_REFINE {
+        let step = (hi - lo) / FAN_GRID as f64;
+        for i in 0..=FAN_GRID {
+            for j in 0..=FAN_GRID {
+                let c = lo + step * DVec2::new(i as f64, j as f64);
+                let Some((x, h)) = map.lift(c) else { continue };
+                if h.clamped {
+                    continue;
+                }
+                if let Some(q) = judge(c, x) {
+                    if best.is_none_or(|b| q > b.0) {
+                        best = Some((q, c, x));
+                    }
+                }
+            }
+        }
+        let (_, c, _) = best?;
+        (lo, hi) = (c - step, c + step);
+    }
+    best
+}
+
+/// The outline of point `v`'s star `st` (each element's corners after `v`, chained round `v`)
+/// when it is one ring of distinct corners, of an even count up to 10, closed round `v`, and
+/// no side at `v` is locked.
+fn star_ring(
+    els: &[El],
+    st: &[u32],
+    v: usize,
+    locked: &FxHashSet<(u32, u32)>,
+) -> Option<SmallVec<[u32; 10]>> {
+    let mut paths: SmallVec<[SmallVec<[u32; 3]>; 6]> = SmallVec::new();
+    for &e in st {
+        let nd = els[e as usize].nodes();
+        let r = nd.iter().position(|&x| x as usize == v)?;
+        let path: SmallVec<[u32; 3]> = (1..nd.len()).map(|k| nd[(r + k) % nd.len()]).collect();
+        for w in [path[0], path[path.len() - 1]] {
+            let (lo, hi) = ((v as u32).min(w), (v as u32).max(w));
+            if locked.contains(&(lo, hi)) {
+                return None;
+            }
+        }
+        paths.push(path);
+    }
+    let mut ring: SmallVec<[u32; 10]> = SmallVec::new();
+    let mut used: SmallVec<[bool; 6]> = SmallVec::from_elem(false, paths.len());
+    let start = *paths.first()?.first()?;
+    let mut cur = start;
+    for _ in 0..paths.len() {
+        let i = (0..paths.len()).find(|&i| !used[i] && paths[i][0] == cur)?;
+        used[i] = true;
+        let p = &paths[i];
+        ring.extend(p[..p.len() - 1].iter().copied());
+        cur = p[p.len() - 1];
+    }
+    let m = ring.len();
+    let distinct = (0..m).all(|i| !ring[i + 1..].contains(&ring[i]));
+    (cur == start && distinct && m.is_multiple_of(2) && m <= 10).then_some(ring)
+}
+
 /// Drop the elements of `els` marked `gone` (keeping the others' order) and append `add`.
 fn drop_gone(els: &mut Vec<El>, gone: &[bool], add: Vec<El>) {
     let mut out: Vec<El> = els
@@ -3003,6 +3218,84 @@ mod tests {
         assert!(all_valid(&els, &uv, &flat, &map));
         assert_eq!(split_folded_quads(&mut els, &uv, &flat), 0);
         assert_eq!(els, vec![El::Q(q)]);
+    }
+
+    #[test]
+    fn a_point_of_two_triangles_and_two_quads_goes_and_its_star_becomes_quads() {
+        // wheel at 1x all-quad: the halves of the folded quad of the test above, triangles
+        // (6, 0, 1) and (6, 1, 2), share the chord's point 6 with two quads; no chord joins
+        // them (0..=3 are boundary points, 1 a 34 degree 3D corner)
+        let uv = vec![
+            DVec2::new(633.4581945287987, 8.965737666992332),
+            DVec2::new(636.6707320561691, 13.550031791003153),
+            DVec2::new(633.1698036435088, 13.292867303867382),
+            DVec2::new(632.0363468329097, 14.751062558335176),
+            DVec2::new(631.2545510800804, 13.63754871641844),
+            DVec2::new(630.2363390565649, 12.432459041671773),
+            DVec2::new(632.5309167960816, 10.952842708411945),
+        ];
+        let pos = vec![
+            DVec3::new(-1245.4862039874808, -742.8763311342924, 408.13543247263533),
+            DVec3::new(-1243.0820385126094, -745.1256844230513, 412.50021089338156),
+            DVec3::new(-1244.6228264314511, -745.7619326067313, 409.06316958068976),
+            DVec3::new(-1244.3540548883766, -748.9937692497915, 408.637733071182),
+            DVec3::new(-1244.6618248855225, -747.8344920437996, 408.3458766232785),
+            DVec3::new(-1245.313736260013, -746.9772778739837, 407.1983172597334),
+            DVec3::new(-1244.8063786118164, -744.9378893057933, 408.9308481091123),
+        ];
+        // the face under the star: its own six facets round point 6
+        let facets: Vec<[u32; 3]> = (0..6).map(|k| [6, k, (k + 1) % 6]).collect();
+        let ix = UvIndex::build(&uv, &facets, &Default::default());
+        let normals: Vec<DVec3> = facets
+            .iter()
+            .map(|t| normal_of(&t.map(|k| pos[k as usize])))
+            .collect();
+        let base = pos.clone();
+        let lift = |k: u32| base[k as usize];
+        let upf = |f: u32| normals[f as usize];
+        let map = FaceMap {
+            ix: &ix,
+            lift3: &lift,
+            up: &upf,
+        };
+        let start = vec![
+            El::T([6, 0, 1]),
+            El::T([6, 1, 2]),
+            El::Q([2, 3, 4, 6]),
+            El::Q([4, 5, 0, 6]),
+        ];
+        let (mut uv1, mut pos1) = (uv.clone(), pos.clone());
+        let mut keep = vec![true; 7];
+        let mut els = start.clone();
+        let none = FxHashSet::default();
+        assert_eq!(
+            remove_star_points(&mut els, &mut uv1, &mut pos1, 6, &mut keep, &none, &map),
+            1
+        );
+        assert!(els.iter().all(|e| matches!(e, El::Q(_))), "{els:?}");
+        assert!(all_valid(&els, &uv1, &pos1, &map));
+        let worst = els
+            .iter()
+            .map(|e| match e {
+                El::Q(q) => quad_scaled_jacobian(q.map(|k| pos1[k as usize])),
+                El::T(_) => f64::NEG_INFINITY,
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(worst >= SEPARATE_FLOOR, "{worst} {els:?}");
+        // the boundary points are where they were
+        assert_eq!((&uv1[..6], &pos1[..6]), (&uv[..6], &pos[..6]));
+        // a fixed point, or a point with a locked side, keeps its star
+        let locked: FxHashSet<(u32, u32)> = [(1, 6)].into_iter().collect();
+        for (n_fixed, locked) in [(7, &none), (6, &locked)] {
+            let mut els = start.clone();
+            let (mut uv1, mut pos1) = (uv.clone(), pos.clone());
+            let mut keep = vec![true; 7];
+            assert_eq!(
+                remove_star_points(&mut els, &mut uv1, &mut pos1, n_fixed, &mut keep, locked, &map),
+                0
+            );
+            assert_eq!(els, start);
+        }
     }
 
     #[test]
