@@ -306,6 +306,28 @@ pub fn format_real(v: f64, width: usize) -> String {
     if exact.len() <= width {
         return exact;
     }
+    // Second fast path, a value of integer digits that fit (a coordinate of a large deck's new
+    // node, -1244.3540548884): the fixed text's last digit is a finer power of ten than the
+    // exponent text's (which spends its sign and digits on the exponent), so the decimal
+    // grid of the exponent text lies within the fixed one, the nearest fixed text is never
+    // farther from `v`, and the search would take it (`searched_real`, which a test checks
+    // this against).
+    let sign = usize::from(v < 0.0);
+    if v.abs() >= 1.0 {
+        let int_digits = (v.abs().log10().floor() as i64 + 1).max(1) as usize;
+        if sign + int_digits < width {
+            let s = tidy_fixed(format!("{:.*}", width - sign - int_digits - 1, v));
+            if s.len() <= width {
+                return s;
+            }
+        }
+    }
+    searched_real(v, width)
+}
+
+/// [`format_real`] by search: the nearest fixed and exponent texts that fit, each read back,
+/// the nearer one taken (fixed on a tie).
+fn searched_real(v: f64, width: usize) -> String {
     let sign = usize::from(v < 0.0);
     let mut best: Option<(f64, String)> = None;
     let mut consider = |s: String| {
@@ -544,6 +566,28 @@ mod tests {
         for v in [0.1, -1.0 / 3.0, 1e-300, 6.02214076e23] {
             assert_eq!(parse_real(format_free(v).as_bytes()), Some(v));
         }
+    }
+
+    #[test]
+    fn the_fast_fixed_text_is_the_one_the_search_finds() {
+        // values of every magnitude from 1e-3 to 1e18 with random digits, both signs
+        let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+        let mut fast = 0;
+        for i in 0..200_000u64 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let m = (x >> 11) as f64 / (1u64 << 53) as f64;
+            let e = (i % 22) as i32 - 3;
+            let v = if i % 2 == 0 { 1.0 } else { -1.0 } * (1.0 + 9.0 * m) * 10f64.powi(e);
+            for width in [8, 16] {
+                let s = format_real(v, width);
+                assert_eq!(s, searched_real(v, width), "{v:e} in {width}");
+                fast += usize::from(tidy_fixed(format!("{v}")).len() > width && v.abs() >= 1.0);
+            }
+        }
+        // most of them are past the exact text, with integer digits
+        assert!(fast > 200_000, "{fast}");
     }
 
     #[test]
