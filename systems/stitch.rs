@@ -807,8 +807,11 @@ fn validate(
     let mut local = EntityIndex::default();
     let mut ppos: Vec<DVec3> = Vec::new();
     let mut plabel: Vec<u64> = Vec::new();
+    // random access through views: each component table is borrowed once, not per lookup
+    let shell_view = w.view::<(&Shell, &ElemLabel, Option<&Thickness>, Option<&PartId>)>();
+    let node_view = w.view::<(&Position, &NodeLabel)>();
     for (i, &e) in old_patch.iter().enumerate() {
-        let (Ok(shell), Ok(label)) = (w.get::<&Shell>(e), w.get::<&ElemLabel>(e)) else {
+        let Some((shell, label, thick, pid)) = shell_view.get(e) else {
             return Err(StitchError::BadPatch {
                 index: i,
                 problem: format!(
@@ -847,7 +850,7 @@ fn validate(
             let id = match local.get(n) {
                 Some(id) => id,
                 None => {
-                    let (Ok(p), Ok(l)) = (w.get::<&Position>(n), w.get::<&NodeLabel>(n)) else {
+                    let Some((p, l)) = node_view.get(n) else {
                         return Err(StitchError::BadPatch {
                             index: i,
                             problem: format!(
@@ -863,9 +866,7 @@ fn validate(
             };
             ids.push(id);
         }
-        let thickness = w
-            .get::<&Thickness>(e)
-            .ok()
+        let thickness = thick
             .filter(|t| !t.0.is_empty())
             .map(|t| t.0.iter().sum::<f64>() / t.0.len() as f64);
         olds.push(OldShell {
@@ -873,7 +874,7 @@ fn validate(
             ids,
             sides: SmallVec::new(),
             card: shell.card.clone(),
-            pid: w.get::<&PartId>(e).map(|p| p.0).unwrap_or(0),
+            pid: pid.map(|p| p.0).unwrap_or(0),
             thickness,
         });
     }
