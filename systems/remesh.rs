@@ -848,7 +848,16 @@ pub fn mesh_face(
         let f = flip_pass(&mut fm, &locked, |m, c, d| {
             shared_side(boundary_faces, face, m, c, d)
         });
-        let mv = smooth_pass(&mut fm, n_in, &ix, &uv.uv, &uv.tris, lift3, &mut hit_tri);
+        let mv = smooth_pass(
+            &mut fm,
+            n_in,
+            &ix,
+            &uv.uv,
+            &uv.tris,
+            lift3,
+            &mut hit_tri,
+            None,
+        );
         fm.report.flips += f;
         fm.report.moves += mv;
         if f == 0 && mv == 0 {
@@ -905,10 +914,14 @@ fn set_templates(p: &Partitioned, facets: &[u32], ix: &UvIndex, fm: &mut FaceMes
     fm.facet = facet;
 }
 
-/// Flip and smooth a face's new points again (step 3 of [`mesh_face`], `o.smoothing_passes`
-/// rounds, then the mean-raising moves of the points within [`RESMOOTH_RINGS`] of the `moved`
-/// ones when `o.raise_mean`) after its boundary points slid ([`crate::systems::slide`]), then
-/// set its templates again.
+/// Flip and smooth a face's new points again after its boundary points slid
+/// ([`crate::systems::slide`]): step 3 of [`mesh_face`], `o.smoothing_passes` rounds of flips
+/// over the face and smoothing of the points within [`RESMOOTH_RINGS`] of the `moved` ones,
+/// then the mean-raising moves of the same points when `o.raise_mean`; then set its templates
+/// again. Smoothing only there, as for quads, is faster and keeps the mean-raising moves made
+/// away from the sliding: smoothing the whole face again undid some of them (shared decks'
+/// 28 triangle rows: means +0 to +0.0024, every minimum the same; 1M-shell deck: the slide
+/// stage 3.6-3.8 -> 2.3-2.7 s on a loaded machine).
 #[allow(clippy::too_many_arguments)]
 fn resmooth_face(
     input: &PartitionInput,
@@ -934,11 +947,21 @@ fn resmooth_face(
         .map(|&q| ix.locate(q).map_or(u32::MAX, |h| h.tri))
         .collect();
     let locked = locked_sides(b);
+    let near = near_points(fm, moved);
     for _ in 0..o.smoothing_passes {
         let f = flip_pass(fm, &locked, |m, c, d| {
             shared_side(boundary_faces, face, m, c, d)
         });
-        let mv = smooth_pass(fm, n_in, &ix, &uv.uv, &uv.tris, lift3, &mut hit_tri);
+        let mv = smooth_pass(
+            fm,
+            n_in,
+            &ix,
+            &uv.uv,
+            &uv.tris,
+            lift3,
+            &mut hit_tri,
+            Some(&near),
+        );
         fm.report.flips += f;
         fm.report.moves += mv;
         if f == 0 && mv == 0 {
@@ -946,7 +969,6 @@ fn resmooth_face(
         }
     }
     if o.raise_mean {
-        let near = near_points(fm, moved);
         fm.report.moves += raise_mean_face(p, &vf.facets, &ix, lift3, fm, n_in, &near);
     }
     fm.report.scaled_jacobian = stat(
@@ -1266,8 +1288,8 @@ pub(crate) fn oriented_normal(p: &Partitioned, f: u32) -> DVec3 {
     }
 }
 
-/// After the boundary sliding, a recombined face is smoothed again this many element rings
-/// around the points that moved.
+/// After the boundary sliding, a face (recombined or of triangles) is smoothed again this many
+/// element rings around the points that moved.
 pub const RESMOOTH_RINGS: usize = 3;
 
 /// The number of a face mesh's boundary points (they come first).
@@ -1492,7 +1514,8 @@ fn flip_pass(
     flips
 }
 
-/// One Gauss–Seidel pass of smoothing the new points (index `>= n_in`); returns the moves made.
+/// One Gauss–Seidel pass of smoothing the new points (index `>= n_in`; with `only`, those
+/// flagged in it); returns the moves made.
 #[allow(clippy::too_many_arguments)]
 fn smooth_pass(
     fm: &mut FaceMesh,
@@ -1502,6 +1525,7 @@ fn smooth_pass(
     ltris: &[[u32; 3]],
     lift3: impl Fn(u32) -> DVec3 + Copy,
     hit_tri: &mut [u32],
+    only: Option<&[bool]>,
 ) -> usize {
     let n = fm.uv.len();
     if n <= n_in {
@@ -1511,6 +1535,9 @@ fn smooth_pass(
     let mut moves = 0;
     let mut nb: SmallVec<[u32; 16]> = SmallVec::new();
     for v in n_in..n {
+        if only.is_some_and(|m| !m[v]) {
+            continue;
+        }
         let st = &star[off[v] as usize..off[v + 1] as usize];
         if st.is_empty() {
             continue;
