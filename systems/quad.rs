@@ -76,10 +76,10 @@
 //!    star is filled anew with quads only, the ring split by diagonals or a fan round the point
 //!    at its best place (`remove_star_points`, under the same guard; wheel at 1×: the two
 //!    halves of a quad folded at an acute boundary corner, 2 triangles to none, worst 0.311 to
-//!    0.326); quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 11). A face with an
-//!    odd number of boundary segments keeps one triangle: no all-quad mesh has an odd boundary,
-//!    and frozen segments never change (for quad-only the discretization evens doubled skins
-//!    too). This is the chord (dual-cycle) insertion of quad-mesh cleanup, local to the
+//!    0.326); quad-dominant mode splits the quads still below [`SPLIT_BELOW`] (step 11). A face
+//!    with an odd number of boundary segments keeps one triangle: no all-quad mesh has an odd
+//!    boundary, and frozen segments never change (for quad-only the discretization evens
+//!    doubled skins too). This is the chord (dual-cycle) insertion of quad-mesh cleanup, local to the
 //!    triangles, so the rows along the boundary stay.
 //! 9. **Valence clean-up** ([`valence`], [`QuadOptions::clean_valence`], both modes) on the
 //!    final elements: diagonal collapses of 3-3 diamonds and rotations of sides between two

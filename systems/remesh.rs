@@ -844,26 +844,15 @@ pub fn mesh_face(
     } else {
         o.smoothing_passes
     };
-    for _ in 0..passes {
-        let f = flip_pass(&mut fm, &locked, |m, c, d| {
-            shared_side(boundary_faces, face, m, c, d)
-        });
-        let mv = smooth_pass(
-            &mut fm,
-            n_in,
-            &ix,
-            &uv.uv,
-            &uv.tris,
-            lift3,
-            &mut hit_tri,
-            None,
-        );
-        fm.report.flips += f;
-        fm.report.moves += mv;
-        if f == 0 && mv == 0 {
-            break;
-        }
-    }
+    let shared = |m: &FaceMesh, c: u32, d: u32| shared_side(boundary_faces, face, m, c, d);
+    let rounds = FlipSmooth {
+        passes,
+        locked: &locked,
+        n_in,
+        ix: &ix,
+        uv,
+    };
+    rounds.run(&mut fm, shared, lift3, &mut hit_tri, None);
     if o.quad.is_none() && o.raise_mean {
         let all = vec![true; fm.uv.len()];
         fm.report.moves += raise_mean_face(p, &vf.facets, &ix, lift3, &mut fm, n_in, &all);
@@ -921,7 +910,7 @@ fn set_templates(p: &Partitioned, facets: &[u32], ix: &UvIndex, fm: &mut FaceMes
 /// again. Smoothing only there, as for quads, is faster and keeps the mean-raising moves made
 /// away from the sliding: smoothing the whole face again undid some of them (shared decks'
 /// 28 triangle rows: means +0 to +0.0024, every minimum the same; 1M-shell deck: the slide
-/// stage 3.6-3.8 -> 2.3-2.7 s on a loaded machine).
+/// stage 1.29-1.54 -> 1.03-1.24 s).
 #[allow(clippy::too_many_arguments)]
 fn resmooth_face(
     input: &PartitionInput,
@@ -941,33 +930,28 @@ fn resmooth_face(
     let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
     let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
     let n_in = boundary_points(fm);
+    let near = near_points(fm, moved);
+    // only the points near the moved ones are smoothed, so only they are located
     let mut hit_tri: Vec<u32> = fm
         .uv
         .iter()
-        .map(|&q| ix.locate(q).map_or(u32::MAX, |h| h.tri))
+        .zip(&near)
+        .map(|(&q, &nr)| {
+            nr.then(|| ix.locate(q))
+                .flatten()
+                .map_or(u32::MAX, |h| h.tri)
+        })
         .collect();
     let locked = locked_sides(b);
-    let near = near_points(fm, moved);
-    for _ in 0..o.smoothing_passes {
-        let f = flip_pass(fm, &locked, |m, c, d| {
-            shared_side(boundary_faces, face, m, c, d)
-        });
-        let mv = smooth_pass(
-            fm,
-            n_in,
-            &ix,
-            &uv.uv,
-            &uv.tris,
-            lift3,
-            &mut hit_tri,
-            Some(&near),
-        );
-        fm.report.flips += f;
-        fm.report.moves += mv;
-        if f == 0 && mv == 0 {
-            break;
-        }
-    }
+    let shared = |m: &FaceMesh, c: u32, d: u32| shared_side(boundary_faces, face, m, c, d);
+    let rounds = FlipSmooth {
+        passes: o.smoothing_passes,
+        locked: &locked,
+        n_in,
+        ix: &ix,
+        uv,
+    };
+    rounds.run(fm, shared, lift3, &mut hit_tri, Some(&near));
     if o.raise_mean {
         fm.report.moves += raise_mean_face(p, &vf.facets, &ix, lift3, fm, n_in, &near);
     }
@@ -1512,6 +1496,52 @@ fn flip_pass(
         }
     }
     flips
+}
+
+/// Rounds of a flip pass and a smoothing pass over a face's triangles (step 3 of
+/// [`mesh_face`], and again in [`resmooth_face`]), at most `passes`, until a round changes
+/// nothing; the flips and moves are counted in the face's report.
+struct FlipSmooth<'a> {
+    passes: usize,
+    /// Sides that are never flipped ([`locked_sides`]).
+    locked: &'a rustc_hash::FxHashSet<(u32, u32)>,
+    /// The boundary points (they come first) never move.
+    n_in: usize,
+    ix: &'a UvIndex,
+    uv: &'a FaceUv,
+}
+
+impl FlipSmooth<'_> {
+    /// Run the rounds: `shared` tells a side two faces share (never flipped), `hit_tri` is each
+    /// point's facet of the flattening (kept up to date), `only` the points smoothed (`None`:
+    /// every new point).
+    fn run(
+        &self,
+        fm: &mut FaceMesh,
+        shared: impl Fn(&FaceMesh, u32, u32) -> bool,
+        lift3: impl Fn(u32) -> DVec3 + Copy,
+        hit_tri: &mut [u32],
+        only: Option<&[bool]>,
+    ) {
+        for _ in 0..self.passes {
+            let f = flip_pass(fm, self.locked, &shared);
+            let mv = smooth_pass(
+                fm,
+                self.n_in,
+                self.ix,
+                &self.uv.uv,
+                &self.uv.tris,
+                lift3,
+                hit_tri,
+                only,
+            );
+            fm.report.flips += f;
+            fm.report.moves += mv;
+            if f == 0 && mv == 0 {
+                break;
+            }
+        }
+    }
 }
 
 /// One Gauss–Seidel pass of smoothing the new points (index `>= n_in`; with `only`, those
