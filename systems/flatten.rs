@@ -22,8 +22,10 @@
 //!    two right-hand sides per iteration; stop when the energy's relative change is below
 //!    [`FlattenOptions::tolerance`], when the energy is *settled* (at most
 //!    [`FlattenOptions::settled`] of `Σ w·l²`: lengths right to about 0.01 %), or after
-//!    [`FlattenOptions::arap_iterations`]. A face whose LSCM map is injective and already settled
-//!    (a planar or nearly developable face) keeps it as its ARAP result and is not factored.
+//!    [`FlattenOptions::arap_iterations`]; optionally Anderson accelerated
+//!    ([`FlattenOptions::anderson`], off by default). A face whose LSCM map is injective and
+//!    already settled (a planar or nearly developable face) keeps it as its ARAP result and is
+//!    not factored.
 //! 4. **Scale** so the UV area equals the 3D area, **check** (exact `orient2d` for every UV triangle;
 //!    exact segment tests between boundary edges through a uniform grid, and a near-touch test at
 //!    [`NEAR_TOUCH`] for a pinch the map closes up to roundoff; see [`check_injective`])
@@ -86,6 +88,10 @@ pub const DEFAULT_FALLBACK_ITERATIONS: usize = 200;
 pub const DEFAULT_GUARDED_STEPS: usize = 30;
 /// Default [`FlattenOptions::settled`].
 pub const DEFAULT_SETTLED: f64 = 1e-8;
+/// Default [`FlattenOptions::anderson`]: off (see there).
+pub const DEFAULT_ANDERSON: usize = 0;
+/// The Anderson depth that was measured ([`FlattenOptions::anderson`]).
+pub const ANDERSON_DEPTH: usize = 5;
 /// A facet is counted in [`FlattenReport::worse_than_1_1`] when its conformal distortion or its
 /// area distortion (or its inverse) exceeds this.
 pub const DISTORTION_LIMIT: f64 = 1.1;
@@ -125,6 +131,17 @@ pub struct FlattenOptions {
     /// LSCM map is settled and injective is not factored for ARAP at all (planar and nearly
     /// developable faces: most faces of a sheet-metal deck).
     pub settled: f64,
+    /// Depth of the Anderson acceleration of the ARAP iterations (how many past steps each
+    /// step combines: Walker & Ni's type II, with Peng et al.'s energy safeguard); 0: plain
+    /// local/global iterations. Default [`DEFAULT_ANDERSON`] (0, off). At [`ANDERSON_DEPTH`]
+    /// (5) the flattening of the generated 250k-shell deck (two curved 250k-facet faces) took
+    /// 4.1 instead of 6.3 s
+    /// (ARAP 10 instead of 30 iterations a face, to a lower energy); on the shared decks the
+    /// triangle and quad-dominant sweeps kept every cell (triangle means up to +0.003), but the
+    /// all-quad pipeline, which still reacts strongly to small changes of the UVs, lost both
+    /// wheel cells at 0.5x (a cluster of short edges inside one face, worst quad 0.335 ->
+    /// 0.217), so it is not on by default yet.
+    pub anderson: usize,
 }
 
 impl Default for FlattenOptions {
@@ -135,6 +152,7 @@ impl Default for FlattenOptions {
             fallback_iterations: DEFAULT_FALLBACK_ITERATIONS,
             guarded_steps: DEFAULT_GUARDED_STEPS,
             settled: DEFAULT_SETTLED,
+            anderson: DEFAULT_ANDERSON,
         }
     }
 }
@@ -1000,12 +1018,14 @@ struct Arap {
     /// [`FlattenOptions::settled`] times Σ w·l² over all facet edges (the energy scale): no
     /// global step from a map at or below this energy.
     settled: f64,
+    /// [`FlattenOptions::anderson`].
+    anderson: usize,
 }
 
 impl Arap {
     /// Cotangent Laplacian with one pin a component (its first vertex), assembled; it is factored
     /// by [`Arap::factor`], which a map that is already settled never needs.
-    fn new(l: &Local, settled: f64) -> Arap {
+    fn new(l: &Local, settled: f64, anderson: usize) -> Arap {
         let nv = l.nv();
         let mut free = vec![u32::MAX; nv];
         let mut has_pin = vec![false; l.ncomp];
@@ -1050,6 +1070,7 @@ impl Arap {
             rhs: vec![0.0; 2 * m],
             m,
             settled: settled * scale,
+            anderson,
         }
     }
 
@@ -1151,8 +1172,12 @@ impl Arap {
         true
     }
 
-    /// Up to `max` iterations from `uv`, stopping at the tolerance. Returns iterations done.
+    /// Up to `max` iterations (global solves) from `uv`, stopping at the tolerance, Anderson
+    /// accelerated unless [`FlattenOptions::anderson`] is 0. Returns iterations done.
     fn run(&mut self, l: &Local, uv: &mut [DVec2], max: usize, tol: f64) -> usize {
+        if self.anderson > 0 {
+            return self.run_anderson(l, uv, max, tol);
+        }
         let mut prev = f64::INFINITY;
         for it in 0..max {
             let e = self.local(l, uv);
@@ -1168,6 +1193,144 @@ impl Arap {
             }
         }
         max
+    }
+}
+
+impl Arap {
+    /// [`Arap::run`] with Anderson acceleration (see [`Anderson`]).
+    fn run_anderson(&mut self, l: &Local, uv: &mut [DVec2], max: usize, tol: f64) -> usize {
+        let n = uv.len();
+        let mut e = self.local(l, uv);
+        if !e.is_finite() || e <= self.settled || max == 0 {
+            return 0;
+        }
+        // g = G(x) and f = g − x for the current iterate x = uv; `gn` the next G
+        let mut g = uv.to_vec();
+        if !self.global(l, &mut g) {
+            return 0;
+        }
+        let mut it = 1;
+        let mut f: Vec<DVec2> = (0..n).map(|v| g[v] - uv[v]).collect();
+        let mut gn = vec![DVec2::ZERO; n];
+        let mut acc = Anderson::new(self.anderson);
+        loop {
+            let accelerated = acc.extrapolate(&g, &f, uv);
+            let mut e_new = self.local(l, uv);
+            if accelerated && e_new.partial_cmp(&e) != Some(std::cmp::Ordering::Less) {
+                // not a descent: the plain step (its energy is at most e)
+                uv.copy_from_slice(&g);
+                e_new = self.local(l, uv);
+            }
+            if !e_new.is_finite() || e_new <= self.settled || converged(e, e_new, tol) || it >= max
+            {
+                return it;
+            }
+            e = e_new;
+            gn.copy_from_slice(uv);
+            if !self.global(l, &mut gn) {
+                return it;
+            }
+            it += 1;
+            acc.push(&gn, &g, uv, &mut f);
+            std::mem::swap(&mut g, &mut gn);
+        }
+    }
+}
+
+/// Anderson acceleration (type II, Walker & Ni 2011) of the ARAP fixed-point map `x → G(x)` (a
+/// local step, then the global solve), as Peng et al. 2018 use it for local/global solvers:
+/// with `f = G(x) − x`, the next iterate is `G(x_k) − Σ_j θ_j ΔG_j`, `θ` the least-squares fit of
+/// `f_k` by the last `depth` differences `Δf_j` (their Gram matrix, regularized by 1e-10 of its
+/// trace, updated one column a step). [`Arap::run_anderson`] takes the plain step `G(x_k)`
+/// instead wherever the combination does not lower the energy, so the energy falls at every
+/// step as in the plain iterations. The plain iterations converge slowly on curved faces (the
+/// smooth, long-wave part of the error shrinks little per step); on the 1M-shell generated
+/// deck's 250k-facet faces the energy the plain iterations reach after 28 steps is reached
+/// after 7, and the tolerance stops them at 10 instead of the 30-step cap, below the energy of
+/// those 30. Memory: `2 · depth` vectors of the face's vertices.
+struct Anderson {
+    depth: usize,
+    /// `ΔG_j` (ring buffer, slot `next` is the oldest once full).
+    dg: Vec<Vec<DVec2>>,
+    /// `Δf_j`, same slots.
+    df: Vec<Vec<DVec2>>,
+    /// `Δf_i · Δf_j`.
+    gram: nalgebra::DMatrix<f64>,
+    next: usize,
+}
+
+fn dot2(a: &[DVec2], b: &[DVec2]) -> f64 {
+    a.iter().zip(b).map(|(p, q)| p.dot(*q)).sum()
+}
+
+impl Anderson {
+    fn new(depth: usize) -> Anderson {
+        Anderson {
+            depth,
+            dg: Vec::new(),
+            df: Vec::new(),
+            gram: nalgebra::DMatrix::zeros(depth, depth),
+            next: 0,
+        }
+    }
+
+    /// The next iterate into `x`: the combination when there is history and its system solves
+    /// (returns `true`), else `g`.
+    fn extrapolate(&self, g: &[DVec2], f: &[DVec2], x: &mut [DVec2]) -> bool {
+        x.copy_from_slice(g);
+        let k = self.df.len();
+        if k == 0 {
+            return false;
+        }
+        let mut a = self.gram.view((0, 0), (k, k)).into_owned();
+        let tr: f64 = (0..k).map(|i| a[(i, i)]).sum();
+        if !(tr.is_finite() && tr > 0.0) {
+            return false;
+        }
+        for i in 0..k {
+            a[(i, i)] += 1e-10 * tr;
+        }
+        let b = nalgebra::DVector::from_iterator(k, self.df.iter().map(|d| dot2(d, f)));
+        let Some(th) = a.cholesky().map(|c| c.solve(&b)) else {
+            return false;
+        };
+        if !th.iter().all(|t| t.is_finite()) {
+            return false;
+        }
+        for (j, d) in self.dg.iter().enumerate() {
+            let t = th[j];
+            for (xv, dv) in x.iter_mut().zip(d) {
+                *xv -= t * *dv;
+            }
+        }
+        true
+    }
+
+    /// Record the step from the iterate with `G = g` and residual `f` to the iterate `x` with
+    /// `G = gn`; `f` becomes the new residual `gn − x`.
+    fn push(&mut self, gn: &[DVec2], g: &[DVec2], x: &[DVec2], f: &mut [DVec2]) {
+        let n = x.len();
+        let s = if self.df.len() < self.depth {
+            self.df.push(vec![DVec2::ZERO; n]);
+            self.dg.push(vec![DVec2::ZERO; n]);
+            self.df.len() - 1
+        } else {
+            let s = self.next;
+            self.next = (s + 1) % self.depth;
+            s
+        };
+        let (df, dg) = (&mut self.df[s], &mut self.dg[s]);
+        for v in 0..n {
+            let fv = gn[v] - x[v];
+            df[v] = fv - f[v];
+            dg[v] = gn[v] - g[v];
+            f[v] = fv;
+        }
+        for j in 0..self.df.len() {
+            let d = dot2(&self.df[s], &self.df[j]);
+            self.gram[(s, j)] = d;
+            self.gram[(j, s)] = d;
+        }
     }
 }
 
@@ -1540,7 +1703,7 @@ fn flatten_local(l: &Local, opts: &FlattenOptions) -> FaceUv {
     };
     let mut arap =
         if opts.arap_iterations > 0 || opts.fallback_iterations > 0 || opts.guarded_steps > 0 {
-            let mut a = Arap::new(l, settled);
+            let mut a = Arap::new(l, settled, opts.anderson);
             // an injective LSCM map that is already settled is the ARAP result (no step is
             // taken from it, no fallback is needed): the factorization is skipped
             let skip = lscm_c
@@ -2035,7 +2198,7 @@ mod tests {
             scale_to_area(&l, &mut s);
             distortion(&l, &s).0.max
         };
-        let mut a = Arap::new(&l, 1e-24);
+        let mut a = Arap::new(&l, 1e-24, 0);
         let (steps, kept) = guarded(&l, &mut a, &mut uv, 20, 0.0);
         assert!(steps > 0 && kept > 0, "{steps} {kept}");
         assert!(check(&uv, &l.tris, &l.boundary, &l.zero).is_injective());
@@ -2116,25 +2279,60 @@ mod tests {
     fn arap_converges_on_a_flat_disk_in_few_iterations() {
         let (v, p) = cap(0.0, 6);
         let l = Local::build(&v.positions, &p, 0).unwrap();
-        let mut a = Arap::new(&l, 1e-24);
         // a start squashed to half height and twisted (turned by up to 30° with the radius):
-        // ARAP restores the shape
-        let mut uv: Vec<DVec2> =
+        // ARAP restores the shape, plain and accelerated
+        let start: Vec<DVec2> =
             l.p3.iter()
                 .map(|q| {
                     let t = DVec2::from_angle(0.5 * q.length() / 100.0);
                     t.rotate(DVec2::new(q.x, 0.5 * q.y))
                 })
                 .collect();
-        let (c0, _, _) = distortion(&l, &uv);
+        let (c0, _, _) = distortion(&l, &start);
         assert!(c0.max > 1.5, "{c0:?}");
-        let it = a.run(&l, &mut uv, 200, 1e-12);
-        assert!(it > 1 && it < 200, "{it}");
-        let (conf, area, _) = distortion(&l, &uv);
+        let mut its = Vec::new();
+        for depth in [0, ANDERSON_DEPTH] {
+            let mut a = Arap::new(&l, 1e-24, depth);
+            let mut uv = start.clone();
+            let it = a.run(&l, &mut uv, 200, 1e-12);
+            assert!(it > 1 && it < 200, "depth {depth}: {it}");
+            let (conf, area, _) = distortion(&l, &uv);
+            assert!(
+                conf.max < 1.0 + 1e-6 && (area.max - 1.0).abs() < 1e-6,
+                "depth {depth}: {conf:?} {area:?}"
+            );
+            its.push(it);
+        }
+        assert!(its[1] < its[0], "iterations plain, accelerated: {its:?}");
+    }
+
+    #[test]
+    fn anderson_lowers_the_energy_faster_on_a_curved_cap() {
+        // a 60° spherical cap (not developable: the ARAP optimum keeps some energy) from its
+        // LSCM map: after the same number of steps the accelerated energy is lower, and every
+        // accelerated step lowers it
+        let (v, p) = cap(60.0, 8);
+        let l = Local::build(&v.positions, &p, 0).unwrap();
+        let mut uv0 = vec![DVec2::ZERO; l.nv()];
+        lscm(&l, &lscm_pins(&l), &mut uv0).unwrap();
+        let energy_after = |depth: usize, steps: usize| {
+            let mut a = Arap::new(&l, 0.0, depth);
+            let mut uv = uv0.clone();
+            let it = a.run(&l, &mut uv, steps, 0.0);
+            assert_eq!(it, steps);
+            a.local(&l, &uv)
+        };
+        let (plain, fast) = (energy_after(0, 8), energy_after(ANDERSON_DEPTH, 8));
         assert!(
-            conf.max < 1.0 + 1e-6 && (area.max - 1.0).abs() < 1e-6,
-            "{conf:?} {area:?}"
+            fast < plain,
+            "energy after 8 steps: plain {plain}, accelerated {fast}"
         );
+        let mut last = f64::INFINITY;
+        for k in 1..8 {
+            let e = energy_after(ANDERSON_DEPTH, k);
+            assert!(e <= last, "step {k}: {last} -> {e}");
+            last = e;
+        }
     }
 
     #[test]
