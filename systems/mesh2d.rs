@@ -45,6 +45,10 @@
 //!    grid along a given cross field: the corners `a + h u`, `b + h u` of the four field
 //!    directions `u`, best first by how close their L∞ distances to the edge's ends are to `h`
 //!    (Remacle et al. 2013), so the triangles pair into near-squares.
+//!    **Lattice seeding** ([`Mesh2dOptions::lattice`], a size the caller knows to be uniform):
+//!    before the front, the interior farther than [`LATTICE_CLEARANCE`] sizes from the boundary
+//!    gets the equilateral lattice at the size (`seed_lattice`), whose triangles are
+//!    accepted as they are, so the front fills only the band along the boundary.
 //! 5. **Improvement.** [`Mesh2dOptions::smoothing_passes`] passes of Laplacian smoothing of the new
 //!    points only (Gauss–Seidel in index order). A move (full step, then halved twice) is taken
 //!    only when every triangle of the point's star stays counter-clockwise (exact `orient2d`) and the
@@ -137,6 +141,18 @@ pub const VALENCE_SMOOTHING_PASSES: usize = 4;
 pub const DEFAULT_IMPROVE_BELOW: f64 = 0.7;
 /// Default [`Mesh2dOptions::improve_rounds`] (rounds).
 pub const DEFAULT_IMPROVE_ROUNDS: usize = 4;
+/// Lattice points ([`Mesh2dOptions::lattice`]) keep at least this many sizes from every segment
+/// and input point, so the front from the boundary has a band to fill. Measured on the
+/// 1M-shell generated deck (minimum / mean scaled Jacobian of the 2.31M triangles, 0.707 / 0.997
+/// without the lattice): 1.0 gives 0.689 / 0.998, 1.5 gives 0.735 / 0.998, 2.0 gives
+/// 0.726 / 0.997; the door panel fixture at h = 4 (0.71 / 0.982 without): 1.5 gives
+/// 0.71 / 0.983, 2.0 0.70 / 0.983, 4.0 0.70 / 0.980.
+pub const LATTICE_CLEARANCE: f64 = 1.5;
+/// A domain is seeded with a lattice only when it would get at least this many lattice points
+/// (small faces keep the purely frontal mesh).
+pub const LATTICE_MIN_POINTS: usize = 2000;
+/// Levels of the coarse-to-fine insertion of the lattice points (see `seed_lattice`).
+const LATTICE_LEVELS: u32 = 6;
 /// A front edge whose L∞ length in the cross frame is more than this times its length runs
 /// along the field (within about 18°) and makes a square of its own side.
 pub const ALIGNED_COS: f64 = 0.95;
@@ -176,6 +192,13 @@ pub struct Mesh2dOptions {
     /// Rounds of that improvement (each re-collects the bad triangles). Rounds; default
     /// [`DEFAULT_IMPROVE_ROUNDS`]; 0 turns it off.
     pub improve_rounds: usize,
+    /// The size field is this constant everywhere (UV units; the caller knows, the mesher does
+    /// not check): the interior farther than [`LATTICE_CLEARANCE`] times it from every segment
+    /// and input point is seeded with the equilateral lattice of that side before the frontal
+    /// insertion, which then fills only the band along the boundary (see `seed_lattice`).
+    /// Triangles only (not [`triangulate_for_quads`]); a domain that would get fewer than
+    /// [`LATTICE_MIN_POINTS`] lattice points is not seeded. Default `None`.
+    pub lattice: Option<f64>,
 }
 
 impl Default for Mesh2dOptions {
@@ -189,6 +212,7 @@ impl Default for Mesh2dOptions {
             valence_rounds: DEFAULT_VALENCE_ROUNDS,
             improve_below: DEFAULT_IMPROVE_BELOW,
             improve_rounds: DEFAULT_IMPROVE_ROUNDS,
+            lattice: None,
         }
     }
 }
@@ -269,6 +293,9 @@ pub struct Mesh2dReport {
     pub interior_edge_size: Stat,
     /// Accepted smoothing moves over all passes.
     pub smoothing_moves: usize,
+    /// New points seeded from the lattice ([`Mesh2dOptions::lattice`]; counted in
+    /// `new_points` too).
+    pub lattice_points: usize,
     /// False when the point budget ran out (the mesh is valid but may be coarser than asked).
     pub complete: bool,
     /// Human-readable remarks (budget, refused points, ...).
@@ -718,6 +745,221 @@ fn dv(p: Point2<f64>) -> DVec2 {
     DVec2::new(p.x, p.y)
 }
 
+/// Seed the CDT of the input (`cdt`, its vertices the input points) with the equilateral lattice
+/// of side `h` ([`Mesh2dOptions::lattice`]): rows `√3/2 · h` apart, every other row shifted by
+/// `h/2`, from the corner of the input's bounding box; a lattice point is kept when it lies
+/// inside the domain (located in the input's CDT, classified by [`classify`]) and at least
+/// [`LATTICE_CLEARANCE`]` · h` from every segment and input point (a uniform grid of the
+/// segments, cells of that width). Kept points are inserted coarse to fine (the points whose
+/// row and column indices are multiples of 2^[`LATTICE_LEVELS`] first, then of each lower
+/// power of two; each level row by row, each row in the opposite direction to the last, each
+/// insert hinted by the last vertex): row by row alone, every insert met the long fan of
+/// triangles from the row's end to the far boundary, and the flips cost 3.5 µs a point;
+/// coarse to fine, each insert changes a few triangles of its own level. Returns the number
+/// inserted; 0 when the domain would get fewer than
+/// [`LATTICE_MIN_POINTS`], when it fills less than an eighth of its bounding box (a thin
+/// diagonal strip: the lattice would be mostly outside), or when the budget is smaller.
+///
+/// Inside is decided per lattice row by the parity of the loop sides it crosses left of the
+/// point (the odd-winding rule of [`classify`]; locating each point in the input's CDT instead,
+/// whose long thin triangles span the face, took 0.29 s for a 142k-point face against 0.01 s).
+///
+/// The lattice triangles are accepted as they are (equilateral at the size), so the frontal
+/// insertion only fills the band between them and the boundary, from both sides. On a face of
+/// the generated 250k-shell deck (uniform size, 146k points, 290k triangles; one thread): the
+/// frontal insertion took 0.78–0.94 s, seeding 142k lattice points 0.09 s and the front
+/// after it 0.05 s; the smoothing and re-Delaunay 0.52 → 0.19 s (the lattice points hardly
+/// move); the whole mesh, lift and smooth stage of the deck 4.14 → 1.72 s.
+fn seed_lattice(
+    cdt: &mut Cdt,
+    d: &Domain2d,
+    segs: &[[u32; 2]],
+    h: f64,
+    budget: usize,
+) -> Result<usize, Mesh2dError> {
+    if !(h.is_finite() && h > 0.0) || d.points.is_empty() {
+        return Ok(0);
+    }
+    let inside = classify(cdt, d);
+    let mut area = 0.0;
+    for f in cdt.fixed_inner_faces() {
+        if inside[f.index()] {
+            let [a, b, c] = cdt.face(f).positions().map(dv);
+            area += 0.5 * (b - a).perp_dot(c - a);
+        }
+    }
+    let row = h * 3f64.sqrt() / 2.0;
+    let expected = area / (h * row);
+    if expected.is_nan() || expected < LATTICE_MIN_POINTS as f64 || expected > budget as f64 {
+        return Ok(0);
+    }
+    let (mut lo, mut hi) = (d.points[0], d.points[0]);
+    for &p in &d.points {
+        lo = lo.min(p);
+        hi = hi.max(p);
+    }
+    let ext = hi - lo;
+    let (nx, ny) = ((ext.x / h).ceil() + 2.0, (ext.y / row).ceil() + 1.0);
+    if nx.is_nan() || ny.is_nan() || nx * ny > 8.0 * expected {
+        return Ok(0);
+    }
+    let (nx, ny) = (nx as usize, ny as usize);
+    // the segments and input points by grid cell (cells `clear` wide)
+    let clear = LATTICE_CLEARANCE * h;
+    let (gx, gy) = (
+        (ext.x / clear).floor() as usize + 1,
+        (ext.y / clear).floor() as usize + 1,
+    );
+    let cell = |p: DVec2| -> (usize, usize) {
+        let q = (p - lo) / clear;
+        (
+            (q.x.max(0.0) as usize).min(gx - 1),
+            (q.y.max(0.0) as usize).min(gy - 1),
+        )
+    };
+    let mut count = vec![0u32; gx * gy + 1];
+    let mut items: Vec<(usize, u32)> = Vec::new(); // (cell, item): item < segs.len() a segment
+    let add = |a: DVec2, b: DVec2, item: u32, items: &mut Vec<(usize, u32)>| {
+        let (c0, c1) = (cell(a.min(b)), cell(a.max(b)));
+        for iy in c0.1..=c1.1 {
+            for ix in c0.0..=c1.0 {
+                items.push((iy * gx + ix, item));
+            }
+        }
+    };
+    for (k, sgm) in segs.iter().enumerate() {
+        let (a, b) = (d.points[sgm[0] as usize], d.points[sgm[1] as usize]);
+        add(a, b, k as u32, &mut items);
+    }
+    for (k, &p) in d.points.iter().enumerate() {
+        add(p, p, (segs.len() + k) as u32, &mut items);
+    }
+    for &(c, _) in &items {
+        count[c + 1] += 1;
+    }
+    for c in 0..gx * gy {
+        count[c + 1] += count[c];
+    }
+    let mut fill = count.clone();
+    let mut by_cell = vec![0u32; items.len()];
+    for &(c, it) in &items {
+        by_cell[fill[c] as usize] = it;
+        fill[c] += 1;
+    }
+    let clear2 = clear * clear;
+    let far = |p: DVec2| -> bool {
+        let (cx, cy) = cell(p);
+        for iy in cy.saturating_sub(1)..=(cy + 1).min(gy - 1) {
+            for ix in cx.saturating_sub(1)..=(cx + 1).min(gx - 1) {
+                let c = iy * gx + ix;
+                for &it in &by_cell[count[c] as usize..count[c + 1] as usize] {
+                    let it = it as usize;
+                    let d2 = if it < segs.len() {
+                        let (a, b) = (
+                            d.points[segs[it][0] as usize],
+                            d.points[segs[it][1] as usize],
+                        );
+                        let ab = b - a;
+                        let t = ((p - a).dot(ab) / ab.length_squared().max(f64::MIN_POSITIVE))
+                            .clamp(0.0, 1.0);
+                        p.distance_squared(a + ab * t)
+                    } else {
+                        p.distance_squared(d.points[it - segs.len()])
+                    };
+                    if d2 < clear2 {
+                        return false;
+                    }
+                }
+            }
+        }
+        true
+    };
+    // the kept points, coarse to fine, each level in serpentine row order
+    // inside by the parity of the loop sides a row crosses left of the point (half-open in y,
+    // as the exact odd-winding rule of `classify` for points off the loops: the kept points
+    // are far from them)
+    let mut cross: Vec<Vec<f64>> = vec![Vec::new(); ny];
+    for lp in &d.loops {
+        for k in 0..lp.len() {
+            let (a, b) = (
+                d.points[lp[k] as usize],
+                d.points[lp[(k + 1) % lp.len()] as usize],
+            );
+            let (y0, y1) = (a.y.min(b.y), a.y.max(b.y));
+            let j0 = (((y0 - lo.y) / row).floor().max(0.0) as usize).min(ny - 1);
+            let j1 = (((y1 - lo.y) / row).ceil().max(0.0) as usize).min(ny - 1);
+            for (j, xs) in cross.iter_mut().enumerate().take(j1 + 1).skip(j0) {
+                let y = lo.y + j as f64 * row;
+                if (a.y <= y) != (b.y <= y) {
+                    xs.push(a.x + (y - a.y) * (b.x - a.x) / (b.y - a.y));
+                }
+            }
+        }
+    }
+    for xs in &mut cross {
+        xs.sort_unstable_by(f64::total_cmp);
+    }
+    let mut keep: Vec<DVec2> = Vec::new();
+    let level_of = |i: usize, j: usize| (i | j | (1 << LATTICE_LEVELS)).trailing_zeros();
+    for level in (0..=LATTICE_LEVELS).rev() {
+        let step = 1usize << level;
+        let rows: Vec<usize> = (0..ny).step_by(step).collect();
+        let cols: Vec<usize> = (0..nx).step_by(step).collect();
+        for (r, &j) in rows.iter().enumerate() {
+            let y = lo.y + j as f64 * row;
+            let shift = if j % 2 == 1 { 0.5 * h } else { 0.0 };
+            for c in 0..cols.len() {
+                let i = if r % 2 == 0 {
+                    cols[c]
+                } else {
+                    cols[cols.len() - 1 - c]
+                };
+                if level_of(i, j) != level {
+                    continue;
+                }
+                let p = DVec2::new(lo.x - h + shift + i as f64 * h, y);
+                if !far(p) {
+                    continue;
+                }
+                if cross[j].partition_point(|&x| x < p.x) % 2 == 1 {
+                    keep.push(p);
+                }
+            }
+        }
+    }
+    if keep.len() > budget {
+        return Ok(0);
+    }
+    let mut last = None;
+    let mut added = 0;
+    for p in keep {
+        let before = cdt.num_vertices();
+        let v = insert_hinted(cdt, p, last, &|| format!("of the lattice point {p}"))?;
+        if v.index() >= before {
+            added += 1;
+        }
+        last = Some(v);
+    }
+    Ok(added)
+}
+
+/// Insert `p` into `cdt`, the walk starting at `hint` when there is one; `what` names the point
+/// in the error.
+fn insert_hinted(
+    cdt: &mut Cdt,
+    p: DVec2,
+    hint: Option<FixedVertexHandle>,
+    what: &dyn Fn() -> String,
+) -> Result<FixedVertexHandle, Mesh2dError> {
+    match hint {
+        Some(h) => cdt.insert_with_hint(sp(p), h),
+        None => cdt.insert(sp(p)),
+    }
+    .map_err(|e| Mesh2dError::Internal {
+        what: format!("spade insertion {}: {e:?}", what()),
+    })
+}
+
 /// The CDT of `pts` with `segs` as constraints; vertex `i` is point `i`.
 ///
 /// Built by inserting the points one by one in input order (each walk starts at the point
@@ -732,13 +974,7 @@ fn build(pts: &[DVec2], segs: &[[u32; 2]]) -> Result<Cdt, Mesh2dError> {
     let mut cdt = Cdt::with_capacity(pts.len(), 3 * pts.len(), 2 * pts.len());
     let mut hint = None;
     for (i, &p) in pts.iter().enumerate() {
-        let v = match hint {
-            Some(h) => cdt.insert_with_hint(sp(p), h),
-            None => cdt.insert(sp(p)),
-        }
-        .map_err(|e| Mesh2dError::Internal {
-            what: format!("spade insertion of point {i}: {e:?}"),
-        })?;
+        let v = insert_hinted(&mut cdt, p, hint, &|| format!("of point {i}"))?;
         if v.index() != i {
             return Err(Mesh2dError::Internal {
                 what: format!("CDT renumbered point {i} (as {})", v.index()),
@@ -831,6 +1067,10 @@ fn classify(cdt: &Cdt, d: &Domain2d) -> Vec<bool> {
 struct Item {
     bad: f64,
     tri: [u32; 3],
+    /// The face index the triangle had when pushed (not part of the order): a triangle keeps
+    /// its index while it exists and, once gone, never comes back (every triangle an insertion
+    /// makes has the new vertex), so the item is live exactly when that face still has `tri`.
+    face: FixedFaceHandle<InnerTag>,
 }
 impl Eq for Item {}
 impl Ord for Item {
@@ -876,10 +1116,14 @@ struct Mesher<'a> {
     /// The vertex triple last pushed for each face index and not popped since (a face already in
     /// the heap with the same triangle, hence the same key, is not pushed again).
     queued: Vec<[u32; 3]>,
+    /// Acceptance of the vertex triple each face index had when last judged (by
+    /// [`Mesher::push_unaccepted`]), so [`Mesher::candidates`] need not judge its neighbours
+    /// again.
+    judged: Vec<([u32; 3], bool)>,
     /// Faces popped and left unaccepted (no front yet, or no admissible point): with the faces
     /// never popped being accepted ones, the unaccepted faces a sweep revisits are those of them
     /// that still exist.
-    skipped: Vec<[u32; 3]>,
+    skipped: Vec<(FixedFaceHandle<InnerTag>, [u32; 3])>,
     o: &'a Mesh2dOptions,
     cdt: Cdt,
     added: usize,
@@ -947,11 +1191,25 @@ impl Mesher<'_> {
         Ok((rho, rho <= self.o.accept_ratio && angle_ok))
     }
 
-    fn find(&self, tri: [u32; 3]) -> Option<FixedFaceHandle<InnerTag>> {
-        let v = |i: u32| FixedVertexHandle::from_index(i as usize);
-        let e = self.cdt.get_edge_from_neighbors(v(tri[0]), v(tri[1]))?;
-        let f = e.face().as_inner()?;
-        (e.opposite_vertex()?.fix().index() == tri[2] as usize).then(|| f.fix())
+    /// The face that had the (canonical) triangle `tri` at index `face`, while it still has it
+    /// (see [`Item::face`]).
+    fn live(
+        &self,
+        face: FixedFaceHandle<InnerTag>,
+        tri: [u32; 3],
+    ) -> Option<FixedFaceHandle<InnerTag>> {
+        let vs = self.cdt.face(face).vertices();
+        (canon(vs.map(|v| v.fix().index() as u32)) == tri).then_some(face)
+    }
+
+    /// Whether face `f` is accepted: the recorded judgement of its triangle when there is one,
+    /// else [`Mesher::badness`].
+    fn accepted(&self, f: FixedFaceHandle<InnerTag>) -> Result<bool, Mesh2dError> {
+        let tri = canon(self.cdt.face(f).vertices().map(|v| v.fix().index() as u32));
+        match self.judged.get(f.index()) {
+            Some(&(t, ok)) if t == tri => Ok(ok),
+            _ => Ok(self.badness(f)?.1),
+        }
     }
 
     /// Straight walk (exact `orient2d`) from `g`, strictly inside face `from`, to `x`: the face or
@@ -1108,7 +1366,7 @@ impl Mesher<'_> {
                 true
             } else {
                 match e.rev().face().as_inner() {
-                    Some(n) => self.badness(n.fix())?.1,
+                    Some(n) => self.accepted(n.fix())?,
                     None => false,
                 }
             };
@@ -1266,9 +1524,14 @@ impl Mesher<'_> {
             return Ok(false);
         }
         let (bad, ok) = self.badness_of(vs.map(|v| dv(v.position())))?;
+        if k >= self.judged.len() {
+            self.judged
+                .resize(self.cdt.num_all_faces().max(k + 1), ([NONE; 3], false));
+        }
+        self.judged[k] = (tri, ok);
         if !ok {
             self.queued[k] = tri;
-            heap.push(Item { bad, tri });
+            heap.push(Item { bad, tri, face: f });
         }
         Ok(ok)
     }
@@ -1277,14 +1540,16 @@ impl Mesher<'_> {
     fn run(&mut self, heap: &mut BinaryHeap<Item>, forced: bool) -> Result<usize, Mesh2dError> {
         let mut inserted = 0;
         while let Some(it) = heap.pop() {
-            let Some(f) = self.find(it.tri) else { continue };
+            let Some(f) = self.live(it.face, it.tri) else {
+                continue;
+            };
             if let Some(q) = self.queued.get_mut(f.index()) {
                 *q = [NONE; 3];
             }
             // the same triangle as when pushed, so still unaccepted
             let (has_front, cands) = self.candidates(f, forced)?;
             if !has_front && !forced {
-                self.skipped.push(it.tri);
+                self.skipped.push((it.face, it.tri));
                 continue;
             }
             let mut done = false;
@@ -1313,7 +1578,7 @@ impl Mesher<'_> {
             }
             if !done {
                 self.refused += 1;
-                self.skipped.push(it.tri);
+                self.skipped.push((it.face, it.tri));
             }
         }
         Ok(inserted)
@@ -2075,17 +2340,22 @@ fn mesh_impl(
     validate(d, &segs)?;
     prof.validate = lap(&mut clock);
     let n0 = d.points.len();
-    let cdt = build(&d.points, &segs)?;
+    let mut cdt = build(&d.points, &segs)?;
+    let seeded = match (o.lattice, cross) {
+        (Some(h), None) => seed_lattice(&mut cdt, d, &segs, h, o.max_new_points)?,
+        _ => 0,
+    };
     prof.build = lap(&mut clock);
     let mut m = Mesher {
         size,
         cross,
         sin_limit: o.angle_limit_deg.to_radians().sin(),
         queued: Vec::new(),
+        judged: Vec::new(),
         skipped: Vec::new(),
         o,
         cdt,
-        added: 0,
+        added: seeded,
         refused: 0,
         budget_hit: false,
     };
@@ -2110,8 +2380,8 @@ fn mesh_impl(
         // still exist
         let mut heap = BinaryHeap::new();
         m.queued.clear();
-        for tri in std::mem::take(&mut m.skipped) {
-            if let Some(f) = m.find(tri) {
+        for (face, tri) in std::mem::take(&mut m.skipped) {
+            if let Some(f) = m.live(face, tri) {
                 m.push_unaccepted(f, &mut heap)?;
             }
         }
@@ -2210,7 +2480,8 @@ fn mesh_impl(
             "{refused} unaccepted triangle visit(s) found no admissible point (next to unsplittable segments)"
         ));
     }
-    let report = report(&pts, &tris, &edges, n0, size, o, moves, !budget_hit, notes)?;
+    let mut report = report(&pts, &tris, &edges, n0, size, o, moves, !budget_hit, notes)?;
+    report.lattice_points = seeded;
     prof.report = lap(&mut clock);
     Ok(Mesh2d {
         points: pts,
@@ -2274,6 +2545,7 @@ fn report(
         edge_size: Stat::of(ratios.into_iter()),
         interior_edge_size: Stat::of(inner.into_iter()),
         smoothing_moves: moves,
+        lattice_points: 0,
         complete,
         notes,
     })
@@ -2468,6 +2740,7 @@ mod tests {
             cross: None,
             sin_limit: 0.5,
             queued: Vec::new(),
+            judged: Vec::new(),
             skipped: Vec::new(),
             o: &o,
             cdt: build(&d.points, &segs).expect("cdt"),
@@ -2570,19 +2843,13 @@ mod tests {
 
     #[test]
     fn heap_order_is_worst_first_then_lowest_vertex_indices() {
+        // the face handle rides along and takes no part in the order
+        let cdt = build(&[v(0.0, 0.0), v(1.0, 0.0), v(0.0, 1.0)], &[]).expect("cdt");
+        let face = cdt.fixed_inner_faces().next().expect("a face");
         let mut h = BinaryHeap::new();
-        h.push(Item {
-            bad: 1.0,
-            tri: [3, 4, 5],
-        });
-        h.push(Item {
-            bad: 2.0,
-            tri: [7, 8, 9],
-        });
-        h.push(Item {
-            bad: 1.0,
-            tri: [0, 1, 2],
-        });
+        for (bad, tri) in [(1.0, [3, 4, 5]), (2.0, [7, 8, 9]), (1.0, [0, 1, 2])] {
+            h.push(Item { bad, tri, face });
+        }
         let order: Vec<[u32; 3]> = std::iter::from_fn(|| h.pop().map(|i| i.tri)).collect();
         assert_eq!(order, vec![[7, 8, 9], [0, 1, 2], [3, 4, 5]]);
         assert_eq!(canon([5, 2, 9]), [2, 9, 5]);

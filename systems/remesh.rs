@@ -77,7 +77,9 @@
 //! metric is isotropic.)
 //!
 //! ## Per face ([`mesh_face`])
-//! 1. **2D mesh**: [`triangulate`] on the face's loops, constraints and hard points at the UV size.
+//! 1. **2D mesh**: [`triangulate`] on the face's loops, constraints and hard points at the UV size
+//!    (a face whose UV size is uniform gets its interior from the equilateral lattice,
+//!    [`RemeshOptions::lattice`]).
 //! 2. **Lift**: boundary points take their exact 3D positions (a kept node's position bit for bit,
 //!    a resampled point on its feature polyline); new points are lifted through the face's
 //!    [`UvIndex`] (barycentric on the original facet), so every node is on the input surface.
@@ -217,6 +219,12 @@ pub struct RemeshOptions {
     /// [`crate::systems::quad::MEAN_FLOOR`] or what it was; kept per face only when the face's
     /// worst holds). Quads have their own switch, [`QuadOptions::raise_mean`]. Default `true`.
     pub raise_mean: bool,
+    /// Triangles: a face whose UV size is uniform (within [`UNIFORM_SIZE_RATIO`]) gets its
+    /// interior from the equilateral lattice at that size and the frontal insertion only along
+    /// its boundary ([`Mesh2dOptions::lattice`]; faces with fewer than
+    /// [`crate::systems::mesh2d::LATTICE_MIN_POINTS`] lattice points stay frontal). Default
+    /// `true`.
+    pub lattice: bool,
     /// Gauss–Seidel passes of the boundary sliding across faces (after the smoothing for
     /// triangles, after the recombination for quads; 0: the points of free and feature edges
     /// stay where the discretizer put them). Default
@@ -254,6 +262,7 @@ impl Default for RemeshOptions {
             transition: DEFAULT_TRANSITION,
             smoothing_passes: DEFAULT_SMOOTHING_PASSES,
             raise_mean: true,
+            lattice: true,
             slide_passes: crate::systems::slide::SLIDE_PASSES,
             slide_mean_passes: crate::systems::slide::SLIDE_MEAN_PASSES,
             sliver_ratio: DEFAULT_SLIVER_RATIO,
@@ -762,7 +771,13 @@ pub fn mesh_face(
         hard_points: b.hard_points.clone(),
     };
     let m = match &o.quad {
-        None => triangulate(&d, &uv_size, &o.mesh2d),
+        None => {
+            let mo = Mesh2dOptions {
+                lattice: uniform.filter(|_| o.lattice),
+                ..o.mesh2d.clone()
+            };
+            triangulate(&d, &uv_size, &mo)
+        }
         Some(q) => {
             // for quads: the cross field of the nearest loop side (its direction modulo a right
             // angle), and no smoothing towards equilateral triangles

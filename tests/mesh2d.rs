@@ -728,3 +728,61 @@ fn a_large_face_comes_out_in_spatial_order_with_its_input_points_first() {
         "mean step between consecutive new points {mean_p}"
     );
 }
+
+// ---------------------------------------------------------------------------------------------
+// Lattice seeding (a uniform size)
+
+#[test]
+fn a_uniform_size_seeds_the_interior_from_the_lattice_at_the_frontal_quality() {
+    // 40 x 30 with two holes (one clockwise) at H: several thousand lattice points
+    let mut d = Domain2d::default();
+    poly(&mut d, &rect(0.0, 0.0, 40.0, 30.0), &|_| H);
+    circle(&mut d, v(12.0, 15.0), 5.0, H);
+    let mut l = circle(&mut d, v(28.0, 12.0), 4.0, H);
+    l.reverse();
+    *d.loops.last_mut().unwrap() = l;
+    let frontal = mesh(&d);
+    let o = Mesh2dOptions {
+        lattice: Some(H),
+        ..Default::default()
+    };
+    let seeded = triangulate(&d, &|_| H, &o).expect("lattice mesh");
+    assert_valid(&d, &seeded);
+    assert_quality("lattice", &seeded);
+    let (f, s) = (&frontal.report, &seeded.report);
+    eprintln!(
+        "frontal: {} pts, sj {:.4} / {:.4}; lattice: {} pts ({} lattice), sj {:.4} / {:.4}",
+        f.new_points,
+        f.scaled_jacobian.min,
+        f.scaled_jacobian.mean,
+        s.new_points,
+        s.lattice_points,
+        s.scaled_jacobian.min,
+        s.scaled_jacobian.mean
+    );
+    assert_eq!(f.lattice_points, 0);
+    assert!(
+        s.lattice_points > s.new_points / 2 && s.lattice_points < s.new_points,
+        "{} lattice points of {} new",
+        s.lattice_points,
+        s.new_points
+    );
+    // the mean rises (0.980 -> 0.985 here: equilateral interior); the worst triangle, where the
+    // band the front fills meets the lattice at an offset, may be lower than the frontal
+    // mesh's (0.676 -> 0.627 here; in the remesh the 3D flips and moves come after, and the
+    // 1M-shell deck's minimum rose, see LATTICE_CLEARANCE)
+    assert!(
+        s.scaled_jacobian.min >= 0.6 && s.scaled_jacobian.mean >= f.scaled_jacobian.mean,
+        "lattice {:?} against frontal {:?}",
+        s.scaled_jacobian,
+        f.scaled_jacobian
+    );
+    // a domain too small for LATTICE_MIN_POINTS is meshed as without the option, bit for bit
+    let small = square_two_holes();
+    let (a, b) = (
+        mesh(&small),
+        triangulate(&small, &|_| H, &o).expect("small"),
+    );
+    assert_eq!(b.report.lattice_points, 0);
+    assert_eq!((a.points, a.tris), (b.points, b.tris));
+}
