@@ -151,6 +151,10 @@ pub const LATTICE_CLEARANCE: f64 = 1.5;
 /// A domain is seeded with a lattice only when it would get at least this many lattice points
 /// (small faces keep the purely frontal mesh).
 pub const LATTICE_MIN_POINTS: usize = 2000;
+/// A lattice point is kept only where the size field is within this fraction of the lattice's
+/// size (a face whose size grades up from fine boundaries gets the lattice where the grading
+/// has reached it).
+pub const LATTICE_SIZE_TOLERANCE: f64 = 0.02;
 /// Levels of the coarse-to-fine insertion of the lattice points (see `seed_lattice`).
 const LATTICE_LEVELS: u32 = 6;
 /// A front edge whose L∞ length in the cross frame is more than this times its length runs
@@ -192,12 +196,13 @@ pub struct Mesh2dOptions {
     /// Rounds of that improvement (each re-collects the bad triangles). Rounds; default
     /// [`DEFAULT_IMPROVE_ROUNDS`]; 0 turns it off.
     pub improve_rounds: usize,
-    /// The size field is this constant everywhere (UV units; the caller knows, the mesher does
-    /// not check): the interior farther than [`LATTICE_CLEARANCE`] times it from every segment
-    /// and input point is seeded with the equilateral lattice of that side before the frontal
-    /// insertion, which then fills only the band along the boundary (see `seed_lattice`).
-    /// Triangles only (not [`triangulate_for_quads`]); a domain that would get fewer than
-    /// [`LATTICE_MIN_POINTS`] lattice points is not seeded. Default `None`.
+    /// The size the field has over the domain's interior (UV units): where the field is within
+    /// [`LATTICE_SIZE_TOLERANCE`] of it and farther than [`LATTICE_CLEARANCE`] times it from
+    /// every segment and input point, the domain is seeded with the equilateral lattice of that
+    /// side before the frontal insertion, which then fills only the rest (the band along the
+    /// boundary, and any grading zone; see `seed_lattice`). Triangles only (not
+    /// [`triangulate_for_quads`]); a domain that would get fewer than [`LATTICE_MIN_POINTS`]
+    /// lattice points is not seeded. Default `None`.
     pub lattice: Option<f64>,
 }
 
@@ -748,9 +753,10 @@ fn dv(p: Point2<f64>) -> DVec2 {
 /// Seed the CDT of the input (`cdt`, its vertices the input points) with the equilateral lattice
 /// of side `h` ([`Mesh2dOptions::lattice`]): rows `√3/2 · h` apart, every other row shifted by
 /// `h/2`, from the corner of the input's bounding box; a lattice point is kept when it lies
-/// inside the domain (located in the input's CDT, classified by [`classify`]) and at least
-/// [`LATTICE_CLEARANCE`]` · h` from every segment and input point (a uniform grid of the
-/// segments, cells of that width). Kept points are inserted coarse to fine (the points whose
+/// at least [`LATTICE_CLEARANCE`]` · h` from every segment and input point (a uniform grid of
+/// the segments, cells of that width), inside the domain (below), and where `size` is within
+/// [`LATTICE_SIZE_TOLERANCE`] of `h` (asked last: a located field is slow off the domain, where
+/// it searches for the nearest triangle). Kept points are inserted coarse to fine (the points whose
 /// row and column indices are multiples of 2^[`LATTICE_LEVELS`] first, then of each lower
 /// power of two; each level row by row, each row in the opposite direction to the last, each
 /// insert hinted by the last vertex): row by row alone, every insert met the long fan of
@@ -775,6 +781,7 @@ fn seed_lattice(
     d: &Domain2d,
     segs: &[[u32; 2]],
     h: f64,
+    size: &dyn Fn(DVec2) -> f64,
     budget: usize,
 ) -> Result<usize, Mesh2dError> {
     if !(h.is_finite() && h > 0.0) || d.points.is_empty() {
@@ -918,10 +925,11 @@ fn seed_lattice(
                     continue;
                 }
                 let p = DVec2::new(lo.x - h + shift + i as f64 * h, y);
-                if !far(p) {
-                    continue;
-                }
-                if cross[j].partition_point(|&x| x < p.x) % 2 == 1 {
+                // the size last: the caller's field may be slow off the domain
+                if far(p)
+                    && cross[j].partition_point(|&x| x < p.x) % 2 == 1
+                    && (size(p) - h).abs() <= LATTICE_SIZE_TOLERANCE * h
+                {
                     keep.push(p);
                 }
             }
@@ -2342,7 +2350,7 @@ fn mesh_impl(
     let n0 = d.points.len();
     let mut cdt = build(&d.points, &segs)?;
     let seeded = match (o.lattice, cross) {
-        (Some(h), None) => seed_lattice(&mut cdt, d, &segs, h, o.max_new_points)?,
+        (Some(h), None) => seed_lattice(&mut cdt, d, &segs, h, size, o.max_new_points)?,
         _ => 0,
     };
     prof.build = lap(&mut clock);

@@ -78,7 +78,7 @@
 //!
 //! ## Per face ([`mesh_face`])
 //! 1. **2D mesh**: [`triangulate`] on the face's loops, constraints and hard points at the UV size
-//!    (a face whose UV size is uniform gets its interior from the equilateral lattice,
+//!    (where a face's UV size is uniform, its interior comes from the equilateral lattice,
 //!    [`RemeshOptions::lattice`]).
 //! 2. **Lift**: boundary points take their exact 3D positions (a kept node's position bit for bit,
 //!    a resampled point on its feature polyline); new points are lifted through the face's
@@ -219,9 +219,10 @@ pub struct RemeshOptions {
     /// [`crate::systems::quad::MEAN_FLOOR`] or what it was; kept per face only when the face's
     /// worst holds). Quads have their own switch, [`QuadOptions::raise_mean`]. Default `true`.
     pub raise_mean: bool,
-    /// Triangles: a face whose UV size is uniform (within [`UNIFORM_SIZE_RATIO`]) gets its
-    /// interior from the equilateral lattice at that size and the frontal insertion only along
-    /// its boundary ([`Mesh2dOptions::lattice`]; faces with fewer than
+    /// Triangles: a face whose UV size is uniform (within [`UNIFORM_SIZE_RATIO`]), over the
+    /// whole face or over the nodes where the field is the target (the face's interior when it
+    /// grades up from frozen edges), gets that part from the equilateral lattice at that size and
+    /// the frontal insertion only elsewhere ([`Mesh2dOptions::lattice`]; faces with fewer than
     /// [`crate::systems::mesh2d::LATTICE_MIN_POINTS`] lattice points stay frontal). Default
     /// `true`.
     pub lattice: bool,
@@ -750,6 +751,17 @@ pub fn mesh_face(
             (a.min(x), b.max(x), c + x)
         });
     let uniform = (vmax <= vmin * UNIFORM_SIZE_RATIO).then(|| vsum / vsize.len().max(1) as f64);
+    // else the interior's size, where the field is the target (away from the grading next to
+    // frozen edges, short segments...), when it is uniform there: the lattice size
+    let interior = uniform.or_else(|| {
+        let (mut lo, mut hi, mut sum, mut n) = (f64::INFINITY, 0.0f64, 0.0, 0usize);
+        for (v, &x) in vsize.iter().enumerate() {
+            if size.node[uv.nodes[v].idx()] == size.target {
+                (lo, hi, sum, n) = (lo.min(x), hi.max(x), sum + x, n + 1);
+            }
+        }
+        (n > 0 && hi <= lo * UNIFORM_SIZE_RATIO).then(|| sum / n as f64)
+    });
     let uv_size = |q: DVec2| -> f64 {
         if let Some(s) = uniform {
             return s;
@@ -773,7 +785,7 @@ pub fn mesh_face(
     let m = match &o.quad {
         None => {
             let mo = Mesh2dOptions {
-                lattice: uniform.filter(|_| o.lattice),
+                lattice: interior.filter(|_| o.lattice),
                 ..o.mesh2d.clone()
             };
             triangulate(&d, &uv_size, &mo)

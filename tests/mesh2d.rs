@@ -732,6 +732,20 @@ fn a_large_face_comes_out_in_spatial_order_with_its_input_points_first() {
 // ---------------------------------------------------------------------------------------------
 // Lattice seeding (a uniform size)
 
+fn print_pair(frontal: &Mesh2d, seeded: &Mesh2d) {
+    let (f, s) = (&frontal.report, &seeded.report);
+    eprintln!(
+        "frontal: {} pts, sj {:.4} / {:.4}; lattice: {} pts ({} lattice), sj {:.4} / {:.4}",
+        f.new_points,
+        f.scaled_jacobian.min,
+        f.scaled_jacobian.mean,
+        s.new_points,
+        s.lattice_points,
+        s.scaled_jacobian.min,
+        s.scaled_jacobian.mean
+    );
+}
+
 #[test]
 fn a_uniform_size_seeds_the_interior_from_the_lattice_at_the_frontal_quality() {
     // 40 x 30 with two holes (one clockwise) at H: several thousand lattice points
@@ -750,16 +764,7 @@ fn a_uniform_size_seeds_the_interior_from_the_lattice_at_the_frontal_quality() {
     assert_valid(&d, &seeded);
     assert_quality("lattice", &seeded);
     let (f, s) = (&frontal.report, &seeded.report);
-    eprintln!(
-        "frontal: {} pts, sj {:.4} / {:.4}; lattice: {} pts ({} lattice), sj {:.4} / {:.4}",
-        f.new_points,
-        f.scaled_jacobian.min,
-        f.scaled_jacobian.mean,
-        s.new_points,
-        s.lattice_points,
-        s.scaled_jacobian.min,
-        s.scaled_jacobian.mean
-    );
+    print_pair(&frontal, &seeded);
     assert_eq!(f.lattice_points, 0);
     assert!(
         s.lattice_points > s.new_points / 2 && s.lattice_points < s.new_points,
@@ -785,4 +790,37 @@ fn a_uniform_size_seeds_the_interior_from_the_lattice_at_the_frontal_quality() {
     );
     assert_eq!(b.report.lattice_points, 0);
     assert_eq!((a.points, a.tris), (b.points, b.tris));
+}
+
+#[test]
+fn a_graded_size_gets_the_lattice_only_where_it_has_reached_the_target() {
+    // 40 x 30, the size growing from H/4 along the left side to H beyond x = 9: the lattice
+    // covers the uniform part only, the front fills the grading
+    let size = |p: DVec2| (0.25 * H + (0.75 * H) * (p.x / 9.0)).min(H);
+    let mut d = Domain2d::default();
+    poly(&mut d, &rect(0.0, 0.0, 40.0, 30.0), &size);
+    let frontal = triangulate(&d, &size, &Mesh2dOptions::default()).expect("frontal");
+    let o = Mesh2dOptions {
+        lattice: Some(H),
+        ..Default::default()
+    };
+    let seeded = triangulate(&d, &size, &o).expect("lattice mesh");
+    assert_valid(&d, &seeded);
+    let (f, s) = (&frontal.report, &seeded.report);
+    print_pair(&frontal, &seeded);
+    // the lattice fills most of the uniform part (x >= 9) and nothing of the grading: at most
+    // the uniform part's area over a lattice point's (H times the row spacing)
+    let row = H * 3f64.sqrt() / 2.0;
+    let room = (40.0 - 9.0) * 30.0 / (H * row);
+    assert!(
+        s.lattice_points as f64 > 0.8 * room && s.lattice_points as f64 <= room,
+        "{} lattice points, room for {room:.0} in the uniform part",
+        s.lattice_points
+    );
+    assert!(
+        s.scaled_jacobian.min >= 0.55 && s.scaled_jacobian.mean >= f.scaled_jacobian.mean - 0.005,
+        "lattice {:?} against frontal {:?}",
+        s.scaled_jacobian,
+        f.scaled_jacobian
+    );
 }
