@@ -108,6 +108,7 @@ use spade::handles::{FixedFaceHandle, FixedVertexHandle, InnerTag};
 use spade::{ConstrainedDelaunayTriangulation, Point2, PositionInTriangulation, Triangulation};
 
 use crate::quality::tri_scaled_jacobian;
+use crate::systems::stitch::dist_point_segment;
 
 type Cdt = ConstrainedDelaunayTriangulation<Point2<f64>>;
 
@@ -853,7 +854,6 @@ fn seed_lattice(
         by_cell[fill[c] as usize] = it;
         fill[c] += 1;
     }
-    let clear2 = clear * clear;
     let far = |p: DVec2| -> bool {
         let (cx, cy) = cell(p);
         for iy in cy.saturating_sub(1)..=(cy + 1).min(gy - 1) {
@@ -861,19 +861,11 @@ fn seed_lattice(
                 let c = iy * gx + ix;
                 for &it in &by_cell[count[c] as usize..count[c + 1] as usize] {
                     let it = it as usize;
-                    let d2 = if it < segs.len() {
-                        let (a, b) = (
-                            d.points[segs[it][0] as usize],
-                            d.points[segs[it][1] as usize],
-                        );
-                        let ab = b - a;
-                        let t = ((p - a).dot(ab) / ab.length_squared().max(f64::MIN_POSITIVE))
-                            .clamp(0.0, 1.0);
-                        p.distance_squared(a + ab * t)
-                    } else {
-                        p.distance_squared(d.points[it - segs.len()])
+                    let (a, b) = match segs.get(it) {
+                        Some(sg) => (d.points[sg[0] as usize], d.points[sg[1] as usize]),
+                        None => (d.points[it - segs.len()], d.points[it - segs.len()]),
                     };
-                    if d2 < clear2 {
+                    if dist_point_segment(p.extend(0.0), a.extend(0.0), b.extend(0.0)) < clear {
                         return false;
                     }
                 }
@@ -881,7 +873,6 @@ fn seed_lattice(
         }
         true
     };
-    // the kept points, coarse to fine, each level in serpentine row order
     // inside by the parity of the loop sides a row crosses left of the point (half-open in y,
     // as the exact odd-winding rule of `classify` for points off the loops: the kept points
     // are far from them)
@@ -906,6 +897,7 @@ fn seed_lattice(
     for xs in &mut cross {
         xs.sort_unstable_by(f64::total_cmp);
     }
+    // the kept points, coarse to fine, each level in serpentine row order
     let mut keep: Vec<DVec2> = Vec::new();
     let level_of = |i: usize, j: usize| (i | j | (1 << LATTICE_LEVELS)).trailing_zeros();
     for level in (0..=LATTICE_LEVELS).rev() {

@@ -751,17 +751,6 @@ pub fn mesh_face(
             (a.min(x), b.max(x), c + x)
         });
     let uniform = (vmax <= vmin * UNIFORM_SIZE_RATIO).then(|| vsum / vsize.len().max(1) as f64);
-    // else the interior's size, where the field is the target (away from the grading next to
-    // frozen edges, short segments...), when it is uniform there: the lattice size
-    let interior = uniform.or_else(|| {
-        let (mut lo, mut hi, mut sum, mut n) = (f64::INFINITY, 0.0f64, 0.0, 0usize);
-        for (v, &x) in vsize.iter().enumerate() {
-            if size.node[uv.nodes[v].idx()] == size.target {
-                (lo, hi, sum, n) = (lo.min(x), hi.max(x), sum + x, n + 1);
-            }
-        }
-        (n > 0 && hi <= lo * UNIFORM_SIZE_RATIO).then(|| sum / n as f64)
-    });
     let uv_size = |q: DVec2| -> f64 {
         if let Some(s) = uniform {
             return s;
@@ -784,6 +773,18 @@ pub fn mesh_face(
     };
     let m = match &o.quad {
         None => {
+            // the lattice size: the face's uniform size, else its interior's, where the field
+            // is the target (away from the grading next to frozen edges, short segments...),
+            // when it is uniform there
+            let interior = uniform.or_else(|| {
+                let (mut lo, mut hi, mut sum, mut n) = (f64::INFINITY, 0.0f64, 0.0, 0usize);
+                for (v, &x) in vsize.iter().enumerate() {
+                    if size.node[uv.nodes[v].idx()] == size.target {
+                        (lo, hi, sum, n) = (lo.min(x), hi.max(x), sum + x, n + 1);
+                    }
+                }
+                (n > 0 && hi <= lo * UNIFORM_SIZE_RATIO).then(|| sum / n as f64)
+            });
             let mo = Mesh2dOptions {
                 lattice: interior.filter(|_| o.lattice),
                 ..o.mesh2d.clone()
