@@ -1194,9 +1194,7 @@ impl Arap {
         }
         max
     }
-}
 
-impl Arap {
     /// [`Arap::run`] with Anderson acceleration (see [`Anderson`]).
     fn run_anderson(&mut self, l: &Local, uv: &mut [DVec2], max: usize, tol: f64) -> usize {
         let n = uv.len();
