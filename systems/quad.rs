@@ -518,7 +518,7 @@ pub(crate) fn resmooth(
         smooth(&els, uv, pos, n_fixed, active, map)
     }) + optimise_worst(&els, uv, pos, n_fixed, active, map, o.optimise());
     if o.raise_mean {
-        moves += raise_mean(&els, uv, pos, n_fixed, active, map);
+        moves += raise_mean(&els, uv, pos, n_fixed, active, map, f64::INFINITY);
     }
     moves
 }
@@ -865,7 +865,7 @@ pub fn recombine(
         }
     }
     if o.raise_mean {
-        report.moves += raise_mean(&els, uv, pos, n_fixed, &keep, map);
+        report.moves += raise_mean(&els, uv, pos, n_fixed, &keep, map, f64::INFINITY);
     }
     let mut out = Recombined {
         keep,
@@ -1468,7 +1468,10 @@ fn optimise_worst(
 ///
 /// The face keeps the moves only when its worst element (the quality the smoothers measure:
 /// the 3D scaled Jacobian, for quads capped for short sides, [`quad_quality`]) is no lower and
-/// the sum is higher; otherwise every point is put back. Returns the moves kept.
+/// the sum is higher; otherwise every point is put back. `outside_min` is the worst of the
+/// face's elements that are not in `els` (`els` may be the part of a face around its active
+/// points, [`raise_mean_tris`]; `f64::INFINITY` when it is the whole face), so the test is the
+/// whole face's. Returns the moves kept.
 fn raise_mean(
     els: &[El],
     uv: &mut [DVec2],
@@ -1476,6 +1479,7 @@ fn raise_mean(
     n_fixed: usize,
     active: &[bool],
     map: &FaceMap,
+    outside_min: f64,
 ) -> usize {
     let n = uv.len();
     if n <= n_fixed {
@@ -1484,7 +1488,7 @@ fn raise_mean(
     let measure = |pos: &[DVec3]| {
         els.iter()
             .map(|e| el_quality(pos, e, usize::MAX, DVec3::ZERO))
-            .fold((f64::INFINITY, 0.0), |(lo, sum), q| (lo.min(q), sum + q))
+            .fold((outside_min, 0.0), |(lo, sum), q| (lo.min(q), sum + q))
     };
     let (lo0, sum0) = measure(pos);
     if lo0 >= MEAN_SKIP_ABOVE {
@@ -1565,7 +1569,9 @@ fn raise_mean(
 }
 
 /// [`raise_mean`] on a face's triangle mesh (the triangle mode's last smoothing step): the
-/// points `>= n_fixed` set in `active` move. Returns the moves kept.
+/// points `>= n_fixed` set in `active` move; `outside_min` is the worst triangle of the face
+/// that is not in `tris` (`f64::INFINITY` when `tris` is the whole face). Returns the moves
+/// kept.
 pub(crate) fn raise_mean_tris(
     tris: &[[u32; 3]],
     uv: &mut [DVec2],
@@ -1573,9 +1579,10 @@ pub(crate) fn raise_mean_tris(
     n_fixed: usize,
     active: &[bool],
     map: &FaceMap,
+    outside_min: f64,
 ) -> usize {
     let els: Vec<El> = tris.iter().map(|&t| El::T(t)).collect();
-    raise_mean(&els, uv, pos, n_fixed, active, map)
+    raise_mean(&els, uv, pos, n_fixed, active, map, outside_min)
 }
 
 /// A loop point whose interior angle (in UV) is below this, in degrees, is a corner of the

@@ -879,11 +879,21 @@ pub fn mesh_face(
         n_in,
         ix: &ix,
         uv,
+        within: None,
     };
     rounds.run(&mut fm, shared, lift3, &mut hit_tri, None);
     if o.quad.is_none() && o.raise_mean {
         let all = vec![true; fm.uv.len()];
-        fm.report.moves += raise_mean_face(p, &vf.facets, &ix, lift3, &mut fm, n_in, &all);
+        fm.report.moves += raise_mean_face(
+            p,
+            &vf.facets,
+            &ix,
+            lift3,
+            &mut fm,
+            n_in,
+            &all,
+            f64::INFINITY,
+        );
     }
     fm.report.scaled_jacobian = stat(fm.tris.iter().map(|t| sj(&fm, t)));
     set_templates(p, &vf.facets, &ix, &mut fm);
@@ -892,7 +902,9 @@ pub fn mesh_face(
 
 /// The mean-raising moves ([`crate::systems::quad::raise_mean_tris`]) of a triangle face's new
 /// points (index `>= n_in`, set in `active`), on the face's surface map (`ix`, `lift3`, the
-/// oriented normals of its `facets`). Returns the moves kept.
+/// oriented normals of its `facets`); `outside_min` is the worst triangle of the face that is
+/// not in `fm` (`f64::INFINITY` when `fm` is the whole face). Returns the moves kept.
+#[allow(clippy::too_many_arguments)]
 fn raise_mean_face(
     p: &Partitioned,
     facets: &[u32],
@@ -901,6 +913,7 @@ fn raise_mean_face(
     fm: &mut FaceMesh,
     n_in: usize,
     active: &[bool],
+    outside_min: f64,
 ) -> usize {
     let up = facet_up(p, facets);
     let map = crate::systems::quad::FaceMap {
@@ -908,7 +921,15 @@ fn raise_mean_face(
         lift3: &lift3,
         up: &up,
     };
-    crate::systems::quad::raise_mean_tris(&fm.tris, &mut fm.uv, &mut fm.pos, n_in, active, &map)
+    crate::systems::quad::raise_mean_tris(
+        &fm.tris,
+        &mut fm.uv,
+        &mut fm.pos,
+        n_in,
+        active,
+        &map,
+        outside_min,
+    )
 }
 
 /// Each triangle's template (the original facet under its UV centroid; its element gives the
@@ -933,12 +954,22 @@ fn set_templates(p: &Partitioned, facets: &[u32], ix: &UvIndex, fm: &mut FaceMes
 
 /// Flip and smooth a face's new points again after its boundary points slid
 /// ([`crate::systems::slide`]): step 3 of [`mesh_face`], `o.smoothing_passes` rounds of flips
-/// over the face and smoothing of the points within [`RESMOOTH_RINGS`] of the `moved` ones,
-/// then the mean-raising moves of the same points when `o.raise_mean`; then set its templates
-/// again. Smoothing only there, as for quads, is faster and keeps the mean-raising moves made
-/// away from the sliding: smoothing the whole face again undid some of them (shared decks'
-/// 28 triangle rows: means +0 to +0.0024, every minimum the same; 1M-shell deck: the slide
-/// stage 1.29-1.54 -> 1.03-1.24 s).
+/// and smoothing of the points within [`RESMOOTH_RINGS`] of the `moved` ones, then the
+/// mean-raising moves of the same points when `o.raise_mean`; then set the templates of the
+/// triangles that may have changed again. Smoothing only there, as for quads, is faster and
+/// keeps the mean-raising moves made away from the sliding: smoothing the whole face again undid
+/// some of them (shared decks' 28 triangle rows: means +0 to +0.0024, every minimum the same;
+/// 1M-shell deck: the slide stage 1.29-1.54 -> 1.03-1.24 s).
+///
+/// The rounds run on the part of the face where they can change something, not on the whole
+/// face: the triangles with a point in the *inner* set, the points of the triangles that touch
+/// a *seed* (a point smoothed, or a point of a triangle below [`IMPROVE_ABOVE`], where a flip
+/// may start), with the face's points and triangles in their order, so a flip or a move there
+/// is decided as over the whole face. Only triangles of inner points are flipped: every inner
+/// point's whole star is in the part, so a flip sees every side it could duplicate. The
+/// mean-raising test takes the worst triangle outside the part as well, so it is the whole
+/// face's. A large face whose boundary points slid no longer pays for its whole mesh (generated
+/// 1M-shell deck: each of its 8 faces has about 290k triangles and 1100 slid points).
 #[allow(clippy::too_many_arguments)]
 fn resmooth_face(
     input: &PartitionInput,
@@ -957,20 +988,88 @@ fn resmooth_face(
     let pos3 = &input.view.positions;
     let ix = UvIndex::build(&uv.uv, &uv.tris, &UvIndexOptions::default());
     let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
-    let n_in = boundary_points(fm);
     let near = near_points(fm, moved);
+    let n = fm.points.len();
+    // the seeds: the points smoothed, and the points of every triangle a flip may start from
+    // (below IMPROVE_ABOVE, wherever it is in the face)
+    let mut seed = near.clone();
+    for t in &fm.tris {
+        if tri_scaled_jacobian(t.map(|k| fm.pos[k as usize])) < IMPROVE_ABOVE {
+            for &k in t {
+                seed[k as usize] = true;
+            }
+        }
+    }
+    let mut inner = seed.clone();
+    for t in &fm.tris {
+        if t.iter().any(|&k| seed[k as usize]) {
+            for &k in t {
+                inner[k as usize] = true;
+            }
+        }
+    }
+    let part: Vec<u32> = (0..fm.tris.len() as u32)
+        .filter(|&t| fm.tris[t as usize].iter().any(|&k| inner[k as usize]))
+        .collect();
+    let mut local = vec![u32::MAX; n];
+    for &t in &part {
+        for &k in &fm.tris[t as usize] {
+            local[k as usize] = 0;
+        }
+    }
+    let mut orig: Vec<u32> = Vec::new();
+    for (k, l) in local.iter_mut().enumerate() {
+        if *l == 0 {
+            *l = orig.len() as u32;
+            orig.push(k as u32);
+        }
+    }
+    let templated = fm.facet.len() == fm.tris.len();
+    let upside_down = |fm: &FaceMesh, t: usize, f: u32| {
+        let t = fm.tris[t];
+        let n3 = (fm.pos[t[1] as usize] - fm.pos[t[0] as usize])
+            .cross(fm.pos[t[2] as usize] - fm.pos[t[0] as usize]);
+        n3.dot(oriented_normal(p, f)) < 0.0
+    };
+    let inverted_before = if templated {
+        part.iter()
+            .filter(|&&t| upside_down(fm, t as usize, fm.facet[t as usize]))
+            .count()
+    } else {
+        0
+    };
+    let mut sub = FaceMesh {
+        points: orig.iter().map(|&k| fm.points[k as usize]).collect(),
+        uv: orig.iter().map(|&k| fm.uv[k as usize]).collect(),
+        pos: orig.iter().map(|&k| fm.pos[k as usize]).collect(),
+        tris: part
+            .iter()
+            .map(|&t| fm.tris[t as usize].map(|k| local[k as usize]))
+            .collect(),
+        ..Default::default()
+    };
+    let sub_near: Vec<bool> = orig.iter().map(|&k| near[k as usize]).collect();
+    let sub_inner: Vec<bool> = orig.iter().map(|&k| inner[k as usize]).collect();
+    // the boundary points come first, in the part as in the face
+    let n_in = boundary_points(&sub);
     // only the points near the moved ones are smoothed, so only they are located
-    let mut hit_tri: Vec<u32> = fm
+    let mut hit_tri: Vec<u32> = sub
         .uv
         .iter()
-        .zip(&near)
+        .zip(&sub_near)
         .map(|(&q, &nr)| {
             nr.then(|| ix.locate(q))
                 .flatten()
                 .map_or(u32::MAX, |h| h.tri)
         })
         .collect();
-    let locked = locked_sides(b);
+    let locked: rustc_hash::FxHashSet<(u32, u32)> = locked_sides(b)
+        .into_iter()
+        .filter_map(|(a, c)| {
+            let (a, c) = (*local.get(a as usize)?, *local.get(c as usize)?);
+            (a != u32::MAX && c != u32::MAX).then_some((a, c))
+        })
+        .collect();
     let shared = |m: &FaceMesh, c: u32, d: u32| shared_side(boundary_faces, face, m, c, d);
     let rounds = FlipSmooth {
         passes: o.smoothing_passes,
@@ -978,17 +1077,58 @@ fn resmooth_face(
         n_in,
         ix: &ix,
         uv,
+        within: Some(&sub_inner),
     };
-    rounds.run(fm, shared, lift3, &mut hit_tri, Some(&near));
+    rounds.run(&mut sub, shared, lift3, &mut hit_tri, Some(&sub_near));
     if o.raise_mean {
-        fm.report.moves += raise_mean_face(p, &vf.facets, &ix, lift3, fm, n_in, &near);
+        let mut in_part = vec![false; fm.tris.len()];
+        for &t in &part {
+            in_part[t as usize] = true;
+        }
+        let outside_min = fm
+            .tris
+            .iter()
+            .zip(&in_part)
+            .filter(|(_, &i)| !i)
+            .map(|(t, _)| tri_scaled_jacobian(t.map(|k| fm.pos[k as usize])))
+            .fold(f64::INFINITY, f64::min);
+        sub.report.moves += raise_mean_face(
+            p,
+            &vf.facets,
+            &ix,
+            lift3,
+            &mut sub,
+            n_in,
+            &sub_near,
+            outside_min,
+        );
     }
+    // back into the face: the part's points, and its triangles in their places (a flip
+    // rewrites two triangles in place)
+    for (i, &k) in orig.iter().enumerate() {
+        fm.uv[k as usize] = sub.uv[i];
+        fm.pos[k as usize] = sub.pos[i];
+    }
+    for (j, &t) in part.iter().enumerate() {
+        fm.tris[t as usize] = sub.tris[j].map(|l| orig[l as usize]);
+    }
+    fm.report.flips += sub.report.flips;
+    fm.report.moves += sub.report.moves;
     fm.report.scaled_jacobian = stat(
         fm.tris
             .iter()
             .map(|t| tri_scaled_jacobian(t.map(|k| fm.pos[k as usize]))),
     );
-    set_templates(p, &vf.facets, &ix, fm);
+    if templated {
+        set_templates(p, &vf.facets, &ix, &mut sub);
+        for (j, &t) in part.iter().enumerate() {
+            fm.facet[t as usize] = sub.facet[j];
+        }
+        fm.report.inverted =
+            fm.report.inverted - inverted_before.min(fm.report.inverted) + sub.report.inverted;
+    } else {
+        set_templates(p, &vf.facets, &ix, fm);
+    }
 }
 
 type CrossSides =
@@ -1425,11 +1565,14 @@ fn shared_side(bf: &BoundaryFaces, face: usize, fm: &FaceMesh, c: u32, d: u32) -
 
 /// One pass of 3D-measured edge flips; returns the flips made. `shared(fm, c, d)` tells a new
 /// side `c`–`d` that another face's mesh may have too (see [`shared_side`]): such a flip is left.
+/// With `within`, only two triangles whose points are all set in it are flipped.
 fn flip_pass(
     fm: &mut FaceMesh,
     locked: &rustc_hash::FxHashSet<(u32, u32)>,
     shared: impl Fn(&FaceMesh, u32, u32) -> bool,
+    within: Option<&[bool]>,
 ) -> usize {
+    let inside = |t: [u32; 3]| within.is_none_or(|w| t.iter().all(|&k| w[k as usize]));
     let q = |pos: &[DVec3], a: u32, b: u32, c: u32| {
         tri_scaled_jacobian([pos[a as usize], pos[b as usize], pos[c as usize]])
     };
@@ -1472,7 +1615,7 @@ fn flip_pass(
     let mut dirty = vec![false; fm.tris.len()];
     let mut flips = 0;
     for t1 in 0..fm.tris.len() {
-        if dirty[t1] {
+        if dirty[t1] || !inside(fm.tris[t1]) {
             continue;
         }
         for k in 0..3 {
@@ -1493,6 +1636,9 @@ fn flip_pass(
                 continue;
             }
             let tt = fm.tris[t2];
+            if !inside(tt) {
+                continue;
+            }
             let Some(j) = (0..3).find(|&j| tt[j] == b && tt[(j + 1) % 3] == a) else {
                 continue;
             };
@@ -1537,6 +1683,8 @@ struct FlipSmooth<'a> {
     n_in: usize,
     ix: &'a UvIndex,
     uv: &'a FaceUv,
+    /// Only the triangles whose three points are set here are flipped (`None`: every one).
+    within: Option<&'a [bool]>,
 }
 
 impl FlipSmooth<'_> {
@@ -1552,7 +1700,7 @@ impl FlipSmooth<'_> {
         only: Option<&[bool]>,
     ) {
         for _ in 0..self.passes {
-            let f = flip_pass(fm, self.locked, &shared);
+            let f = flip_pass(fm, self.locked, &shared, self.within);
             let mv = smooth_pass(
                 fm,
                 self.n_in,
@@ -2862,11 +3010,16 @@ mod tests {
         let locked: rustc_hash::FxHashSet<(u32, u32)> =
             [(0, 2), (1, 2), (1, 3), (0, 3)].into_iter().collect();
         let mut fm = mesh(&uv);
-        assert_eq!(flip_pass(&mut fm, &locked, |_, _, _| false), 1);
+        assert_eq!(flip_pass(&mut fm, &locked, |_, _, _| false, None), 1);
         assert_eq!(fm.tris, vec![[0, 3, 2], [3, 1, 2]]);
         let mut fm = mesh(&uv);
         assert_eq!(
-            flip_pass(&mut fm, &locked, |_, c, d| c.min(d) == 2 && c.max(d) == 3),
+            flip_pass(
+                &mut fm,
+                &locked,
+                |_, c, d| c.min(d) == 2 && c.max(d) == 3,
+                None
+            ),
             0
         );
         assert_eq!(fm.tris, vec![[0, 1, 2], [1, 0, 3]]);
