@@ -1075,53 +1075,60 @@ fn validate(
                 0.0
             },
         };
-        let mut cells: FxHashMap<[i64; 3], SmallVec<[u32; 2]>> = FxHashMap::default();
-        cells.reserve(pts.len());
-        for (i, &(v, p)) in pts.iter().enumerate() {
-            let c = grid.cell(p);
-            if i >= first_new {
-                for near in grid.cells_near(p, tol) {
-                    let Some(list) = cells.get(&near) else {
-                        continue;
-                    };
-                    for &q in list {
-                        let (u, pq) = pts[q as usize];
-                        let d = (pq - p).length();
-                        let coincide_ok = |x: u32| {
-                            let i = node_of_vid(x);
-                            ((x as usize) >= np || kept_by[x as usize] != u32::MAX)
-                                && new.may_coincide.get(i).copied().unwrap_or(false)
-                        };
-                        if d <= tol && !(coincide_ok(u) && coincide_ok(v)) {
-                            let da = |x: u32| {
-                                if (x as usize) < np && kept_by[x as usize] == u32::MAX {
-                                    let x = x as usize;
-                                    if outside_label[x] != u64::MAX {
-                                        format!(
-                                            "old node {} (used by element {} outside the patch)",
-                                            plabel[x], outside_label[x]
-                                        )
-                                    } else {
-                                        format!(
-                                            "old node {} (kept: another card references it)",
-                                            plabel[x]
-                                        )
-                                    }
-                                } else {
-                                    describe(node_of_vid(x))
-                                }
-                            };
-                            return Err(StitchError::DuplicateNode {
-                                a: da(u),
-                                b: da(v),
-                                distance: d,
-                                tolerance: tol,
-                            });
-                        }
+        // every point's cell, sorted (by cell, then point order): a cell's points are a run,
+        // in point order; each new point is checked against the points before it in the cells
+        // its tolerance box meets, in parallel, and the first conflict in point order is the
+        // one reported (the order a sequential scan would find it in)
+        let mut sorted: Vec<([i64; 3], u32)> = pts
+            .par_iter()
+            .enumerate()
+            .map(|(i, &(_, p))| (grid.cell(p), i as u32))
+            .collect();
+        sorted.par_sort_unstable();
+        let coincide_ok = |x: u32| {
+            let i = node_of_vid(x);
+            ((x as usize) >= np || kept_by[x as usize] != u32::MAX)
+                && new.may_coincide.get(i).copied().unwrap_or(false)
+        };
+        let conflict = (first_new..pts.len()).into_par_iter().find_map_first(|i| {
+            let (v, p) = pts[i];
+            for near in grid.cells_near(p, tol) {
+                let from = sorted.partition_point(|e| e.0 < near);
+                for &(c, q) in &sorted[from..] {
+                    if c != near || q as usize >= i {
+                        break;
+                    }
+                    let (u, pq) = pts[q as usize];
+                    let d = (pq - p).length();
+                    if d <= tol && !(coincide_ok(u) && coincide_ok(v)) {
+                        return Some((u, v, d));
                     }
                 }
             }
-            cells.entry(c).or_default().push(i as u32);
+            None
+        });
+        if let Some((u, v, d)) = conflict {
+            let da = |x: u32| {
+                if (x as usize) < np && kept_by[x as usize] == u32::MAX {
+                    let x = x as usize;
+                    if outside_label[x] != u64::MAX {
+                        format!(
+                            "old node {} (used by element {} outside the patch)",
+                            plabel[x], outside_label[x]
+                        )
+                    } else {
+                        format!("old node {} (kept: another card references it)", plabel[x])
+                    }
+                } else {
+                    describe(node_of_vid(x))
+                }
+            };
+            return Err(StitchError::DuplicateNode {
+                a: da(u),
+                b: da(v),
+                distance: d,
+                tolerance: tol,
+            });
         }
     }
 
@@ -1240,19 +1247,20 @@ fn validate(
         }),
     );
     // per element side (in element order) its new-edge slot, and per slot its use count
-    let mut eslots: Vec<SmallVec<[u32; 4]>> = Vec::with_capacity(evids.len());
+    let eslots: Vec<SmallVec<[u32; 4]>> = evids
+        .par_iter()
+        .map(|vs| {
+            let k = vs.len();
+            (0..k)
+                .map(|c| new_table.slot(vs[c], vs[(c + 1) % k]).unwrap_or(u32::MAX))
+                .collect()
+        })
+        .collect();
     let mut new_count = vec![0u32; new_table.len()];
-    for vs in &evids {
-        let k = vs.len();
-        let slots: SmallVec<[u32; 4]> = (0..k)
-            .map(|c| new_table.slot(vs[c], vs[(c + 1) % k]).unwrap_or(u32::MAX))
-            .collect();
-        for &sl in &slots {
-            if let Some(x) = new_count.get_mut(sl as usize) {
-                *x += 1;
-            }
+    for &sl in eslots.iter().flatten() {
+        if let Some(x) = new_count.get_mut(sl as usize) {
+            *x += 1;
         }
-        eslots.push(slots);
     }
 
     // --- 3. Frozen edges and nodes, in old patch order. ---
