@@ -158,6 +158,15 @@ pub const LATTICE_MIN_POINTS: usize = 2000;
 pub const LATTICE_SIZE_TOLERANCE: f64 = 0.02;
 /// Levels of the coarse-to-fine insertion of the lattice points (see `seed_lattice`).
 const LATTICE_LEVELS: u32 = 6;
+/// The Laplacian smoothing passes of a seeded face move only the lattice points within this
+/// many rings of a point that is not a lattice point: the lattice farther in is equilateral
+/// at the size already, and smoothing it only spreads the band's irregularity into it, at
+/// the cost of a visit of every point each pass. Measured on the 1M-shell generated deck
+/// (8 faces of 144k new points; smoothing them all, the 6 passes moved 30k-70k points each,
+/// most by less than 1e-9): the triangles' minimum scaled Jacobian is 0.717 with 1 ring,
+/// 0.724 with 2, 0.731 with 3, 0.735 with 4 as with every point; the mesh, lift and smooth
+/// stage 4.6-5.4 -> 3.2-3.9 s.
+pub const LATTICE_SMOOTHED_RINGS: usize = 4;
 /// A front edge whose L∞ length in the cross frame is more than this times its length runs
 /// along the field (within about 18°) and makes a square of its own side.
 pub const ALIGNED_COS: f64 = 0.95;
@@ -1907,6 +1916,34 @@ fn spatial_order(pts: &mut [DVec2], n0: usize, m: &mut TriMesh) {
     m.stars(pts.len());
 }
 
+/// The new points the Laplacian passes of a face seeded with `seeded` lattice points (indices
+/// `n0..n0 + seeded`, inserted right after the input points) move, ascending: every new point
+/// but the lattice points farther than [`LATTICE_SMOOTHED_RINGS`] rings from a new point that
+/// is not one. `None` (every new point) without a lattice.
+fn smoothed_points(m: &TriMesh, n: usize, n0: usize, seeded: usize) -> Option<Vec<u32>> {
+    if seeded == 0 {
+        return None;
+    }
+    let lattice = |i: usize| (n0..n0 + seeded).contains(&i);
+    // rings out from the points that are not lattice points (the input points count: the
+    // band between them and the lattice is frontal)
+    let mut near: Vec<bool> = (0..n).map(|i| !lattice(i)).collect();
+    for _ in 0..LATTICE_SMOOTHED_RINGS {
+        let mut next = near.clone();
+        for i in n0..n0 + seeded.min(n - n0) {
+            if near[i] {
+                continue;
+            }
+            next[i] = m.star_of(i).iter().any(|&t| {
+                let (b, c) = m.opposite(t, i as u32);
+                near[b as usize] || near[c as usize]
+            });
+        }
+        near = next;
+    }
+    Some((n0..n).filter(|&i| near[i]).map(|i| i as u32).collect())
+}
+
 /// One Gauss–Seidel pass of Laplacian smoothing over the new points (index order): a move (full
 /// step, then halved twice) is taken only when the star stays strictly counter-clockwise and its
 /// worst scaled Jacobian does not decrease. Returns the moved points.
@@ -2401,11 +2438,15 @@ fn mesh_impl(
     // smoothing + local re-Delaunay (flips), then worst-first improvement
     let mut moves = 0usize;
     let mut stack = Vec::new();
+    let smoothed = smoothed_points(&tm, pts.len(), n0, seeded);
     for _ in 0..o.smoothing_passes {
         if pts.len() == n0 {
             break;
         }
-        let moved = laplace_pass(&tm, &mut pts, n0);
+        let moved = match &smoothed {
+            Some(list) => laplace_points(&tm, &mut pts, list.iter().map(|&i| i as usize)),
+            None => laplace_pass(&tm, &mut pts, n0),
+        };
         moves += moved.len();
         prof.smooth += lap(&mut clock);
         tm.sides_around(&moved, &mut stack);
