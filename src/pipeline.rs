@@ -236,8 +236,9 @@ fn median_edge(view: &SurfaceView) -> f64 {
     if l.is_empty() {
         return f64::NAN;
     }
-    l.sort_by(f64::total_cmp);
-    l[l.len() / 2]
+    // the element a sort would put in the middle, found in linear time
+    let mid = l.len() / 2;
+    *l.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
 /// Flag the interior points of two different faces that coincide (within 1e-8 of the new
