@@ -990,11 +990,14 @@ fn resmooth_face(
     let lift3 = |k: u32| pos3[uv.nodes[k as usize].idx()];
     let near = near_points(fm, moved);
     let n = fm.points.len();
+    // each triangle's quality, measured once: the triangles outside the part keep theirs
+    let sj = |fm: &FaceMesh, t: &[u32; 3]| tri_scaled_jacobian(t.map(|k| fm.pos[k as usize]));
+    let mut tq: Vec<f64> = fm.tris.iter().map(|t| sj(fm, t)).collect();
     // the seeds: the points smoothed, and the points of every triangle a flip may start from
     // (below IMPROVE_ABOVE, wherever it is in the face)
     let mut seed = near.clone();
-    for t in &fm.tris {
-        if tri_scaled_jacobian(t.map(|k| fm.pos[k as usize])) < IMPROVE_ABOVE {
+    for (t, &q) in fm.tris.iter().zip(&tq) {
+        if q < IMPROVE_ABOVE {
             for &k in t {
                 seed[k as usize] = true;
             }
@@ -1085,13 +1088,11 @@ fn resmooth_face(
         for &t in &part {
             in_part[t as usize] = true;
         }
-        let outside_min = fm
-            .tris
+        let outside_min = tq
             .iter()
             .zip(&in_part)
             .filter(|(_, &i)| !i)
-            .map(|(t, _)| tri_scaled_jacobian(t.map(|k| fm.pos[k as usize])))
-            .fold(f64::INFINITY, f64::min);
+            .fold(f64::INFINITY, |lo, (&q, _)| lo.min(q));
         sub.report.moves += raise_mean_face(
             p,
             &vf.facets,
@@ -1111,14 +1112,11 @@ fn resmooth_face(
     }
     for (j, &t) in part.iter().enumerate() {
         fm.tris[t as usize] = sub.tris[j].map(|l| orig[l as usize]);
+        tq[t as usize] = sj(fm, &fm.tris[t as usize]);
     }
     fm.report.flips += sub.report.flips;
     fm.report.moves += sub.report.moves;
-    fm.report.scaled_jacobian = stat(
-        fm.tris
-            .iter()
-            .map(|t| tri_scaled_jacobian(t.map(|k| fm.pos[k as usize]))),
-    );
+    fm.report.scaled_jacobian = stat(tq.iter().copied());
     if templated {
         set_templates(p, &vf.facets, &ix, &mut sub);
         for (j, &t) in part.iter().enumerate() {
@@ -3012,6 +3010,17 @@ mod tests {
         let mut fm = mesh(&uv);
         assert_eq!(flip_pass(&mut fm, &locked, |_, _, _| false, None), 1);
         assert_eq!(fm.tris, vec![[0, 3, 2], [3, 1, 2]]);
+        // with a mask, only triangles whose points are all in it are flipped
+        let mut fm = mesh(&uv);
+        let all = [true; 4];
+        assert_eq!(flip_pass(&mut fm, &locked, |_, _, _| false, Some(&all)), 1);
+        let mut fm = mesh(&uv);
+        let not_3 = [true, true, true, false];
+        assert_eq!(
+            flip_pass(&mut fm, &locked, |_, _, _| false, Some(&not_3)),
+            0
+        );
+        assert_eq!(fm.tris, vec![[0, 1, 2], [1, 0, 3]]);
         let mut fm = mesh(&uv);
         assert_eq!(
             flip_pass(
