@@ -165,7 +165,9 @@ const LATTICE_LEVELS: u32 = 6;
 /// (8 faces of 144k new points; smoothing them all, the 6 passes moved 30k-70k points each,
 /// most by less than 1e-9): the triangles' minimum scaled Jacobian is 0.717 with 1 ring,
 /// 0.724 with 2, 0.731 with 3, 0.735 with 4 as with every point; the mesh, lift and smooth
-/// stage 4.6-5.4 -> 3.2-3.9 s.
+/// stage 4.6-5.4 -> 3.2-3.9 s (alternated runs beside a sweep; on a quiet machine the stage
+/// took 3.15-3.70 s before this and the slide and stitch changes of the same stop, 2.60-3.57 s
+/// after).
 pub const LATTICE_SMOOTHED_RINGS: usize = 4;
 /// A front edge whose L∞ length in the cross frame is more than this times its length runs
 /// along the field (within about 18°) and makes a square of its own side.

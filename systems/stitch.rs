@@ -89,9 +89,10 @@
 //! that touch it; everything else is linear in the patch and new mesh sizes: entities are found
 //! through dense tables over their ids ([`crate::model::EntityIndex`]), old and new edges through
 //! compressed row tables over their smaller end (no hashing of millions of edges: it was half the
-//! stitch time on a 1M-shell deck), and only the duplicate-node grid is hashed. Every decision and
-//! every error is taken in `NewMesh` / old-patch order, so the result does not depend on hash
-//! order or on the thread count.
+//! stitch time on a 1M-shell deck), duplicate nodes through [`crate::nearby::pairs_within`]
+//! (sorted cells, parallel), and only the free-boundary segment grid is hashed. Every decision
+//! and every error is taken in `NewMesh` / old-patch order, so the result does not depend on
+//! hash order or on the thread count.
 
 use glam::DVec3;
 use hecs::Entity;
@@ -742,24 +743,6 @@ impl Grid {
         let q = (p - self.origin) * self.inv;
         [q.x.floor() as i64, q.y.floor() as i64, q.z.floor() as i64]
     }
-
-    /// The cells that the box of half-width `r` around `p` meets, in ascending order (with
-    /// cells at least `2 r` wide, at most two per axis).
-    fn cells_near(&self, p: DVec3, r: f64) -> SmallVec<[[i64; 3]; 8]> {
-        let (lo, hi) = (
-            self.cell(p - DVec3::splat(r)),
-            self.cell(p + DVec3::splat(r)),
-        );
-        let mut out = SmallVec::new();
-        for x in lo[0]..=hi[0] {
-            for y in lo[1]..=hi[1] {
-                for z in lo[2]..=hi[2] {
-                    out.push([x, y, z]);
-                }
-            }
-        }
-        out
-    }
 }
 
 /// Distance from `p` to the segment `ab`.
@@ -1064,49 +1047,24 @@ fn validate(
         for (k, p) in new_positions.iter().enumerate() {
             pts.push(((np + k) as u32, *p));
         }
-        // cells 4 tolerances wide: a point within the tolerance of another is in one of the
-        // (mostly one, at most eight) cells its tolerance box meets
-        let cell = (4.0 * tol).max(diag * 1e-15);
-        let grid = Grid {
-            origin: lo,
-            inv: if cell > 0.0 && cell.is_finite() {
-                1.0 / cell
-            } else {
-                0.0
-            },
-        };
-        // every point's cell, sorted (by cell, then point order): a cell's points are a run,
-        // in point order; each new point is checked against the points before it in the cells
-        // its tolerance box meets, in parallel, and the first conflict in point order is the
-        // one reported (the order a sequential scan would find it in)
-        let mut sorted: Vec<([i64; 3], u32)> = pts
-            .par_iter()
-            .enumerate()
-            .map(|(i, &(_, p))| (grid.cell(p), i as u32))
-            .collect();
-        sorted.par_sort_unstable();
+        // every pair within the tolerance (crate::nearby: parallel, sorted); a pair with a new
+        // point conflicts unless both of its points may coincide, and the first conflict by
+        // its later point, then its earlier one, is reported
+        let xs: Vec<DVec3> = pts.iter().map(|x| x.1).collect();
         let coincide_ok = |x: u32| {
             let i = node_of_vid(x);
             ((x as usize) >= np || kept_by[x as usize] != u32::MAX)
                 && new.may_coincide.get(i).copied().unwrap_or(false)
         };
-        let conflict = (first_new..pts.len()).into_par_iter().find_map_first(|i| {
-            let (v, p) = pts[i];
-            for near in grid.cells_near(p, tol) {
-                let from = sorted.partition_point(|e| e.0 < near);
-                for &(c, q) in &sorted[from..] {
-                    if c != near || q as usize >= i {
-                        break;
-                    }
-                    let (u, pq) = pts[q as usize];
-                    let d = (pq - p).length();
-                    if d <= tol && !(coincide_ok(u) && coincide_ok(v)) {
-                        return Some((u, v, d));
-                    }
-                }
-            }
-            None
-        });
+        let conflict = crate::nearby::pairs_within(&xs, tol)
+            .into_iter()
+            .filter(|&(_, j)| j as usize >= first_new)
+            .filter(|&(i, j)| !(coincide_ok(pts[i as usize].0) && coincide_ok(pts[j as usize].0)))
+            .min_by_key(|&(i, j)| (j, i))
+            .map(|(i, j)| {
+                let (i, j) = (i as usize, j as usize);
+                (pts[i].0, pts[j].0, (xs[j] - xs[i]).length())
+            });
         if let Some((u, v, d)) = conflict {
             let da = |x: u32| {
                 if (x as usize) < np && kept_by[x as usize] == u32::MAX {
